@@ -1,0 +1,29 @@
+"""patrol_baselines: classic patrol strategies as policy plugins (ament_python)."""
+
+from setuptools import find_packages, setup
+
+package_name = "patrol_baselines"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+    ],
+    install_requires=["numpy", "networkx", "patrol_sim"],
+    zip_safe=False,
+    maintainer="patrol developers",
+    maintainer_email="patrol@example.org",
+    description="Classic patrol strategies: random, greedy, cbls, cyclic.",
+    license="Apache-2.0",
+    entry_points={
+        "patrol.policies": [
+            "random = patrol_baselines.random_walk:RandomPolicy",
+            "greedy = patrol_baselines.greedy:GreedyPolicy",
+            "cbls = patrol_baselines.cbls:CBLSPolicy",
+            "cyclic = patrol_baselines.cyclic:CyclicPolicy",
+        ],
+    },
+)

@@ -1,0 +1,32 @@
+"""patrol_policy: learned GAT/MAT strategy, PPO trainer, shipped models; policy and coordinator
+nodes (ament_python)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "patrol_policy"
+ros_executables = sorted(glob("ros_executables/*"))
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["models/*.pt"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+        (f"lib/{package_name}", ros_executables),
+    ],
+    install_requires=["numpy", "torch", "patrol_sim", "patrol_msgs_py"],
+    zip_safe=False,
+    maintainer="patrol developers",
+    maintainer_email="patrol@example.org",
+    description="Learned patrol strategy (GAT encoder + MAT decoder trained with PPO).",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [],
+        "patrol.policies": [],
+        "patrol.commands": [],
+    },
+)

@@ -1,0 +1,167 @@
+"""The core's `patrol` subcommands: maps, map draw, bound, eval."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from patrol_sim.cli import CLIError
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got '{text}'") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+def any_int(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
+
+
+def int_list(text: str) -> list[int]:
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got '{text}'") from None
+
+
+def add_run_arguments(p: argparse.ArgumentParser, policy: bool = True) -> None:
+    """Flags shared by the commands that run the simulator."""
+    p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    p.add_argument("--robots", type=positive_int, required=True, help="team size N")
+    p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
+    p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
+    p.add_argument("--order", choices=("id", "random"), default="id",
+                   help="order of deciding robots in a round (default id)")
+    if policy:
+        p.add_argument("--policy", action="append", metavar="NAME[:k=v,...]",
+                       help="policy with plugin parameters; repeat to compare (default greedy)")
+
+
+def load_team_map(args):
+    from patrol_sim.maps import check_team, load_map
+
+    m = load_map(args.map)
+    check_team(m, args.robots)
+    return m
+
+
+# -- patrol maps ----------------------------------------------------------------------------
+def maps_command(sub, name):
+    p = sub.add_parser(name, help="list the bundled maps")
+    p.set_defaults(run=_run_maps)
+
+
+def _run_maps(args):
+    from patrol_sim.maps import bundled_map_names, load_map
+
+    rows = [("map", "nodes", "edges", "patrol nodes", "action edges", "paper team")]
+    for n in bundled_map_names():
+        s = load_map(n).summary()
+        rows.append((n, *(str(s[k]) for k in ("nodes", "edges", "patrol_nodes", "action_edges")),
+                     str(s["paper_robots"] or "-")))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        print("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+
+
+# -- patrol map draw ------------------------------------------------------------------------
+def map_command(sub, name):
+    p = sub.add_parser(name, help="map tools (draw)")
+    msub = p.add_subparsers(dest="map_command", metavar="ACTION", parser_class=type(p))
+    d = msub.add_parser("draw", help="draw a map to a PNG file")
+    d.add_argument("map", help="bundled map name or a .yaml/.graph path")
+    d.add_argument("--out", required=True, help="PNG file to write")
+    d.set_defaults(run=_run_map_draw)
+    p.set_defaults(run=lambda a: (p.print_help(), 2)[1])
+
+
+def _run_map_draw(args):
+    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.maps import load_map
+    from patrol_sim.plots import draw_map
+    from pathlib import Path
+
+    m = load_map(args.map)
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise CLIError(f"--out must be a .png file, got '{args.out}'")
+    prepare_output_dir(out.parent if str(out.parent) else ".")
+    with StagedFiles(out.parent) as staged:
+        draw_map(m, staged.path_for(out.name))
+    print(f"wrote {out}")
+
+
+# -- patrol bound ---------------------------------------------------------------------------
+def bound_command(sub, name):
+    p = sub.add_parser(name, help="ideal equally-spaced cyclic AGI of a map and team")
+    p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    p.add_argument("--robots", type=positive_int, required=True)
+    p.add_argument("--steps", type=positive_int, default=5000)
+    p.set_defaults(run=_run_bound)
+
+
+def _run_bound(args):
+    from patrol_sim.tour import ideal_cyclic_metrics, patrol_walk, walk_length
+
+    m = load_team_map(args)
+    walk = patrol_walk(m)
+    metrics = ideal_cyclic_metrics(m, args.robots, args.steps)
+    print(f"map {m.name}, {args.robots} robots, T = {args.steps}")
+    print(f"shared walk: {len(walk) - 1} moves, {walk_length(m, walk)} steps per lap")
+    print(f"ideal cyclic AGI: {metrics.agi:.3f}  (worst idleness {metrics.worst_idleness})")
+
+
+# -- patrol eval ----------------------------------------------------------------------------
+def eval_command(sub, name):
+    p = sub.add_parser(name, help="evaluate policies over many seeded runs")
+    add_run_arguments(p)
+    p.add_argument("--runs", type=positive_int, default=50, help="runs per policy (default 50)")
+    p.add_argument("--entropy-bin", type=positive_int, default=10, help="H_G bin width (default 10)")
+    p.add_argument("--start-nodes", type=int_list, default=None,
+                   help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn per run")
+    p.add_argument("--trace", action="store_true", help="also record every visit in runs.jsonl")
+    p.add_argument("--out", help="directory for summary.json, runs.jsonl, agi.png, entropy.png")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.set_defaults(run=_run_eval)
+
+
+def _run_eval(args):
+    from tqdm import tqdm
+
+    from patrol_sim.engine import check_start_nodes
+    from patrol_sim.evaluation import evaluate, format_table, resolve_policies, summarize, write_results
+    from patrol_sim.files import prepare_output_dir
+
+    m = load_team_map(args)
+    specs = resolve_policies(args.policy or ["greedy"])
+    if args.start_nodes is not None:
+        check_start_nodes(m, args.robots, args.start_nodes)
+    if args.out:
+        prepare_output_dir(args.out)  # fail before the work, not after it
+    total = args.runs * len(specs)
+    with tqdm(total=total, desc="eval", unit="run", disable=args.no_progress or None,
+              file=sys.stderr, dynamic_ncols=True) as bar:
+        def progress(label, result):
+            bar.set_postfix_str(f"{label} AGI {result.metrics.agi:.1f} H_G {result.metrics.entropy:.2f}")
+            bar.update(1)
+
+        results = evaluate(m, args.robots, specs, args.runs, args.steps, args.seed, args.order,
+                           args.trace, args.entropy_bin, args.start_nodes, progress)
+    inputs = {"map": m.name, "robots": args.robots, "runs": args.runs, "steps": args.steps,
+              "seed": args.seed, "order": args.order, "entropy_bin": args.entropy_bin,
+              "start_nodes": args.start_nodes, "policies": [s.label for s in specs]}
+    summary = summarize(results, inputs)
+    print(f"map {m.name}, {args.robots} robots, T = {args.steps}, {args.runs} runs (mean ± std)")
+    print(format_table(summary))
+    if args.out:
+        write_results(args.out, results, summary, f"{m.name}, N = {args.robots}")
+        print(f"results in {args.out}")
+    return 0

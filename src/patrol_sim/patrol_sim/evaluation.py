@@ -1,0 +1,133 @@
+"""Batch evaluation (DESIGN.md §8): many seeded runs per policy, a summary, result files."""
+
+from __future__ import annotations
+
+import json
+import statistics
+from dataclasses import dataclass, field
+
+from patrol_sim.engine import Engine, RunResult, run_episode
+from patrol_sim.files import StagedFiles, prepare_output_dir
+from patrol_sim.maps import PatrolMap, check_team
+from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, check_bin_width
+from patrol_sim.policy import Policy, parse_policy_spec, policy_class, robot_stream
+
+SUMMARY_KEYS = ("agi", "entropy", "worst_idleness")
+
+
+@dataclass
+class PolicySpec:
+    """A policy name, its validated parameters and the label that tells it apart in tables."""
+
+    name: str
+    params: dict
+    label: str
+    cls: type[Policy] = field(repr=False, default=None)
+
+    def build(self, patrol_map: PatrolMap, robots: int, seed: int) -> list[Policy]:
+        return [self.cls(patrol_map, r, robots, robot_stream(seed, r), **self.params)
+                for r in range(robots)]
+
+
+def resolve_policies(specs: list[str]) -> list[PolicySpec]:
+    """Parse `NAME[:k=v,...]` specs, validate them, and label repeated names apart."""
+    parsed = []
+    for spec in specs:
+        name, raw = parse_policy_spec(spec)
+        cls = policy_class(name)
+        parsed.append((spec, name, cls.validate_params(raw), raw, cls))
+    names = [p[1] for p in parsed]
+    out, labels = [], set()
+    for spec, name, params, raw, cls in parsed:
+        label = name if names.count(name) == 1 else (
+            name + (":" + ",".join(f"{k}={v}" for k, v in raw.items()) if raw else ""))
+        if label in labels:
+            raise ValueError(f"policy '{label}' given twice with the same parameters")
+        labels.add(label)
+        out.append(PolicySpec(name, params, label, cls))
+    return out
+
+
+def run_one(patrol_map: PatrolMap, robots: int, spec: PolicySpec, seed: int, steps: int,
+            order: str = "id", start_nodes=None, trace: bool = False,
+            bin_width: int = DEFAULT_ENTROPY_BIN) -> RunResult:
+    engine = Engine(patrol_map, robots, seed=seed, steps=steps, start_nodes=start_nodes,
+                    order=order, trace=trace, bin_width=bin_width)
+    return run_episode(engine, spec.build(patrol_map, robots, seed), spec.name, spec.params,
+                       spec.label)
+
+
+def check_batch(patrol_map: PatrolMap, robots: int, runs: int, steps: int, bin_width: int) -> None:
+    check_team(patrol_map, robots)
+    if runs < 1:
+        raise ValueError(f"runs must be at least 1 (got {runs})")
+    if steps < 1:
+        raise ValueError(f"steps must be at least 1 (got {steps})")
+    check_bin_width(bin_width)
+
+
+def evaluate(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec], runs: int, steps: int,
+             seed: int = 0, order: str = "id", trace: bool = False,
+             bin_width: int = DEFAULT_ENTROPY_BIN, start_nodes=None, progress=None
+             ) -> dict[str, list[RunResult]]:
+    """Run k of every policy uses seed `seed + k` (so every policy sees the same start nodes)."""
+    check_batch(patrol_map, robots, runs, steps, bin_width)
+    results: dict[str, list[RunResult]] = {}
+    for spec in specs:
+        batch = []
+        for k in range(runs):
+            batch.append(run_one(patrol_map, robots, spec, seed + k, steps, order, start_nodes,
+                                 trace, bin_width))
+            if progress is not None:
+                progress(spec.label, batch[-1])
+        results[spec.label] = batch
+    return results
+
+
+def _stats(values) -> dict:
+    values = [float(v) for v in values]
+    return {
+        "mean": statistics.fmean(values),
+        "std": statistics.stdev(values) if len(values) > 1 else 0.0,
+        "min": min(values),
+        "max": max(values),
+    }
+
+
+def summarize(results: dict[str, list[RunResult]], inputs: dict) -> dict:
+    policies = {}
+    for label, batch in results.items():
+        entry = {"policy": batch[0].policy, "params": batch[0].params, "runs": len(batch)}
+        for key in SUMMARY_KEYS:
+            entry[key] = _stats(getattr(r.metrics, key) for r in batch)
+        policies[label] = entry
+    return {"inputs": inputs, "policies": policies}
+
+
+def format_table(summary: dict) -> str:
+    rows = [("policy", "AGI", "H_G", "worst idleness")]
+    for label, e in summary["policies"].items():
+        rows.append((label, *(f"{e[k]['mean']:.2f} ± {e[k]['std']:.2f}" for k in SUMMARY_KEYS)))
+    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
+             for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def write_results(out_dir, results: dict[str, list[RunResult]], summary: dict, title: str) -> None:
+    """summary.json, runs.jsonl, agi.png and entropy.png, all renamed into place together."""
+    from patrol_sim.plots import metric_boxplot
+
+    out = prepare_output_dir(out_dir)
+    with StagedFiles(out) as staged:
+        staged.write_text("summary.json", json.dumps(summary, indent=2) + "\n")
+        staged.write_text(
+            "runs.jsonl",
+            "".join(json.dumps(r.record()) + "\n" for batch in results.values() for r in batch),
+        )
+        values = {label: [r.metrics for r in batch] for label, batch in results.items()}
+        metric_boxplot({k: [m.agi for m in v] for k, v in values.items()},
+                       f"{title}: average global idleness", "AGI (steps)", staged.path_for("agi.png"))
+        metric_boxplot({k: [m.entropy for m in v] for k, v in values.items()},
+                       f"{title}: visit-time entropy", "H_G (nats)", staged.path_for("entropy.png"))

@@ -1,0 +1,76 @@
+"""Result files are written completely or not at all: to a temporary name, then renamed."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+
+class OutputError(OSError):
+    pass
+
+
+def prepare_output_dir(path: str | os.PathLike) -> Path:
+    """Create the directory and prove it is writable before any long work starts."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"cannot write to output directory {out}: {exc.strerror or exc}") from None
+    return out
+
+
+class StagedFiles:
+    """Collect files under temporary names; `commit()` renames them all into place."""
+
+    def __init__(self, directory: str | os.PathLike):
+        self.directory = Path(directory)
+        self._staged: list[tuple[str, Path]] = []
+
+    def path_for(self, name: str) -> str:
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=self.directory)
+        os.close(fd)
+        final = self.directory / name
+        self._staged.append((tmp, final))
+        return tmp
+
+    def write_text(self, name: str, text: str) -> None:
+        tmp = self.path_for(name)
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+
+    def commit(self) -> None:
+        for tmp, final in self._staged:
+            os.replace(tmp, final)
+        self._staged.clear()
+
+    def discard(self) -> None:
+        for tmp, _ in self._staged:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
+        self._staged.clear()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+        return False
+
+
+def write_json_atomic(path: str | os.PathLike, data) -> None:
+    path = Path(path)
+    with StagedFiles(path.parent) as staged:
+        staged.write_text(path.name, json.dumps(data, indent=2) + "\n")

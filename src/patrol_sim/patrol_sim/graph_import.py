@@ -1,0 +1,70 @@
+"""Import patrolling_sim `.graph` files as patrol maps.
+
+Format: six header numbers (vertex count, image width, image height, metres per pixel, x offset,
+y offset), then per vertex: id, x px, y px, neighbour count, and per neighbour: id, compass
+direction, integer cost in pixels. All vertices are patrol nodes.
+
+Conversion rule (documented in the README): coordinates in metres are `px * resolution + offset`;
+an edge's travel time in steps is its cost in metres divided by `metres_per_step` (default 1 m
+per step), rounded, at least 1. When the two directions of an edge carry different costs the
+smaller one is used, since the corridor is the same.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from patrol_sim.maps import MapError, PatrolMap, map_from_dict
+
+
+def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap:
+    path = Path(path)
+    try:
+        tokens = path.read_text().split()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MapError(f"{path}: cannot read graph file ({exc.__class__.__name__})") from None
+    pos = 0
+
+    def take(kind, what):
+        nonlocal pos
+        if pos >= len(tokens):
+            raise MapError(f"{path}: truncated graph file (expected {what})")
+        tok = tokens[pos]
+        pos += 1
+        try:
+            return kind(tok)
+        except ValueError:
+            raise MapError(f"{path}: bad {what} {tok!r}") from None
+
+    count = take(int, "vertex count")
+    take(float, "image width")
+    take(float, "image height")
+    resolution = take(float, "resolution")
+    ox = take(float, "x offset")
+    oy = take(float, "y offset")
+    if count < 1 or resolution <= 0:
+        raise MapError(f"{path}: header needs a positive vertex count and resolution")
+    nodes = {}
+    costs: dict[tuple[int, int], float] = {}
+    for _ in range(count):
+        vid = take(int, "vertex id")
+        x = take(float, f"x of vertex {vid}")
+        y = take(float, f"y of vertex {vid}")
+        degree = take(int, f"neighbour count of vertex {vid}")
+        if vid in nodes:
+            raise MapError(f"{path}: vertex {vid} listed twice")
+        nodes[vid] = [x * resolution + ox, y * resolution + oy]
+        for _ in range(degree):
+            nb = take(int, f"neighbour id of vertex {vid}")
+            take(str, f"direction of edge {vid}-{nb}")
+            cost = take(float, f"cost of edge {vid}-{nb}")
+            key = (min(vid, nb), max(vid, nb))
+            costs[key] = min(cost, costs.get(key, cost))
+    if pos != len(tokens):
+        raise MapError(f"{path}: unexpected data after the last vertex")
+    edges = [
+        [u, v, max(1, round(c * resolution / metres_per_step))] for (u, v), c in sorted(costs.items())
+    ]
+    return map_from_dict(
+        {"name": path.stem, "nodes": nodes, "edges": edges}, source=str(path), default_name=path.stem
+    )
