@@ -34,12 +34,19 @@ class CBLSPolicy(Policy):
                                lambda x: x >= 0, "non-negative"),
     }
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        if not self.p.min_count <= self.p.initial_count <= self.p.max_count:
+    @classmethod
+    def validate_params(cls, params: dict) -> dict:
+        # The clip range is checked here, not in __init__, so that `patrol eval` refuses it
+        # before any run starts or any output folder is made.
+        out = super().validate_params(params)
+        if not out["min_count"] <= out["initial_count"] <= out["max_count"]:
             from patrol_sim.policy import PolicyError
 
-            raise PolicyError("cbls: need min_count <= initial_count <= max_count")
+            raise PolicyError("policy 'cbls': need min_count <= initial_count <= max_count")
+        return out
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
         m = self.map
         self.counts = {
             (u, v): self.p.initial_count for u in range(m.num_patrol) for v in m.neighbours[u]
@@ -52,7 +59,7 @@ class CBLSPolicy(Policy):
         self._pending = None
         if len(cand) < 2:
             return
-        idle = obs.idleness
+        idle = obs.idleness.tolist()  # python ints: numpy scalars are slow in this small loop
         degree = [len(self.map.neighbours[c]) for c in cand]
         ratio = [obs.visit_counts[c] / d for c, d in zip(cand, degree)]
         # smallest visits/degree, ties to higher idleness; largest, ties to lower idleness
@@ -74,7 +81,7 @@ class CBLSPolicy(Policy):
         u = obs.robot_node[self.robot_id]
         nbrs = self.map.neighbours
         cand = unclaimed(nbrs[u], buffer, self.robot_id)
-        idle = obs.idleness
+        idle = obs.idleness.tolist()
         w = self.p.lookahead_weight
         scores = [(1.0 - w) * idle[c] + w * max(idle[n] for n in nbrs[c]) for c in cand]
         total = sum(scores)

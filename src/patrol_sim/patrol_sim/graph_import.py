@@ -12,6 +12,7 @@ smaller one is used, since the corridor is the same.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from patrol_sim.maps import MapError, PatrolMap, map_from_dict
@@ -51,6 +52,8 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
         x = take(float, f"x of vertex {vid}")
         y = take(float, f"y of vertex {vid}")
         degree = take(int, f"neighbour count of vertex {vid}")
+        if degree < 0:
+            raise MapError(f"{path}: vertex {vid} has a negative neighbour count {degree}")
         if vid in nodes:
             raise MapError(f"{path}: vertex {vid} listed twice")
         nodes[vid] = [x * resolution + ox, y * resolution + oy]
@@ -58,6 +61,9 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
             nb = take(int, f"neighbour id of vertex {vid}")
             take(str, f"direction of edge {vid}-{nb}")
             cost = take(float, f"cost of edge {vid}-{nb}")
+            if not math.isfinite(cost) or cost < 0:
+                raise MapError(f"{path}: cost of edge {vid}-{nb} must be a non-negative number, "
+                               f"got {cost!r}")
             key = (min(vid, nb), max(vid, nb))
             costs[key] = min(cost, costs.get(key, cost))
     if pos != len(tokens):

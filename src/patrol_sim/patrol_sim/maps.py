@@ -172,7 +172,12 @@ def load_map(spec: str | os.PathLike) -> PatrolMap:
     """A bundled map by name, or a `.yaml` / `.graph` file by path."""
     text = str(spec)
     path = Path(text)
-    if path.suffix in (".yaml", ".yml", ".graph") or os.sep in text or path.exists():
+    # A bare bundled name wins over whatever the working directory holds under that name (an
+    # output folder called `grid` must not hide the bundled grid map).
+    bare_bundled = (path.suffix not in (".yaml", ".yml", ".graph") and os.sep not in text
+                    and (bundled_maps_dir() / f"{text}.yaml").is_file())
+    if not bare_bundled and (path.suffix in (".yaml", ".yml", ".graph") or os.sep in text
+                             or path.exists()):
         if not path.is_file():
             raise MapError(f"{text}: no such map file")
         if path.suffix == ".graph":

@@ -1,0 +1,168 @@
+"""Observation -> network inputs, for one decision or a batch of them.
+
+One decision of robot n is described by
+- node features x (M, F): the paper's o^{nm} = (x_m, y_m, idleness(v_m), X^n, Y^n), plus, with
+  the `extended` feature set, (travel time robot -> m, soonest arrival of another robot at m);
+- the robot's node l (its action set is the action-graph neighbours of l);
+- the action buffer so far as tokens (target node, remaining travel time, travelling flag).
+
+Scales (documented, map-derived, no learned size depends on M or N):
+- coordinates: (xy - min) / largest extent of the map, so they lie in [0, 1];
+- idleness and travel times: divided by the ideal revisit interval, lap / N, where lap is the
+  length of the shared closed walk (`patrol_sim.tour.patrol_walk`); values near 1 mean "about
+  as long as an ideal team takes to come back";
+- ETA of other robots is capped at ETA_CAP intervals (also when there is no other robot).
+
+The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
+model sees the same numbers in `patrol eval`, in training and in ROS.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import numpy as np
+
+from patrol_sim.maps import PatrolMap
+
+FEATURE_SETS = {"paper": 5, "extended": 7}
+ETA_CAP = 3.0
+
+
+def check_feature_set(name: str) -> str:
+    if name not in FEATURE_SETS:
+        raise ValueError(f"unknown feature set '{name}' (known: {', '.join(FEATURE_SETS)})")
+    return name
+
+
+@dataclass(frozen=True)
+class MapContext:
+    """Per (map, team size) constants shared by every decision."""
+
+    num_patrol: int
+    coords: np.ndarray  # (M, 2) normalised to [0, 1]
+    time_scale: float  # ideal revisit interval lap / N, in steps
+    dist: np.ndarray  # (M, M) shortest travel times / time_scale
+    nbr_idx: np.ndarray  # (M, D) neighbour patrol indices, padded with 0
+    nbr_mask: np.ndarray  # (M, D) True where nbr_idx is a real neighbour
+    nbr_travel: np.ndarray  # (M, D) travel time of the action edge (steps), 0 where padded
+    gat_idx: np.ndarray  # (M, D + 1) the node itself then its neighbours (GAT attention set)
+    gat_mask: np.ndarray  # (M, D + 1)
+
+
+def _walk_length(m: PatrolMap) -> int:
+    from patrol_sim.tour import patrol_walk, walk_length
+
+    return int(walk_length(m, patrol_walk(m)))
+
+
+_contexts: dict[tuple[int, int], tuple[PatrolMap, MapContext]] = {}
+
+
+def map_context(m: PatrolMap, robots: int) -> MapContext:
+    """Cached per map object (PatrolMap is not hashable; the cache keeps the map alive so the
+    id is not reused)."""
+    key = (id(m), int(robots))
+    hit = _contexts.get(key)
+    if hit is None or hit[0] is not m:
+        if len(_contexts) > 64:
+            _contexts.clear()
+        hit = _contexts[key] = (m, _build_context(m, int(robots)))
+    return hit[1]
+
+
+def _build_context(m: PatrolMap, robots: int) -> MapContext:
+    M = m.num_patrol
+    xy = np.asarray(m.coords, dtype=np.float64)
+    lo = xy.min(axis=0)
+    extent = float(max((xy.max(axis=0) - lo).max(), 1e-9))
+    coords = ((xy - lo) / extent).astype(np.float32)
+    lap = _walk_length(m)
+    scale = max(lap / robots, 1.0)
+    D = max(len(n) for n in m.neighbours)
+    nbr_idx = np.zeros((M, D), dtype=np.int64)
+    nbr_mask = np.zeros((M, D), dtype=bool)
+    nbr_travel = np.zeros((M, D), dtype=np.int64)
+    for u in range(M):
+        k = len(m.neighbours[u])
+        nbr_idx[u, :k] = m.neighbours[u]
+        nbr_mask[u, :k] = True
+        nbr_travel[u, :k] = m.travel[u]
+    gat_idx = np.concatenate([np.arange(M)[:, None], nbr_idx], axis=1)
+    gat_mask = np.concatenate([np.ones((M, 1), dtype=bool), nbr_mask], axis=1)
+    return MapContext(M, coords, float(scale), (np.asarray(m.distances, dtype=np.float64) / scale),
+                      nbr_idx, nbr_mask, nbr_travel, gat_idx, gat_mask)
+
+
+@dataclass
+class DecisionInputs:
+    """A batch of B decisions (numpy; `network.to_tensors` makes torch tensors of it)."""
+
+    x: np.ndarray  # (B, M, F) float32
+    own: np.ndarray  # (B,) int64 robot's node
+    buf_target: np.ndarray  # (B, L) int64 target of buffer entry, 0 where padded
+    buf_feat: np.ndarray  # (B, L, 2) float32 (remaining / scale, travelling flag)
+    buf_len: np.ndarray  # (B,) int64 number of valid buffer entries
+
+
+def buffer_length(robots: int) -> int:
+    """Padded buffer length: a robot sees at most the other N - 1 robots (at least 1 slot)."""
+    return max(1, robots - 1)
+
+
+def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
+    """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
+    robot_remaining, robot, buffer)` as seen by `Policy.decide` (Observation fields, the robot
+    id and the action buffer so far)."""
+    B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
+    F = FEATURE_SETS[feature_set]
+    x = np.empty((B, M, F), dtype=np.float32)
+    own = np.empty(B, dtype=np.int64)
+    buf_target = np.zeros((B, L), dtype=np.int64)
+    buf_feat = np.zeros((B, L, 2), dtype=np.float32)
+    buf_len = np.zeros(B, dtype=np.int64)
+    x[:, :, 0:2] = ctx.coords
+    scale = ctx.time_scale
+    for b, (idleness, robot_node, robot_target, robot_remaining, robot, buffer) in enumerate(decisions):
+        l = int(robot_node[robot])
+        own[b] = l
+        x[b, :, 2] = np.asarray(idleness, dtype=np.float32) / scale
+        x[b, :, 3:5] = ctx.coords[l]
+        in_buffer = {}
+        k = 0
+        for r, g in buffer:
+            if r == robot:
+                continue
+            travelling = robot_target[r] >= 0
+            if travelling:
+                rem = float(robot_remaining[r])
+            else:  # decided earlier in this round: it has the whole action edge ahead of it
+                u = int(robot_node[r])
+                rem = float(ctx.nbr_travel[u][ctx.nbr_idx[u] == g][0])
+            in_buffer[r] = (int(g), float(rem))
+            if k < L:
+                buf_target[b, k] = int(g)
+                buf_feat[b, k, 0] = rem / scale
+                buf_feat[b, k, 1] = 1.0 if travelling else 0.0
+                k += 1
+        buf_len[b] = k
+        if F > 5:
+            x[b, :, 5] = ctx.dist[l]
+            eta = np.full(M, ETA_CAP, dtype=np.float64)
+            for r in range(len(robot_node)):
+                if r == robot:
+                    continue
+                if r in in_buffer:
+                    g, rem = in_buffer[r]
+                    cand = rem / scale + ctx.dist[g]
+                elif robot_target[r] >= 0:  # travelling but not in the given buffer
+                    cand = robot_remaining[r] / scale + ctx.dist[robot_target[r]]
+                else:  # not decided yet: still at its node
+                    cand = ctx.dist[robot_node[r]]
+                np.minimum(eta, cand, out=eta)
+            x[b, :, 6] = np.minimum(eta, ETA_CAP)
+    return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
+
+
+def observation_decision(obs, robot: int, buffer):
+    """The decision tuple of `decision_inputs` from a `patrol_sim.policy.Observation`."""
+    return (obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining, robot, buffer)
