@@ -1,0 +1,222 @@
+"""The GAT encoder + value head (critic) and the MAT-style autoregressive decoder (actor).
+
+Paper §III-A, from its text:
+- encoder: linear to d_h, then GAT block(s). A block is true graph attention over each node's
+  action-graph neighbourhood (the node itself and its neighbours),
+      e_ij^k = ReLU(a^k · [W^k h_i ; W^k h_j] + b^k),  α_ij^k = softmax_{j ∈ N(i)} e_ij^k,
+      g_i = mean_k Σ_j α_ij^k W^k h_j,
+  followed by a ReLU feed-forward layer and a second feed-forward layer; each of the three
+  sub-layers has a skip connection and layer normalisation. Per-node operations only, so after
+  one block node i depends on itself and its neighbours alone.
+- critic: V(o^n) = MLP(mean_m h_m, h_l), l the robot's node.
+- decoder: the buffer's actions are embedded (encoder embedding of the target node, remaining
+  travel time, travelling flag) behind a learned start token; MHA block 1 over them; MHA
+  block 2 lets every node embedding attend to them -> h'_1..h'_M; context h^c =
+  (mean_m h'_m, h'_l); a glimpse MHA from h^c over the neighbours of v_l only; logits
+  u_i = C·tanh(q̂·k_i / √d_h) for the neighbours, -inf elsewhere; the temperature divides them.
+
+No parameter is sized by M or N: one model runs on any map and team size. Heads are split and
+merged per sample (B stays the leading axis everywhere), so samples of a batch never mix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from patrol_policy.features import FEATURE_SETS, DecisionInputs, MapContext
+
+
+@dataclass
+class NetConfig:
+    feature_set: str = "paper"
+    d_model: int = 32  # d_h
+    heads: int = 4  # K
+    gat_blocks: int = 1
+    d_ff: int = 64
+    tanh_clip: float = 10.0  # C
+
+    @property
+    def in_features(self) -> int:
+        return FEATURE_SETS[self.feature_set]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class GraphTensors:
+    gat_idx: torch.Tensor  # (M, S) self + neighbours
+    gat_mask: torch.Tensor  # (M, S)
+    nbr_idx: torch.Tensor  # (M, D)
+    nbr_mask: torch.Tensor  # (M, D)
+    adj: torch.Tensor  # (M, M) True where j is i itself or an action-graph neighbour
+
+    @classmethod
+    def from_context(cls, ctx: MapContext) -> "GraphTensors":
+        M = ctx.num_patrol
+        adj = np.zeros((M, M), dtype=bool)
+        rows = np.repeat(np.arange(M), ctx.gat_idx.shape[1])
+        keep = ctx.gat_mask.reshape(-1)
+        adj[rows[keep], ctx.gat_idx.reshape(-1)[keep]] = True
+        return cls(torch.from_numpy(ctx.gat_idx), torch.from_numpy(ctx.gat_mask),
+                   torch.from_numpy(ctx.nbr_idx), torch.from_numpy(ctx.nbr_mask),
+                   torch.from_numpy(adj))
+
+
+@dataclass
+class InputTensors:
+    x: torch.Tensor
+    own: torch.Tensor
+    buf_target: torch.Tensor
+    buf_feat: torch.Tensor
+    buf_len: torch.Tensor
+
+    @classmethod
+    def from_numpy(cls, d: DecisionInputs) -> "InputTensors":
+        return cls(torch.from_numpy(d.x), torch.from_numpy(d.own), torch.from_numpy(d.buf_target),
+                   torch.from_numpy(d.buf_feat), torch.from_numpy(d.buf_len))
+
+    def index(self, idx) -> "InputTensors":
+        return InputTensors(self.x[idx], self.own[idx], self.buf_target[idx], self.buf_feat[idx],
+                            self.buf_len[idx])
+
+
+class GATBlock(nn.Module):
+    def __init__(self, d: int, heads: int, d_ff: int):
+        super().__init__()
+        self.heads = heads
+        self.W = nn.Linear(d, d * heads, bias=False)
+        # σ: one linear layer on the pair [W h_i ; W h_j], split into its two halves
+        self.a_dst = nn.Parameter(torch.empty(heads, d))
+        self.a_src = nn.Parameter(torch.empty(heads, d))
+        self.a_bias = nn.Parameter(torch.zeros(heads))
+        nn.init.xavier_uniform_(self.a_dst)
+        nn.init.xavier_uniform_(self.a_src)
+        self.ln_att = nn.LayerNorm(d)
+        self.ff1 = nn.Linear(d, d_ff)
+        self.proj1 = nn.Linear(d_ff, d)
+        self.ln_ff1 = nn.LayerNorm(d)
+        self.ff2 = nn.Linear(d, d)
+        self.ln_ff2 = nn.LayerNorm(d)
+
+    def attention(self, h: torch.Tensor, graph: GraphTensors) -> torch.Tensor:
+        # Dense (M x M) scores masked to the neighbourhood: for maps of tens to a few hundred
+        # nodes this is faster on a CPU than gathering neighbour lists, and exactly the same.
+        B, M, d = h.shape
+        wh = self.W(h).view(B, M, self.heads, d).transpose(1, 2)  # (B, K, M, d)
+        e_dst = (wh * self.a_dst[None, :, None, :]).sum(-1)  # (B, K, M)
+        e_src = (wh * self.a_src[None, :, None, :]).sum(-1)  # (B, K, M)
+        e = F.relu(e_dst[..., :, None] + e_src[..., None, :] + self.a_bias[None, :, None, None])
+        e = e.masked_fill(~graph.adj, float("-inf"))  # (B, K, M, M), row i over j in N(i)
+        alpha = torch.softmax(e, dim=-1)
+        return (alpha @ wh).mean(1)  # heads averaged -> (B, M, d)
+
+    def forward(self, h: torch.Tensor, graph: GraphTensors) -> torch.Tensor:
+        h = self.ln_att(h + self.attention(h, graph))
+        h = self.ln_ff1(h + self.proj1(F.relu(self.ff1(h))))
+        return self.ln_ff2(h + self.ff2(h))
+
+
+class MHA(nn.Module):
+    """Multi-head attention with a key mask; heads split and merged per sample."""
+
+    def __init__(self, d: int, heads: int):
+        super().__init__()
+        self.heads = heads
+        self.q = nn.Linear(d, d)
+        self.k = nn.Linear(d, d)
+        self.v = nn.Linear(d, d)
+        self.o = nn.Linear(d, d)
+
+    def forward(self, query, keys, key_mask):
+        B, Lq, d = query.shape
+        Lk = keys.shape[1]
+        h = self.heads
+        q = self.q(query).view(B, Lq, h, d // h).transpose(1, 2)
+        k = self.k(keys).view(B, Lk, h, d // h).transpose(1, 2)
+        v = self.v(keys).view(B, Lk, h, d // h).transpose(1, 2)
+        out = F.scaled_dot_product_attention(q, k, v, attn_mask=key_mask[:, None, None, :])
+        return self.o(out.transpose(1, 2).reshape(B, Lq, d))
+
+
+class GatMatNet(nn.Module):
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.d_model
+        if d % cfg.heads:
+            raise ValueError(f"d_model {d} is not a multiple of heads {cfg.heads}")
+        self.embed = nn.Linear(cfg.in_features, d)
+        self.blocks = nn.ModuleList(GATBlock(d, cfg.heads, cfg.d_ff) for _ in range(cfg.gat_blocks))
+        self.value_head = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU(), nn.Linear(d, 1))
+        # decoder
+        self.start = nn.Parameter(torch.zeros(d))
+        self.action_embed = nn.Linear(d + 2, d)
+        self.buf_att = MHA(d, cfg.heads)
+        self.ln_buf = nn.LayerNorm(d)
+        self.join_att = MHA(d, cfg.heads)
+        self.ln_join = nn.LayerNorm(d)
+        self.context = nn.Linear(2 * d, d)
+        self.glimpse = MHA(d, cfg.heads)
+        self.q_final = nn.Linear(d, d, bias=False)
+        self.k_final = nn.Linear(d, d, bias=False)
+
+    # -- encoder / critic ----------------------------------------------------------------------
+    def encode(self, x: torch.Tensor, graph: GraphTensors) -> torch.Tensor:
+        h = self.embed(x)
+        for block in self.blocks:
+            h = block(h, graph)
+        return h
+
+    @staticmethod
+    def _own(h: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
+        return h[torch.arange(h.shape[0]), own]
+
+    def value(self, h: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
+        return self.value_head(torch.cat([h.mean(1), self._own(h, own)], -1)).squeeze(-1)
+
+    # -- decoder (actor) -----------------------------------------------------------------------
+    def logits(self, h: torch.Tensor, inp: InputTensors, graph: GraphTensors) -> torch.Tensor:
+        """Unscaled masked logits (B, D) over the neighbour slots of each robot's node."""
+        B, M, d = h.shape
+        L = inp.buf_target.shape[1]
+        rows = torch.arange(B)
+        tok = self.action_embed(torch.cat([h[rows[:, None], inp.buf_target], inp.buf_feat], -1))
+        seq = torch.cat([self.start.expand(B, 1, d), tok], 1)  # (B, L+1, d)
+        valid = torch.cat([torch.ones(B, 1, dtype=torch.bool),
+                           torch.arange(L)[None, :] < inp.buf_len[:, None]], 1)
+        seq = self.ln_buf(seq + self.buf_att(seq, seq, valid))
+        seq = seq.masked_fill(~valid[..., None], 0.0)  # padded slots carry nothing forward
+        hp = self.ln_join(h + self.join_att(h, seq, valid))  # h'_1..h'_M
+        hc = self.context(torch.cat([hp.mean(1), hp[rows, inp.own]], -1))[:, None, :]
+        nbr = graph.nbr_idx[inp.own]  # (B, D)
+        nmask = graph.nbr_mask[inp.own]
+        hn = hp[rows[:, None], nbr]  # (B, D, d)
+        g = self.glimpse(hc, hn, nmask)  # (B, 1, d)
+        q = self.q_final(g)  # (B, 1, d)
+        k = self.k_final(hn)  # (B, D, d)
+        u = self.cfg.tanh_clip * torch.tanh((q * k).sum(-1) / math.sqrt(d))
+        return u.masked_fill(~nmask, float("-inf"))
+
+    def forward(self, inp: InputTensors, graph: GraphTensors):
+        h = self.encode(inp.x, graph)
+        return self.logits(h, inp, graph), self.value(h, inp.own)
+
+
+def action_probs(logits: torch.Tensor, temperature: float = 1.0) -> torch.Tensor:
+    return torch.softmax(logits / temperature, dim=-1)
+
+
+def count_parameters(net: nn.Module) -> int:
+    return int(sum(p.numel() for p in net.parameters()))
+
+
+def seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed % (2**32))

@@ -1,0 +1,366 @@
+"""PPO for the gat_mat policy (paper §III-B), in one place, CleanRL style.
+
+- Rollouts: `num_envs` episodes of `steps` steps at once (`vec_env.VecPatrolEnv`).
+- Actor loss: PPO clip with the sequential per-robot importance ratios: every decision of a
+  round is its own sample with ratio π_θ(a_n | o^n, a_{<n}) / π_old(a_n | o^n, a_{<n}), the
+  robot conditioned on the buffer before it, exactly as it decided.
+- Critic: per-robot semi-MDP Bellman targets against a target network (Polyak-averaged copy):
+  y_i = G_i + γ^{Δ_i} [(1-λ) V_targ(o_{i'}) + λ y_{i'}], i' the robot's next decision, Δ_i the
+  steps between them, G_i the discounted reward over those steps. λ = 0 is the paper's TD(0).
+- Advantages: GAE over each robot's chain of decisions with the collecting critic,
+  A_i = δ_i + γ^{Δ_i} λ A_{i'}, δ_i = G_i + γ^{Δ_i} V(o_{i'}) - V(o_i); λ = 0 gives TD(0).
+- Reward per step r(t) = -IGI(t) · (1 - γ) / time_scale (time_scale = ideal revisit interval,
+  features.py) so that values are O(1) on every map.
+Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
+nothing and are left out of the loss.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import math
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from patrol_sim.maps import check_team, load_map
+
+from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from patrol_policy.features import check_feature_set, map_context
+from patrol_policy.network import GatMatNet, GraphTensors, InputTensors, NetConfig
+from patrol_policy.vec_env import Rollout, VecPatrolEnv
+
+LOG_COLUMNS = (
+    "update", "episodes", "wall_s", "lr",
+    "agi",                # mean AGI of this update's training episodes
+    "entropy_hg",         # mean H_G of those episodes
+    "policy_entropy",     # mean entropy (nats) of the action distributions
+    "policy_loss", "value_loss", "approx_kl", "clip_fraction", "explained_variance",
+    "decisions",          # decisions collected in this update
+    "rollout_s", "update_s",
+)
+
+
+@dataclass
+class PPOConfig:
+    map: str = "grid"
+    robots: int = 3
+    seed: int = 0
+    episodes: int = 2000  # training episodes in total
+    num_envs: int = 32  # episodes collected per update (engines run at once)
+    steps: int = 1000  # episode length T during training
+    order: str = "id"
+    # network
+    feature_set: str = "extended"
+    d_model: int = 32
+    heads: int = 4
+    gat_blocks: int = 1
+    d_ff: int = 64
+    tanh_clip: float = 10.0
+    # algorithm
+    lr: float = 5e-4
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95  # 0 = the paper's TD(0) advantage
+    clip_coef: float = 0.2
+    update_epochs: int = 4
+    minibatches: int = 4
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    target_tau: float = 0.1  # Polyak step of the target critic per update
+    norm_adv: bool = True
+    threads: int = 2
+
+    def net_config(self) -> NetConfig:
+        return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
+                         self.tanh_clip)
+
+    def check(self) -> "PPOConfig":
+        check_feature_set(self.feature_set)
+        for name in ("episodes", "num_envs", "steps", "update_epochs", "minibatches", "threads",
+                     "d_model", "heads", "gat_blocks", "d_ff", "robots"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1] (got {self.gamma})")
+        if not 0.0 <= self.gae_lambda <= 1.0:
+            raise ValueError(f"gae_lambda must be in [0, 1] (got {self.gae_lambda})")
+        if not 0.0 < self.target_tau <= 1.0:
+            raise ValueError(f"target_tau must be in (0, 1] (got {self.target_tau})")
+        if self.lr <= 0:
+            raise ValueError(f"lr must be positive (got {self.lr})")
+        return self
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PPOConfig":
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
+    logp = torch.log_softmax(logits, -1)
+    p = logp.exp()
+    return -torch.where(torch.isfinite(logits), p * logp, torch.zeros_like(p)).sum(-1)
+
+
+def semi_mdp_targets(ro: Rollout, v_old: np.ndarray, v_targ: np.ndarray, gamma: float,
+                     lam: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(advantages, critic targets, trainable mask) over each robot's chain of decisions."""
+    n = len(ro)
+    valid = ro.nxt >= 0
+    disc = gamma ** ro.seg_steps.astype(np.float64)
+    adv = np.zeros(n)
+    y = np.zeros(n)
+    for i in range(n - 1, -1, -1):  # a robot's next decision always comes later
+        if not valid[i]:
+            continue
+        j = ro.nxt[i]
+        delta = ro.seg_return[i] + disc[i] * v_old[j] - v_old[i]
+        adv[i] = delta + disc[i] * lam * (adv[j] if valid[j] else 0.0)
+        tail = y[j] if valid[j] else v_targ[j]
+        y[i] = ro.seg_return[i] + disc[i] * ((1.0 - lam) * v_targ[j] + lam * tail)
+    return adv, y, valid
+
+
+class Trainer:
+    def __init__(self, cfg: PPOConfig, resume: str | None = None):
+        self.cfg = cfg.check()
+        torch.set_num_threads(cfg.threads)
+        self.map = load_map(cfg.map)
+        check_team(self.map, cfg.robots)
+        ctx = map_context(self.map, cfg.robots)
+        self.time_scale = ctx.time_scale
+        self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
+        self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
+                                self.reward_scale, cfg.order)
+        self.graph = GraphTensors.from_context(ctx)
+        torch.manual_seed(cfg.seed)
+        self.net = GatMatNet(cfg.net_config())
+        self.target = copy.deepcopy(self.net)
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=1e-5)
+        self.gen = torch.Generator().manual_seed(cfg.seed)
+        self.update_index = 0
+        self.episodes_done = 0
+        self.wall_s = 0.0
+        self.history: list[dict] = []
+        if resume:
+            self._resume(resume)
+
+    # -- state ---------------------------------------------------------------------------------
+    def _resume(self, path: str) -> None:
+        data = read_checkpoint(path)
+        st = data.get("train")
+        if not isinstance(st, dict):
+            raise CheckpointError(f"model file '{path}' has no trainer state to resume from")
+        old = PPOConfig.from_dict(st["config"])
+        for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff"):
+            if getattr(old, key) != getattr(self.cfg, key):
+                raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
+                                      f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
+        try:
+            self.net.load_state_dict(data["weights"])
+            self.target.load_state_dict(st["target"])
+            self.opt.load_state_dict(st["optimizer"])
+            self.gen.set_state(st["generator"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            raise CheckpointError(f"cannot resume '{path}': {str(exc).splitlines()[0][:120]}") from None
+        self.update_index = int(st["update"])
+        self.episodes_done = int(st["episodes"])
+        self.wall_s = float(st["wall_s"])
+        self.history = list(st.get("history", []))
+
+    def save(self, path, extra_meta: dict | None = None) -> None:
+        meta = {"map": self.map.name, "robots": self.cfg.robots,
+                "feature_set": self.cfg.feature_set, "episodes": self.episodes_done,
+                "steps": self.cfg.steps, "seed": self.cfg.seed, "wall_s": round(self.wall_s, 1),
+                "torch": torch.__version__, **(extra_meta or {})}
+        state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
+                 "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
+                 "update": self.update_index, "episodes": self.episodes_done,
+                 "wall_s": self.wall_s, "history": self.history}
+        save_checkpoint(path, self.net, meta, state)
+
+    # -- acting --------------------------------------------------------------------------------
+    @torch.no_grad()
+    def act(self, inp_np):
+        inp = InputTensors.from_numpy(inp_np)
+        logits, value = self.net(inp, self.graph)
+        probs = torch.softmax(logits, -1)
+        slot = torch.multinomial(probs, 1, generator=self.gen).squeeze(-1)
+        logp = torch.log_softmax(logits, -1).gather(1, slot[:, None]).squeeze(-1)
+        return slot.numpy(), logp.numpy(), value.numpy()
+
+    def collect(self) -> Rollout:
+        base = 1_000_000 + 100_003 * self.cfg.seed + self.episodes_done
+        seeds = [base + k for k in range(self.cfg.num_envs)]
+        self.net.eval()
+        return self.env.run(seeds, self.act)
+
+    # -- learning ------------------------------------------------------------------------------
+    @torch.no_grad()
+    def _target_values(self, inp: InputTensors) -> np.ndarray:
+        out = []
+        n = inp.x.shape[0]
+        for s in range(0, n, 4096):
+            sub = inp.index(slice(s, s + 4096))
+            h = self.target.encode(sub.x, self.graph)
+            out.append(self.target.value(h, sub.own))
+        return torch.cat(out).numpy().astype(np.float64)
+
+    def update(self, ro: Rollout) -> dict:
+        cfg = self.cfg
+        inp = InputTensors.from_numpy(ro.inputs)
+        v_old = ro.value.astype(np.float64)
+        v_targ = self._target_values(inp)
+        adv, y, valid = semi_mdp_targets(ro, v_old, v_targ, cfg.gamma, cfg.gae_lambda)
+        idx = np.flatnonzero(valid)
+        adv_t = torch.from_numpy(adv.astype(np.float32))
+        y_t = torch.from_numpy(y.astype(np.float32))
+        act_t = torch.from_numpy(ro.action)
+        logp_old = torch.from_numpy(ro.logp)
+        self.net.train()
+        stats = {"policy_loss": [], "value_loss": [], "policy_entropy": [], "approx_kl": [],
+                 "clip_fraction": []}
+        rng = np.random.default_rng([cfg.seed, self.update_index])
+        mb_size = max(1, math.ceil(len(idx) / cfg.minibatches))
+        for _ in range(cfg.update_epochs):
+            perm = rng.permutation(idx)
+            for s in range(0, len(perm), mb_size):
+                mb = torch.from_numpy(perm[s:s + mb_size])
+                sub = inp.index(mb)
+                logits, value = self.net(sub, self.graph)
+                logp_all = torch.log_softmax(logits, -1)
+                new_logp = logp_all.gather(1, act_t[mb][:, None]).squeeze(-1)
+                log_ratio = new_logp - logp_old[mb]
+                ratio = log_ratio.exp()
+                a = adv_t[mb]
+                if cfg.norm_adv and len(mb) > 1:
+                    a = (a - a.mean()) / (a.std() + 1e-8)
+                pg_loss = torch.max(-a * ratio,
+                                    -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                v_loss = 0.5 * F.mse_loss(value, y_t[mb])
+                ent = masked_entropy(logits).mean()
+                loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent
+                self.opt.zero_grad()
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
+                self.opt.step()
+                with torch.no_grad():
+                    stats["policy_loss"].append(pg_loss.item())
+                    stats["value_loss"].append(v_loss.item())
+                    stats["policy_entropy"].append(ent.item())
+                    stats["approx_kl"].append(((ratio - 1) - log_ratio).mean().item())
+                    stats["clip_fraction"].append(((ratio - 1).abs() > cfg.clip_coef).float().mean().item())
+        with torch.no_grad():  # target critic: Polyak average
+            for pt, p in zip(self.target.parameters(), self.net.parameters()):
+                pt.mul_(1 - cfg.target_tau).add_(p, alpha=cfg.target_tau)
+        var_y = float(np.var(y[idx]))
+        ev = float("nan") if var_y == 0 else 1.0 - float(np.var(y[idx] - v_old[idx])) / var_y
+        out = {k: float(np.mean(v)) for k, v in stats.items()}
+        out["explained_variance"] = ev
+        return out
+
+    def train(self, out_path, progress: bool = True, save_every: int = 10, log=None) -> dict:
+        """Train until `episodes` episodes; writes MODEL.pt, MODEL.csv, MODEL.png beside it."""
+        from tqdm import tqdm
+
+        cfg = self.cfg
+        out_path = Path(out_path)
+        csv_path = out_path.with_suffix(".csv")
+        tb = _tensorboard(out_path.with_suffix(".tb"))
+        total_updates = math.ceil(cfg.episodes / cfg.num_envs)
+        bar = tqdm(total=cfg.episodes, initial=min(self.episodes_done, cfg.episodes), unit="ep",
+                   desc="train", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+        try:
+            while self.episodes_done < cfg.episodes:
+                start = time.perf_counter()
+                if cfg.anneal_lr:
+                    frac = 1.0 - self.update_index / max(total_updates, 1)
+                    for g in self.opt.param_groups:
+                        g["lr"] = cfg.lr * max(frac, 0.05)
+                ro = self.collect()
+                t_roll = time.perf_counter()
+                stats = self.update(ro)
+                t_upd = time.perf_counter()
+                self.update_index += 1
+                self.episodes_done += len(ro.episodes)
+                self.wall_s += t_upd - start
+                row = {"update": self.update_index, "episodes": self.episodes_done,
+                       "wall_s": round(self.wall_s, 2), "lr": self.opt.param_groups[0]["lr"],
+                       "agi": float(np.mean([m.agi for m in ro.episodes])),
+                       "entropy_hg": float(np.mean([m.entropy for m in ro.episodes])),
+                       **stats, "decisions": len(ro), "rollout_s": round(t_roll - start, 3),
+                       "update_s": round(t_upd - t_roll, 3)}
+                self.history.append(row)
+                _append_csv(csv_path, row)
+                if tb is not None:
+                    for k, v in row.items():
+                        if k not in ("update", "episodes"):
+                            tb.add_scalar(k, v, self.episodes_done)
+                bar.update(len(ro.episodes))
+                bar.set_postfix_str(f"AGI {row['agi']:.1f} H_G {row['entropy_hg']:.1f} "
+                                    f"ent {row['policy_entropy']:.3f}")
+                if log is not None:
+                    log(row)
+                if self.update_index % save_every == 0:
+                    self.save(out_path)
+        finally:
+            bar.close()
+            if tb is not None:
+                tb.close()
+        self.save(out_path)
+        plot_learning_curve(self.history, out_path.with_suffix(".png"),
+                            f"{self.map.name}, N = {cfg.robots}")
+        return self.history[-1] if self.history else {}
+
+
+def _append_csv(path: Path, row: dict) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def _tensorboard(logdir: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except Exception:  # tensorboard not installed: CSV + PNG only
+        return None
+    return SummaryWriter(str(logdir))
+
+
+def plot_learning_curve(history: list[dict], path, title: str) -> None:
+    if not history:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [r["episodes"] for r in history]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, key, label in zip(axes, ("agi", "entropy_hg", "policy_entropy"),
+                              ("AGI (training episodes)", "H_G (training episodes)",
+                               "policy entropy (nats)")):
+        ax.plot(ep, [r[key] for r in history], linewidth=1)
+        ax.set_xlabel("episodes")
+        ax.set_title(label, fontsize=10)
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = f"{path}.tmp.png"
+    fig.savefig(tmp, format="png", dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)

@@ -1,0 +1,159 @@
+"""Many engines at once, one batched network call per buffer position.
+
+Each engine runs the engine's own decision-round semantics (`Engine.deciding`,
+`travelling_buffer`, `order.arrange`, `assign`, `advance`; DESIGN.md §4): the buffer starts
+with the travelling robots, then the deciding robots join in the engine's order, each seeing
+the buffer so far. Across engines the k-th deciding robot of every current round is decided in
+one forward pass, so a rollout of E episodes costs about (rounds × robots per round) passes of
+batch E instead of E times as many single ones.
+
+Rewards (semi-MDP, per robot): robot n's transition runs from one of its decisions to its next
+one; its reward is the discounted sum of r(t) = -IGI(t) · reward_scale over the steps in
+between. The engine jumps over quiet steps, so each jump's sum is computed in closed form
+(`discounted_igi_sum`) from the idleness before and after it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from patrol_sim.engine import Engine
+from patrol_sim.maps import PatrolMap
+from patrol_sim.metrics import Metrics
+
+from patrol_policy.features import DecisionInputs, decision_inputs, map_context
+
+
+def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: int,
+                       gamma: float) -> float:
+    """Σ_{k=1..Δ} γ^{k-1} IGI(t0 + k) for a jump of Δ steps with no visit before its last step.
+
+    With a = mean idleness at t0, IGI(t0 + k) = a + k for k < Δ; at the last step the visited
+    nodes drop from I0 + Δ to 0, which `idle_after` (idleness at t0 + Δ after the resets) shows:
+    IGI(t0 + Δ) = a + Δ - reset, reset = (Σ(I0 + Δ) - Σ I1) / M.
+    """
+    M = idle_before.shape[0]
+    a = float(idle_before.sum()) / M
+    reset = (float(idle_before.sum()) + M * delta - float(idle_after.sum())) / M
+    if gamma == 1.0:
+        s0, s1 = float(delta), delta * (delta + 1) / 2.0
+    else:
+        gd = gamma ** delta
+        s0 = (1.0 - gd) / (1.0 - gamma)
+        s1 = (1.0 - (delta + 1) * gd + delta * gd * gamma) / (1.0 - gamma) ** 2
+    return a * s0 + s1 - gamma ** (delta - 1) * reset
+
+
+@dataclass
+class Rollout:
+    """Decisions of a batch of episodes, in collection order."""
+
+    inputs: DecisionInputs
+    action: np.ndarray  # (n,) neighbour slot chosen
+    logp: np.ndarray  # (n,) log-probability of it under the collecting policy
+    value: np.ndarray  # (n,) V(o) of the collecting critic
+    nxt: np.ndarray  # (n,) index of the same robot's next decision, -1 if none before T
+    seg_return: np.ndarray  # (n,) discounted reward until that next decision
+    seg_steps: np.ndarray  # (n,) steps until that next decision
+    episodes: list[Metrics] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return int(self.action.shape[0])
+
+
+class VecPatrolEnv:
+    def __init__(self, patrol_map: PatrolMap, robots: int, steps: int, feature_set: str,
+                 gamma: float, reward_scale: float, order: str = "id"):
+        self.map = patrol_map
+        self.robots = robots
+        self.steps = steps
+        self.feature_set = feature_set
+        self.gamma = gamma
+        self.reward_scale = reward_scale
+        self.order = order
+        self.ctx = map_context(patrol_map, robots)
+
+    def run(self, seeds, act) -> Rollout:
+        """One episode per seed, all at once. `act(DecisionInputs) -> (slot, logp, value)`
+        arrays of the batch size."""
+        N, gamma = self.robots, self.gamma
+        engines = [Engine(self.map, N, seed=int(s), steps=self.steps, order=self.order)
+                   for s in seeds]
+        E = len(engines)
+        acc_g = np.zeros((E, N))
+        acc_steps = np.zeros((E, N), dtype=np.int64)
+        last = np.full((E, N), -1, dtype=np.int64)
+        parts: list[DecisionInputs] = []
+        actions, logps, values = [], [], []
+        nxt: list[int] = []
+        seg_return: list[float] = []
+        seg_steps: list[int] = []
+        metrics: list[Metrics | None] = [None] * E
+        active = list(range(E))
+        count = 0
+        while active:
+            obs = {e: engines[e].observation() for e in active}
+            order = {e: engines[e].order.arrange(engines[e].deciding()) for e in active}
+            buffers = {e: engines[e].travelling_buffer() for e in active}
+            k = 0
+            while True:
+                batch = [e for e in active if k < len(order[e])]
+                if not batch:
+                    break
+                decisions = []
+                for e in batch:
+                    o = obs[e]
+                    decisions.append((o.idleness, o.robot_node, o.robot_target, o.robot_remaining,
+                                      order[e][k], buffers[e]))
+                inp = decision_inputs(self.ctx, self.feature_set, N, decisions)
+                slot, logp, value = act(inp)
+                for i, e in enumerate(batch):
+                    r = order[e][k]
+                    target = int(self.ctx.nbr_idx[inp.own[i], slot[i]])
+                    engines[e].assign(r, target)
+                    buffers[e].append((r, target))
+                    prev = last[e, r]
+                    if prev >= 0:
+                        nxt[prev] = count
+                        seg_return[prev] = acc_g[e, r]
+                        seg_steps[prev] = int(acc_steps[e, r])
+                    acc_g[e, r] = 0.0
+                    acc_steps[e, r] = 0
+                    last[e, r] = count
+                    nxt.append(-1)
+                    seg_return.append(0.0)
+                    seg_steps.append(0)
+                    count += 1
+                parts.append(inp)
+                actions.append(np.asarray(slot))
+                logps.append(np.asarray(logp))
+                values.append(np.asarray(value))
+                k += 1
+            still = []
+            for e in active:
+                eng = engines[e]
+                t0 = eng.t
+                idle0 = t0 - eng.tracker.last_visit
+                arrived = eng.advance()
+                delta = eng.t - t0
+                if delta > 0:
+                    g = -self.reward_scale * discounted_igi_sum(idle0, eng.t - eng.tracker.last_visit,
+                                                                delta, gamma)
+                    acc_g[e] += (gamma ** acc_steps[e]) * g
+                    acc_steps[e] += delta
+                if arrived and not eng.done:
+                    still.append(e)
+                else:
+                    metrics[e] = eng.metrics()
+            active = still
+        inputs = DecisionInputs(
+            np.concatenate([p.x for p in parts]), np.concatenate([p.own for p in parts]),
+            np.concatenate([p.buf_target for p in parts]), np.concatenate([p.buf_feat for p in parts]),
+            np.concatenate([p.buf_len for p in parts]))
+        return Rollout(inputs, np.concatenate(actions).astype(np.int64),
+                       np.concatenate(logps).astype(np.float32),
+                       np.concatenate(values).astype(np.float32), np.asarray(nxt, dtype=np.int64),
+                       np.asarray(seg_return, dtype=np.float64),
+                       np.asarray(seg_steps, dtype=np.int64), [m for m in metrics if m is not None])
