@@ -25,8 +25,18 @@ setup(
     description="Learned patrol strategy (GAT encoder + MAT decoder trained with PPO).",
     license="Apache-2.0",
     entry_points={
-        "console_scripts": [],
-        "patrol.policies": [],
-        "patrol.commands": [],
+        "console_scripts": [
+            "patrol_coordinator_node = patrol_policy.coordinator_node:main",
+            "patrol_policy_node = patrol_policy.policy_node:main",
+        ],
+        "patrol.policies": [
+            "gat_mat = patrol_policy.plugin:GatMatPolicy",
+        ],
+        "patrol.commands": [
+            "train = patrol_policy.commands:train_command",
+            "reproduce = patrol_policy.commands:reproduce_command",
+            "frontier = patrol_policy.commands:frontier_command",
+            "launch = patrol_policy.launcher:launch_command",
+        ],
     },
 )

@@ -30,6 +30,8 @@ setup(
     entry_points={
         "console_scripts": [
             "patrol = patrol_sim.cli:main",
+            "patrol_sim_node = patrol_sim.sim_node:main",
+            "patrol_metrics_node = patrol_sim.metrics_node:main",
         ],
         "patrol.commands": [
             "maps = patrol_sim.commands:maps_command",

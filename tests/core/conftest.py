@@ -2,16 +2,10 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 import yaml
 
-VENV_BIN = Path(sys.executable).parent
-PATROL = VENV_BIN / "patrol"
+from core_support import PATROL, run_patrol
 
 
 @pytest.fixture
@@ -24,14 +18,6 @@ def write_map(tmp_path):
         return path
 
     return write
-
-
-def run_patrol(*args, cwd=None, timeout=120):
-    """Run the installed `patrol` console script (a real subprocess)."""
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
-    return subprocess.run([str(PATROL), *map(str, args)], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=timeout)
 
 
 @pytest.fixture

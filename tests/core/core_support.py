@@ -10,13 +10,28 @@ is an implementation choice the reference must match to compare trajectories).
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from collections import Counter
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from patrol_sim.maps import map_from_dict
 from patrol_sim.policy import Observation, Policy
+
+
+PATROL = Path(sys.executable).parent / "patrol"  # the venv's installed console script
+
+
+def run_patrol(*args, cwd=None, timeout=120):
+    """Run the installed `patrol` command in a real subprocess."""
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    return subprocess.run([str(PATROL), *map(str, args)], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=timeout)
 
 
 def path_map(lengths, name="path"):

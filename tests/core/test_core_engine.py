@@ -142,7 +142,8 @@ def test_given_start_nodes_are_used():
 
 
 @pytest.mark.parametrize("nodes, word", [([0, 0, 1], "distinct"), ([0, 1, 25], "patrol index"),
-                                         ([0, -1, 2], "patrol index"), ([0, 1], "entries")])
+                                         ([0, -1, 2], "patrol index"), ([0, 1], "entries"),
+                                         ([0, 1.7, 2], "integer"), ([0, True, 2], "integer")])
 def test_bad_start_nodes(nodes, word):
     with pytest.raises(EngineError, match=word):
         Engine(load_map("grid"), 3, steps=10, start_nodes=nodes)
@@ -161,6 +162,11 @@ def test_seeded_start_nodes_distinct_in_range_deterministic_and_uniform():
         assert abs(first[v] - 300) < 5 * np.sqrt(1500 * 0.2 * 0.8)
         assert abs(anywhere[v] - 900) < 5 * np.sqrt(1500 * 0.6 * 0.4)
     assert len({tuple(d) for d in draws}) == 60  # every ordered triple 5*4*3 shows up
+
+
+def test_negative_seed_rejected():
+    with pytest.raises(EngineError, match="seed"):
+        Engine(path_map([1]), 1, seed=-1, steps=5)
 
 
 def test_too_many_robots_rejected():

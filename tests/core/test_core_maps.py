@@ -10,7 +10,7 @@ import pytest
 from patrol_sim.graph_import import load_graph_file
 from patrol_sim.maps import MapError, check_team, load_map, map_from_dict
 
-REFERENCE_GRAPHS = Path("/work/shared/reference/patrolling_sim_maps")
+REFERENCE_GRAPHS = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps"
 TWO_NODES = {"nodes": {0: [0, 0], 1: [3, 4]}, "edges": [[0, 1]]}
 
 
@@ -132,6 +132,11 @@ def test_default_length_is_rounded_euclidean_at_least_one(b, expected):
     m = map_from_dict({"nodes": {0: [0, 0], 1: b}, "edges": [[0, 1]]})
     assert m.edges == [(0, 1, expected)]
     assert m.travel_time(0, 1) == m.travel_time(1, 0) == expected
+
+
+def test_default_length_of_far_apart_nodes_is_refused(write_map):
+    # hypot overflows to inf: a one-line MapError, not an OverflowError from round()
+    rejected(write_map({"nodes": {0: [-1e308, 0], 1: [1e308, 0]}, "edges": [[0, 1]]}), "edge 0")
 
 
 def test_explicit_length_overrides_geometry():
@@ -315,3 +320,10 @@ def test_bundled_name_not_shadowed_by_a_folder_of_that_name(tmp_path, monkeypatc
     (tmp_path / "grid").mkdir()  # e.g. an earlier `patrol eval --out grid`
     monkeypatch.chdir(tmp_path)
     assert load_map("grid").num_patrol == 25
+
+
+def test_duplicate_node_id_is_refused_not_silently_overwritten(write_map):
+    # PyYAML would keep the second entry for node 1; the map must be refused instead.
+    msg = rejected(write_map("nodes:\n  0: [0, 0]\n  1: [5, 0]\n  1: [9, 0]\nedges:\n  - [0, 1]\n"),
+                   "duplicate key 1")
+    assert "line 4" in msg

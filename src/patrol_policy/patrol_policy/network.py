@@ -110,8 +110,8 @@ class GATBlock(nn.Module):
         # nodes this is faster on a CPU than gathering neighbour lists, and exactly the same.
         B, M, d = h.shape
         wh = self.W(h).view(B, M, self.heads, d).transpose(1, 2)  # (B, K, M, d)
-        e_dst = (wh * self.a_dst[None, :, None, :]).sum(-1)  # (B, K, M)
-        e_src = (wh * self.a_src[None, :, None, :]).sum(-1)  # (B, K, M)
+        e_dst = torch.einsum("bkmd,kd->bkm", wh, self.a_dst)  # a^k · W^k h_i
+        e_src = torch.einsum("bkmd,kd->bkm", wh, self.a_src)  # a^k · W^k h_j
         e = F.relu(e_dst[..., :, None] + e_src[..., None, :] + self.a_bias[None, :, None, None])
         e = e.masked_fill(~graph.adj, float("-inf"))  # (B, K, M, M), row i over j in N(i)
         alpha = torch.softmax(e, dim=-1)
@@ -141,7 +141,11 @@ class MHA(nn.Module):
         q = self.q(query).view(B, Lq, h, d // h).transpose(1, 2)
         k = self.k(keys).view(B, Lk, h, d // h).transpose(1, 2)
         v = self.v(keys).view(B, Lk, h, d // h).transpose(1, 2)
-        out = F.scaled_dot_product_attention(q, k, v, attn_mask=key_mask[:, None, None, :])
+        # plain softmax attention: for a handful of keys it is faster on a CPU than the fused
+        # kernel; every query has at least one valid key (start token / a neighbour)
+        scores = (q @ k.transpose(-1, -2)) / math.sqrt(d // h)
+        scores = scores.masked_fill(~key_mask[:, None, None, :], float("-inf"))
+        out = torch.softmax(scores, -1) @ v
         return self.o(out.transpose(1, 2).reshape(B, Lq, d))
 
 

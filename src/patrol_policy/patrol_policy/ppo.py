@@ -54,7 +54,7 @@ class PPOConfig:
     robots: int = 3
     seed: int = 0
     episodes: int = 2000  # training episodes in total
-    num_envs: int = 32  # episodes collected per update (engines run at once)
+    num_envs: int = 16  # episodes collected per update (engines run at once)
     steps: int = 1000  # episode length T during training
     order: str = "id"
     # network
@@ -77,7 +77,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     target_tau: float = 0.1  # Polyak step of the target critic per update
     norm_adv: bool = True
-    threads: int = 2
+    threads: int = 1  # small tensors: more threads mostly add contention on a shared CPU
 
     def net_config(self) -> NetConfig:
         return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
@@ -106,9 +106,11 @@ class PPOConfig:
 
 
 def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
+    # masked slots: p = 0 and log p = -inf; zero log p there first so no 0 * inf reaches the
+    # gradient
     logp = torch.log_softmax(logits, -1)
     p = logp.exp()
-    return -torch.where(torch.isfinite(logits), p * logp, torch.zeros_like(p)).sum(-1)
+    return -(p * logp.masked_fill(~torch.isfinite(logits), 0.0)).sum(-1)
 
 
 def semi_mdp_targets(ro: Rollout, v_old: np.ndarray, v_targ: np.ndarray, gamma: float,
@@ -183,7 +185,7 @@ class Trainer:
         meta = {"map": self.map.name, "robots": self.cfg.robots,
                 "feature_set": self.cfg.feature_set, "episodes": self.episodes_done,
                 "steps": self.cfg.steps, "seed": self.cfg.seed, "wall_s": round(self.wall_s, 1),
-                "torch": torch.__version__, **(extra_meta or {})}
+                "torch": str(torch.__version__), **(extra_meta or {})}
         state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
                  "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
                  "update": self.update_index, "episodes": self.episodes_done,

@@ -20,10 +20,16 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """All commands; or, given the command line, only the command it runs, so that a plugin's
+    heavy imports (torch) do not slow down every other command."""
     parser = _Parser(prog="patrol", description="Multi-robot patrolling on graphs.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for ep in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
+    eps = sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name)
+    first = next((a for a in argv or () if not a.startswith("-")), None)
+    if first in {ep.name for ep in eps}:
+        eps = [ep for ep in eps if ep.name == first]
+    for ep in eps:
         try:
             register = ep.load()
         except Exception as exc:  # one broken plugin must not take the whole CLI down
@@ -42,7 +48,8 @@ def user_errors() -> tuple[type[BaseException], ...]:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     if not getattr(args, "run", None):
         parser.print_help()

@@ -25,6 +25,13 @@ def any_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
 
 
+def non_negative_int(text: str) -> int:
+    v = any_int(text)
+    if v < 0:  # numpy's seed sequences take non-negative integers only
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {v}")
+    return v
+
+
 def int_list(text: str) -> list[int]:
     try:
         return [int(x) for x in text.split(",") if x.strip()]
@@ -37,7 +44,7 @@ def add_run_arguments(p: argparse.ArgumentParser, policy: bool = True) -> None:
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
     p.add_argument("--robots", type=positive_int, required=True, help="team size N")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
-    p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed; run k uses seed + k")
     p.add_argument("--order", choices=("id", "random"), default="id",
                    help="order of deciding robots in a round (default id)")
     if policy:

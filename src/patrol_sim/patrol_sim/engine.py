@@ -30,6 +30,10 @@ def draw_start_nodes(num_patrol: int, robots: int, seed: int) -> list[int]:
 
 
 def check_start_nodes(m: PatrolMap, robots: int, start_nodes) -> list[int]:
+    bad = [x for x in start_nodes
+           if isinstance(x, bool) or not isinstance(x, (int, np.integer))]
+    if bad:
+        raise EngineError(f"start nodes must be integer patrol indices, got {bad[0]!r}")
     nodes = [int(x) for x in start_nodes]
     if len(nodes) != robots:
         raise EngineError(f"start_nodes has {len(nodes)} entries for {robots} robots")
@@ -63,6 +67,8 @@ class Engine:
         check_team(patrol_map, robots)
         if steps < 0:
             raise EngineError(f"steps must be >= 0 (got {steps})")
+        if seed < 0:
+            raise EngineError(f"seed must be a non-negative integer (got {seed})")
         self.map = patrol_map
         self.num_robots = robots
         self.seed = seed

@@ -25,6 +25,12 @@ def prepare_output_dir(path: str | os.PathLike) -> Path:
     return out
 
 
+def _umask_file_mode() -> int:
+    mask = os.umask(0o022)  # reading the umask means setting it; put it straight back
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 class StagedFiles:
     """Collect files under temporary names; `commit()` renames them all into place."""
 
@@ -47,7 +53,10 @@ class StagedFiles:
             os.fsync(f.fileno())
 
     def commit(self) -> None:
+        # mkstemp makes 0600 files; results get the mode an ordinary open() would give them
+        mode = _umask_file_mode()
         for tmp, final in self._staged:
+            os.chmod(tmp, mode)
             os.replace(tmp, final)
         self._staged.clear()
 

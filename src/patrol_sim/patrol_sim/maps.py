@@ -192,6 +192,24 @@ def load_map(spec: str | os.PathLike) -> PatrolMap:
     raise MapError(f"unknown map '{text}' (bundled maps: {names}; or give a .yaml/.graph path)")
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML keeps the last of two equal keys; a map that names node 3 twice is an error."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                duplicate = key in seen
+            except TypeError:  # unhashable key: let the base class report it
+                break
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def load_yaml_map(path: str | os.PathLike) -> PatrolMap:
     path = Path(path)
     try:
@@ -199,7 +217,10 @@ def load_yaml_map(path: str | os.PathLike) -> PatrolMap:
     except (OSError, UnicodeDecodeError) as exc:
         raise MapError(f"{path}: cannot read map file ({exc.__class__.__name__})") from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.constructor.ConstructorError as exc:
+        mark = exc.problem_mark
+        raise MapError(f"{path}: {exc.problem} at line {mark.line + 1}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -283,7 +304,10 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
                 fail(f"edge {k} ({u}-{v}): length {length!r} is not a positive integer")
         else:
             (x0, y0), (x1, y1) = nodes[u].xy, nodes[v].xy
-            length = max(1, round(math.hypot(x1 - x0, y1 - y0)))
+            dist = math.hypot(x1 - x0, y1 - y0)
+            if not math.isfinite(dist):
+                fail(f"edge {k} ({u}-{v}): coordinates too far apart for a default length")
+            length = max(1, round(dist))
         key = frozenset((u, v))
         if key in seen:
             fail(f"edge {k}: duplicate edge {u}-{v}")

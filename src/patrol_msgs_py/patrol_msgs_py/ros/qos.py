@@ -1,0 +1,50 @@
+"""QoS profiles of the patrol topics (one place; every node uses these)."""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+# Static data (the run description with the map; each node's ready announcement): reliable and
+# transient local, so a node that starts late still gets it. Writers keep their last message;
+# readers keep many because /patrol/ready has one writer per node on one keyless topic.
+LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+LATCHED_READER = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# /patrol/idleness: one message per step, and the metrics node rebuilds the visits from them, so
+# none may be lost. Lockstep publishes the steps between two rounds in a burst; a deep reliable
+# history on both sides absorbs that burst.
+STEP_STREAM = QoSProfile(depth=2000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+
+# Protocol request/answer topics: reliable; the protocol resends what might have been lost
+# while discovery completes, and every message is idempotent on the receiving side.
+PROTOCOL = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+# Visualisation and live status (poses, markers, metrics, clock): the latest value matters.
+# Reliable writers match both reliable (RViz default) and best-effort readers.
+LATEST = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+
+# topic -> (writer QoS, reader QoS), for documentation and tools.
+PROFILES = {
+    "/patrol/map": (LATCHED, LATCHED),
+    "/patrol/ready": (LATCHED, LATCHED_READER),
+    "/patrol/idleness": (STEP_STREAM, STEP_STREAM),
+    "/patrol/round": (PROTOCOL, PROTOCOL),
+    "/robot_<i>/decision_request": (PROTOCOL, PROTOCOL),
+    "/patrol/decisions": (PROTOCOL, PROTOCOL),
+    "/patrol/joint_action": (PROTOCOL, PROTOCOL),
+    "/patrol/sim_status": (PROTOCOL, PROTOCOL),
+    "/patrol/robot_poses": (LATEST, LATEST),
+    "/patrol/markers": (LATEST, LATEST),
+    "/patrol/metrics": (LATEST, LATEST),
+    "/clock": (LATEST, LATEST),
+}

@@ -1,0 +1,212 @@
+"""What every patrol node shares: typed, validated parameters, the main loop with clean shutdown
+on SIGINT (twice) and SIGTERM, and rate-limited logging of dropped messages.
+
+Exit statuses: 0 after a clean stop, 2 for a bad parameter (one log line), 1 for a crash.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+EXIT_OK, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
+
+
+class ConfigError(ValueError):
+    """A bad parameter or start-up input: logged as one line, exit status 2."""
+
+
+# -- parameters ----------------------------------------------------------------------------------
+KINDS = ("int", "double", "string", "bool", "int_array")
+_BUILTIN = ("use_sim_time", "start_type_description_service")
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    kind: str                    # one of KINDS
+    default: Any
+    doc: str
+    check: Callable[[Any], str | None] | None = None  # -> reason it is bad, or None
+    live: bool = False           # may change while running (else read-only)
+
+
+def coerce(kind: str, name: str, value):
+    """A ROS parameter value -> the Python value of `kind`. Integer-valued doubles are accepted
+    for ints (`robots:=3.0`) and ints for doubles (`rate:=20`)."""
+    def bad():
+        return ConfigError(f"parameter '{name}': expected {kind.replace('_', ' ')}, got {value!r}")
+
+    if kind == "int":
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad()
+        return value
+    if kind == "double":
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad()
+        if not math.isfinite(value):
+            raise ConfigError(f"parameter '{name}': must be finite, got {value!r}")
+        return float(value)
+    if kind == "string":
+        if not isinstance(value, str):
+            raise bad()
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if kind == "int_array":
+        if value is None or (isinstance(value, str) and value.strip() in ("", "[]")):
+            return []
+        try:
+            items = list(value)
+        except TypeError:
+            raise bad() from None
+        if not all(isinstance(x, int) and not isinstance(x, bool) for x in items):
+            raise bad()
+        return [int(x) for x in items]
+    raise ValueError(f"unknown parameter kind {kind}")
+
+
+def declare_parameters(node, specs: list[ParamSpec], extra_ok: Callable[[str], bool] = None) -> dict:
+    """Declare `specs` on a node built with automatically_declare_parameters_from_overrides=True,
+    read and validate them, and reject parameters nobody declared. -> {name: value}."""
+    values = {}
+    for spec in specs:
+        descriptor = ParameterDescriptor(description=spec.doc, dynamic_typing=True,
+                                         read_only=not spec.live)
+        if node.has_parameter(spec.name):  # given as an override: redeclare with our descriptor
+            node.undeclare_parameter(spec.name)
+        param = node.declare_parameter(spec.name, spec.default, descriptor)
+        value = coerce(spec.kind, spec.name, param.value)
+        if spec.check is not None:
+            reason = spec.check(value)
+            if reason:
+                raise ConfigError(f"parameter '{spec.name}': {reason} (got {value!r})")
+        values[spec.name] = value
+    known = {s.name for s in specs}
+    for name in node.list_parameters([], 0).names:
+        if (name in known or name in _BUILTIN or name.startswith("qos_overrides.")
+                or (extra_ok is not None and extra_ok(name))):
+            continue
+        raise ConfigError(f"unknown parameter '{name}' (known: {', '.join(sorted(known))})")
+    return values
+
+
+def refuse(reason: str) -> SetParametersResult:
+    return SetParametersResult(successful=False, reason=reason)
+
+
+def accept() -> SetParametersResult:
+    return SetParametersResult(successful=True)
+
+
+# -- dropped messages ----------------------------------------------------------------------------
+class DropLog:
+    """Log every dropped message, but at most `burst` lines per topic and then one per `period`
+    seconds (with the running count), so a flood cannot drown the log."""
+
+    def __init__(self, logger, burst: int = 5, period: float = 1.0):
+        self.logger = logger
+        self.burst, self.period = burst, period
+        self.counts: dict[str, int] = {}
+        self._last: dict[str, float] = {}
+
+    def __call__(self, topic: str, reason: str) -> None:
+        n = self.counts.get(topic, 0) + 1
+        self.counts[topic] = n
+        now = time.monotonic()
+        if n <= self.burst or now - self._last.get(topic, 0.0) >= self.period:
+            self._last[topic] = now
+            more = f" ({n} dropped on this topic so far)" if n > self.burst else ""
+            self.logger.warning(f"dropped a message on {topic}: {reason}{more}")
+
+
+# -- main loop -----------------------------------------------------------------------------------
+class _Signals:
+    """SIGINT / SIGTERM set a flag instead of raising, so a second Ctrl-C (a launcher forwards
+    the terminal's) cannot interrupt the shutdown work (e.g. writing the results file)."""
+
+    def __init__(self):
+        self.received: list[int] = []
+        self._old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handle)
+
+    def _handle(self, signum, frame):
+        self.received.append(signum)
+
+    def restore(self):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+EXECUTOR_ENV = "PATROL_EXECUTOR"
+
+
+def make_executor(context=None):
+    """rclpy's C++ EventsExecutor (about 5x less CPU per message than the SingleThreadedExecutor,
+    measured with a two-process ping-pong here), unless PATROL_EXECUTOR=single or it is missing."""
+    import os
+
+    if os.environ.get(EXECUTOR_ENV, "events") != "single":
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor(context=context)
+        except ImportError:
+            pass
+    return SingleThreadedExecutor(context=context)
+
+
+def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
+    """Start rclpy, build the node (ConfigError -> one log line, exit 2), spin until a signal
+    or until the node sets `exit_code`, then call its `stop(reason)` and shut down."""
+    argv = sys.argv if argv is None else argv
+    signals = _Signals()
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    code = EXIT_OK
+    try:
+        try:
+            node = make_node()
+        except ConfigError as exc:
+            rclpy.logging.get_logger(name).error(str(exc))
+            return EXIT_CONFIG
+        executor = make_executor()
+        executor.add_node(node)
+        try:
+            while not signals.received and getattr(node, "exit_code", None) is None:
+                executor.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:
+            pass
+        reason = "signal" if signals.received else "exit"
+        code = getattr(node, "exit_code", None) or EXIT_OK
+        stop = getattr(node, "stop", None)
+        if stop is not None:
+            stop(reason)
+        return code
+    finally:
+        if node is not None:
+            try:
+                node.destroy_node()
+            except Exception:  # shutting down anyway
+                pass
+        rclpy.try_shutdown()
+        signals.restore()
+
+
+def main_entry(make_node: Callable[[], Any], name: str) -> None:
+    """Console-script body: `sys.exit(run(...))`."""
+    sys.exit(run(make_node, name))

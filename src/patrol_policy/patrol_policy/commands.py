@@ -1,0 +1,287 @@
+"""`patrol train`, `patrol reproduce`, `patrol frontier` (entry points in `patrol.commands`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from pathlib import Path
+
+from patrol_sim.cli import CLIError
+from patrol_sim.commands import any_int, positive_int
+
+PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
+REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random")
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        vals = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got '{text}'") from None
+    if not vals or any(not v > 0 or v != v or v == float("inf") for v in vals):
+        raise argparse.ArgumentTypeError(f"temperatures must be positive numbers, got '{text}'")
+    return vals
+
+
+def _unit_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not v > 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {v}")
+    return v
+
+
+# -- patrol train ---------------------------------------------------------------------------
+def train_command(sub, name):
+    from patrol_policy.ppo import PPOConfig
+
+    d = PPOConfig()
+    p = sub.add_parser(name, help="train a gat_mat model with PPO")
+    p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    p.add_argument("--robots", type=positive_int, required=True, help="team size N")
+    p.add_argument("--episodes", type=positive_int, default=d.episodes,
+                   help=f"training episodes in total (default {d.episodes})")
+    p.add_argument("--steps", type=positive_int, default=d.steps,
+                   help=f"steps per training episode (default {d.steps})")
+    p.add_argument("--seed", type=any_int, default=d.seed)
+    p.add_argument("--envs", type=positive_int, default=d.num_envs,
+                   help=f"episodes run at once per update (default {d.num_envs})")
+    p.add_argument("--features", choices=("paper", "extended"), default=d.feature_set,
+                   help=f"node feature set (default {d.feature_set})")
+    p.add_argument("--gat-blocks", type=positive_int, default=d.gat_blocks)
+    p.add_argument("--lr", type=_positive_float, default=d.lr)
+    p.add_argument("--gae-lambda", type=_unit_float, default=d.gae_lambda,
+                   help=f"GAE λ per decision; 0 = TD(0) (default {d.gae_lambda})")
+    p.add_argument("--ent-coef", type=float, default=d.ent_coef)
+    p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
+    p.add_argument("--threads", type=positive_int, default=d.threads)
+    p.add_argument("--resume", metavar="MODEL.pt", help="continue a training from its checkpoint")
+    p.add_argument("--out", required=True, metavar="MODEL.pt",
+                   help="model file; MODEL.csv (log) and MODEL.png (learning curve) go beside it")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(run=_run_train)
+
+
+def _run_train(args):
+    from patrol_policy.ppo import PPOConfig, Trainer
+
+    out = Path(args.out)
+    if out.suffix != ".pt":
+        raise CLIError(f"--out must be a .pt file, got '{args.out}'")
+    if out.exists() and out.is_dir():
+        raise CLIError(f"--out '{args.out}' is a directory")
+    cfg = PPOConfig(map=args.map, robots=args.robots, seed=args.seed, episodes=args.episodes,
+                    num_envs=args.envs, steps=args.steps, feature_set=args.features,
+                    gat_blocks=args.gat_blocks, lr=args.lr, gae_lambda=args.gae_lambda,
+                    ent_coef=args.ent_coef, update_epochs=args.epochs, threads=args.threads)
+    if not args.resume:
+        out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
+    trainer = Trainer(cfg, resume=args.resume)
+    command = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    start = time.perf_counter()
+    last = trainer.train(out, progress=not args.no_progress)
+    trainer.save(out, {"command": command})
+    print(f"trained {trainer.episodes_done} episodes in {time.perf_counter() - start:.0f} s "
+          f"(training time in total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")
+    print(f"wrote {out}, {out.with_suffix('.csv')}, {out.with_suffix('.png')}")
+    return 0
+
+
+# -- shared evaluation helpers ----------------------------------------------------------------
+def _evaluate_with_bar(m, robots, specs, runs, steps, seed, bar):
+    from patrol_sim.evaluation import evaluate
+
+    def progress(label, result):
+        bar.set_postfix_str(f"{m.name} {label} AGI {result.metrics.agi:.1f} H_G {result.metrics.entropy:.1f}")
+        bar.update(1)
+
+    return evaluate(m, robots, specs, runs, steps, seed, progress=progress)
+
+
+def _table_rows(summary) -> list[tuple[str, str, str, str]]:
+    rows = []
+    for label, e in summary["policies"].items():
+        rows.append((label, *(f"{e[k]['mean']:.2f} ± {e[k]['std']:.2f}"
+                              for k in ("agi", "entropy", "worst_idleness"))))
+    return rows
+
+
+def _markdown(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+# -- patrol reproduce -----------------------------------------------------------------------
+def reproduce_command(sub, name):
+    p = sub.add_parser(name, help="the paper's protocol: gat_mat, cbls, greedy, random on the three maps")
+    p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
+    p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
+    p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
+    p.add_argument("--temperature", type=_positive_float, default=1.0,
+                   help="gat_mat temperature (default 1)")
+    p.add_argument("--out", required=True, help="directory for the table, plots and runs")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(run=_run_reproduce)
+
+
+def _run_reproduce(args):
+    from tqdm import tqdm
+
+    from patrol_sim.evaluation import format_table, resolve_policies, summarize
+    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.maps import load_map
+    from patrol_sim.plots import metric_boxplot
+    from patrol_sim.tour import ideal_cyclic_agi
+
+    out = prepare_output_dir(args.out)
+    gat = "gat_mat" if args.temperature == 1.0 else f"gat_mat:temperature={args.temperature}"
+    specs = resolve_policies([gat, *REPRODUCE_POLICIES[1:]])
+    maps = [(load_map(n), r) for n, r in PAPER_MAPS]
+    for m, r in maps:  # fail before the work: every bundled model must load
+        specs[0].build(m, r, 0)
+    total = args.runs * len(specs) * len(maps)
+    summaries, md = {}, [f"# gat_mat vs classic strategies ({args.runs} runs, T = {args.steps}, "
+                         f"random start nodes, seeds {args.seed}..{args.seed + args.runs - 1})\n"]
+    with StagedFiles(out) as staged, tqdm(total=total, desc="reproduce", unit="run",
+                                          disable=args.no_progress or None, file=sys.stderr,
+                                          dynamic_ncols=True) as bar:
+        for m, robots in maps:
+            results = _evaluate_with_bar(m, robots, specs, args.runs, args.steps, args.seed, bar)
+            inputs = {"map": m.name, "robots": robots, "runs": args.runs, "steps": args.steps,
+                      "seed": args.seed, "policies": [s.label for s in specs]}
+            summary = summarize(results, inputs)
+            ideal = ideal_cyclic_agi(m, robots, args.steps)
+            summary["ideal_cyclic_agi"] = ideal
+            summaries[m.name] = summary
+            print(f"\nmap {m.name}, {robots} robots, T = {args.steps}, {args.runs} runs "
+                  f"(ideal cyclic AGI {ideal:.2f})", file=sys.stderr if not args.no_progress else sys.stdout)
+            print(format_table(summary))
+            title = f"{m.name}, N = {robots}"
+            metric_boxplot({k: [x.metrics.agi for x in v] for k, v in results.items()},
+                           f"{title}: average global idleness", "AGI (steps)",
+                           staged.path_for(f"{m.name}_agi.png"), reference={"ideal cyclic": ideal})
+            metric_boxplot({k: [x.metrics.entropy for x in v] for k, v in results.items()},
+                           f"{title}: visit-time entropy", "H_G (nats)",
+                           staged.path_for(f"{m.name}_entropy.png"))
+            staged.write_text(f"{m.name}_runs.jsonl", "".join(
+                json.dumps(x.record()) + "\n" for v in results.values() for x in v))
+            md.append(f"\n## {m.name}, N = {robots} (ideal cyclic AGI {ideal:.2f})\n\n")
+            md.append(_markdown(("policy", "AGI", "H_G", "worst idleness"), _table_rows(summary)))
+        staged.write_text("results.md", "".join(md))
+        staged.write_text("summary.json", json.dumps(summaries, indent=2) + "\n")
+    print(f"results in {out}")
+    return 0
+
+
+# -- patrol frontier ------------------------------------------------------------------------
+def frontier_command(sub, name):
+    p = sub.add_parser(name, help="gat_mat's efficiency / unpredictability trade-off over temperatures")
+    p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    p.add_argument("--robots", type=positive_int, required=True, help="team size N")
+    p.add_argument("--temperature", type=_float_list, default=[0.25, 0.5, 1.0, 2.0, 4.0],
+                   help="comma-separated temperatures (default 0.25,0.5,1,2,4)")
+    p.add_argument("--model", default="", help="model file (default: the bundled one)")
+    p.add_argument("--baselines", default="greedy,cbls,random",
+                   help="classic strategies drawn for reference (default greedy,cbls,random)")
+    p.add_argument("--runs", type=positive_int, default=50)
+    p.add_argument("--steps", type=positive_int, default=5000)
+    p.add_argument("--seed", type=any_int, default=0)
+    p.add_argument("--out", required=True, help="directory for frontier.png, frontier.md, summary.json")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(run=_run_frontier)
+
+
+def _run_frontier(args):
+    from tqdm import tqdm
+
+    from patrol_sim.commands import load_team_map
+    from patrol_sim.evaluation import resolve_policies, summarize
+    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.tour import ideal_cyclic_agi
+
+    m = load_team_map(args)
+    model = f",model={args.model}" if args.model else ""
+    if "," in args.model or ":" in args.model:
+        raise CLIError(f"--model path must not contain ',' or ':' ('{args.model}')")
+    temps = list(dict.fromkeys(args.temperature))
+    gat_specs = [f"gat_mat:temperature={t:g}{model}" for t in temps]
+    base = [b.strip() for b in args.baselines.split(",") if b.strip()]
+    specs = resolve_policies(gat_specs + base)
+    for s in specs[:len(temps)]:
+        s.build(m, args.robots, 0)  # the model must load before any run
+    out = prepare_output_dir(args.out)
+    with tqdm(total=args.runs * len(specs), desc="frontier", unit="run",
+              disable=args.no_progress or None, file=sys.stderr, dynamic_ncols=True) as bar:
+        results = _evaluate_with_bar(m, args.robots, specs, args.runs, args.steps, args.seed, bar)
+    summary = summarize(results, {"map": m.name, "robots": args.robots, "runs": args.runs,
+                                  "steps": args.steps, "seed": args.seed, "temperatures": temps,
+                                  "model": args.model or "bundled"})
+    ideal = ideal_cyclic_agi(m, args.robots, args.steps)
+    summary["ideal_cyclic_agi"] = ideal
+    labels = list(results)
+    rows = []
+    for i, label in enumerate(labels):
+        e = summary["policies"][label]
+        name = f"gat_mat T={temps[i]:g}" if i < len(temps) else label
+        rows.append((name, f"{e['agi']['mean']:.2f} ± {e['agi']['std']:.2f}",
+                     f"{e['entropy']['mean']:.2f} ± {e['entropy']['std']:.2f}",
+                     f"{100 * (e['agi']['mean'] / ideal - 1):+.1f}%"))
+    table = _markdown(("policy", "AGI", "H_G", "AGI vs ideal cyclic"), rows)
+    with StagedFiles(out) as staged:
+        _frontier_plot(summary, temps, labels, ideal, f"{m.name}, N = {args.robots}",
+                       staged.path_for("frontier.png"))
+        staged.write_text("frontier.md", f"# {m.name}, N = {args.robots}: {args.runs} runs, "
+                          f"T = {args.steps}; ideal cyclic AGI {ideal:.2f}\n\n" + table)
+        staged.write_text("summary.json", json.dumps(summary, indent=2) + "\n")
+        staged.write_text("runs.jsonl", "".join(json.dumps(x.record()) + "\n"
+                                                for v in results.values() for x in v))
+    print(f"map {m.name}, {args.robots} robots, T = {args.steps}, {args.runs} runs; "
+          f"ideal cyclic AGI {ideal:.2f}")
+    print(table, end="")
+    print(f"results in {out}")
+    return 0
+
+
+def _frontier_plot(summary, temps, labels, ideal, title, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pol = summary["policies"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    xs = [pol[lab]["agi"]["mean"] for lab in labels[:len(temps)]]
+    ys = [pol[lab]["entropy"]["mean"] for lab in labels[:len(temps)]]
+    ax.plot(xs, ys, "-o", color="tab:blue", label="gat_mat")
+    for t, x, y in zip(temps, xs, ys):
+        ax.annotate(f"T={t:g}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
+    markers = "sD^vP*X"
+    for k, lab in enumerate(labels[len(temps):]):
+        ax.errorbar(pol[lab]["agi"]["mean"], pol[lab]["entropy"]["mean"],
+                    xerr=pol[lab]["agi"]["std"], yerr=pol[lab]["entropy"]["std"],
+                    fmt=markers[k % len(markers)], capsize=3, label=lab)
+    ax.axvline(ideal, linestyle="--", color="tab:gray", linewidth=1, label="ideal cyclic AGI")
+    ax.set_xlabel("AGI (steps, lower is more efficient)")
+    ax.set_ylabel("H_G (nats, higher is less predictable)")
+    ax.set_title(f"{title}: efficiency vs unpredictability")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=120)
+    plt.close(fig)

@@ -1,0 +1,326 @@
+"""`patrol launch`: the whole ROS 2 stack as separate processes, supervised.
+
+    patrol launch --map grid --robots 3 --policy greedy --steps 5000 --seed 0 [--rate 0] [--out DIR]
+
+Starts one policy node per robot, the coordinator, the metrics node and the simulator (in that
+order; any order works), shows progress from /patrol/metrics, and when the metrics node reports
+the run complete prints the final metrics and stops every node with SIGINT (SIGKILL after a
+deadline). `--policy` once applies to every robot; given N times it is per robot. `--out DIR`
+keeps the metrics node's results file as DIR/run.json. Exit status: 0 when the run completed
+and every node stopped cleanly, 1 when a node failed, 2 for bad arguments, 130 when interrupted
+(the results of the steps done are still written and printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from patrol_sim.cli import CLIError
+from patrol_sim.commands import add_run_arguments, int_list, load_team_map, positive_int
+
+
+def _float_at_least(lo: float, strict: bool):
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+        if v != v or v in (float("inf"), float("-inf")) or v < lo or (strict and v == lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {lo:g}, got {text}")
+        return v
+    return parse
+
+
+def launch_command(sub, name):
+    p = sub.add_parser(name, help="run the ROS 2 node stack (sim, coordinator, metrics, policy nodes)",
+                       description=__doc__.split("\n\n")[1] if __doc__ else None)
+    add_run_arguments(p)
+    p.add_argument("--rate", type=_float_at_least(0.0, False), default=0.0,
+                   help="steps per second; 0 = lockstep, deterministic (default 0)")
+    p.add_argument("--out", help="directory for run.json (the metrics node's results file)")
+    p.add_argument("--start-nodes", type=int_list, default=None,
+                   help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn from the seed")
+    p.add_argument("--entropy-bin", type=positive_int, default=10, help="H_G bin width (default 10)")
+    p.add_argument("--step-duration", type=_float_at_least(0.0, True), default=1.0,
+                   help="sim seconds per step on /clock (default 1.0)")
+    p.add_argument("--decision-timeout", type=_float_at_least(0.0, True), default=1.0,
+                   help="seconds before the coordinator decides for a silent robot (default 1.0)")
+    p.add_argument("--fallback", default="greedy",
+                   help="built-in policy the coordinator uses for a silent robot (default greedy)")
+    p.add_argument("--start-timeout", type=_float_at_least(0.0, True), default=120.0,
+                   help="seconds the stack may take to come up (default 120)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("--verbose", action="store_true", help="show every log line of every node")
+    p.set_defaults(run=run_launch)
+
+
+# -- arguments -> node command lines ---------------------------------------------------------------
+def robot_policies(specs: list[str] | None, robots: int) -> list[tuple[str, dict]]:
+    """--policy given once (every robot) or once per robot -> validated (name, raw params) per robot."""
+    from patrol_sim.policy import parse_policy_spec, policy_class
+
+    specs = specs or ["greedy"]
+    if len(specs) not in (1, robots):
+        raise CLIError(f"give --policy once (every robot) or once per robot ({robots}), got {len(specs)}")
+    out = []
+    for spec in specs:
+        name, raw = parse_policy_spec(spec)
+        policy_class(name).validate_params(raw)
+        out.append((name, raw))
+    return out * robots if len(out) == 1 else out
+
+
+def plan_nodes(args, results_path: str, robots: list[tuple[str, dict]]):
+    from patrol_policy.ros_processes import NodeProcess, find_executable, ros_args
+
+    nodes = []
+    for r, (name, raw) in enumerate(robots):
+        params = {"robot_id": r, "policy": name, **{f"{name}.{k}": v for k, v in raw.items()}}
+        nodes.append(NodeProcess(f"robot_{r}/policy_node",
+                                 [find_executable("patrol_policy", "policy_node"),
+                                  *ros_args(params, {"__ns": f"/robot_{r}"})], "policy"))
+    nodes.append(NodeProcess("coordinator_node", [
+        find_executable("patrol_policy", "coordinator_node"),
+        *ros_args({"order": args.order, "decision_timeout": args.decision_timeout,
+                   "fallback": args.fallback})], "coordinator"))
+    nodes.append(NodeProcess("metrics_node", [
+        find_executable("patrol_sim", "metrics_node"),
+        *ros_args({"entropy_bin": args.entropy_bin, "output": results_path})], "metrics"))
+    sim = {"map": str(Path(args.map).resolve()) if os.sep in args.map or Path(args.map).is_file() else args.map,
+           "robots": args.robots, "steps": args.steps, "seed": args.seed, "rate": args.rate,
+           "step_duration": args.step_duration}
+    if args.start_nodes:
+        sim["start_nodes"] = args.start_nodes
+    nodes.append(NodeProcess("sim_node", [find_executable("patrol_sim", "sim_node"),
+                                          *ros_args(sim)], "sim"))
+    return nodes
+
+
+# -- supervision -----------------------------------------------------------------------------------
+class _Signals:
+    def __init__(self):
+        self.count = 0
+        self._old = {s: signal.signal(s, self._on) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _on(self, signum, frame):
+        self.count += 1
+
+    def restore(self):
+        for s, old in self._old.items():
+            signal.signal(s, old)
+
+
+def _file_id(path: Path):
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        return None
+    return (st.st_ino, st.st_mtime_ns, st.st_size)
+
+
+def run_launch(args) -> int:
+    from patrol_sim.engine import check_start_nodes
+    from patrol_sim.files import prepare_output_dir
+    from patrol_sim.policy import check_policy
+
+    m = load_team_map(args)
+    robots = robot_policies(args.policy, args.robots)
+    if args.start_nodes is not None:
+        check_start_nodes(m, args.robots, args.start_nodes)
+    check_policy(args.fallback, {})
+    tmp = None
+    if args.out:
+        out_dir = prepare_output_dir(args.out)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="patrol-launch-")
+        out_dir = Path(tmp.name)
+    results = out_dir / "run.json"
+    try:
+        nodes = plan_nodes(args, str(results.resolve()), robots)
+    except FileNotFoundError as exc:
+        raise CLIError(str(exc)) from None
+    try:
+        return _supervise(args, m, robots, nodes, results)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+
+
+def _supervise(args, m, robots, nodes, results: Path) -> int:
+    from tqdm import tqdm
+
+    from patrol_policy import ros_processes as rp
+
+    names = sorted({n for n, _ in robots})
+    label = names[0] if len(names) == 1 else "per robot: " + ", ".join(n for n, _ in robots)
+    mode = "lockstep" if args.rate == 0 else f"{args.rate:g} steps/s"
+    print(f"patrol launch: map {m.name}, {args.robots} robots, policy {label}, T = {args.steps}, "
+          f"seed {args.seed}, {mode}", flush=True)
+    before = _file_id(results)
+    env = rp.node_env()
+    signals = _Signals()
+    bar = tqdm(total=args.steps, desc="run", unit="step", file=sys.stderr, dynamic_ncols=True,
+               disable=args.no_progress or None)
+
+    def on_line(node, line):
+        if args.verbose or "[WARN]" in line or "[ERROR]" in line or "Traceback" in line:
+            bar.write(f"[{node.label}] {line}", file=sys.stderr)
+
+    monitor = None
+    failed: list[str] = []
+    outcome = "failed"
+    try:
+        for n in nodes:
+            rp.start(n, env)
+        for n in nodes:
+            rp.read_output(n, on_line)
+        monitor = _Monitor()
+        t_start = time.monotonic()
+        while True:
+            monitor.spin(0.1)
+            if monitor.step is not None:
+                bar.n = min(monitor.step, args.steps)
+                bar.set_postfix_str(f"AGI {monitor.agi:.2f} H_G {monitor.entropy:.2f}", refresh=True)
+            if signals.count:
+                outcome = "interrupted"
+                break
+            if monitor.final or _file_id(results) != before:
+                outcome = "complete"
+                break
+            for n in nodes:
+                code = n.returncode
+                if code is None or n.label in failed:
+                    continue
+                failed.append(n.label)
+                bar.write(f"patrol launch: {n.label} exited with status {code} before the run ended",
+                          file=sys.stderr)
+                for line in list(n.tail)[-8:]:
+                    bar.write(f"  | {line}", file=sys.stderr)
+            if any(n.role != "policy" and n.label in failed for n in nodes):
+                break
+            if monitor.step is None and time.monotonic() - t_start > args.start_timeout:
+                bar.write(f"patrol launch: the stack did not start within {args.start_timeout:g} s",
+                          file=sys.stderr)
+                failed.append("start-up")
+                break
+        if outcome == "complete":  # give the results file its last moment
+            deadline = time.monotonic() + 5.0
+            while _file_id(results) == before and time.monotonic() < deadline:
+                monitor.spin(0.05)
+            monitor.spin_for(0.3)  # the sim repeats its end status every second; catch it if we can
+    finally:
+        bar.close()
+        sim_first = sorted(nodes, key=lambda n: {"sim": 0, "coordinator": 1, "policy": 2, "metrics": 3}[n.role])
+        rp.stop(sim_first, deadline_s=10.0)
+        stats = monitor.end_stats if monitor is not None else None
+        if monitor is not None:
+            monitor.close()
+        signals.restore()
+    for n in nodes:
+        if n.returncode not in (0, None) and n.label not in failed:
+            failed.append(n.label)
+            print(f"patrol launch: {n.label} exited with status {n.returncode}", file=sys.stderr)
+            for line in list(n.tail)[-8:]:
+                print(f"  | {line}", file=sys.stderr)
+    record = None
+    if _file_id(results) != before:
+        record = json.loads(results.read_text())
+    _report(args, record, stats, results if args.out else None, outcome)
+    if failed:
+        return 1
+    if outcome == "interrupted":
+        return 130
+    return 0 if record is not None else 1
+
+
+def _report(args, record, stats, path, outcome):
+    if record is None:
+        print("patrol launch: no results were written", file=sys.stderr)
+        return
+    head = "final metrics" if outcome == "complete" and record["steps"] == args.steps else \
+        f"metrics of the {record['steps']} steps done ({outcome})"
+    print(f"{head}: AGI {record['agi']:.3f}  H_G {record['entropy']:.3f}  "
+          f"worst idleness {record['worst_idleness']}  ({record['decisions']} decisions, "
+          f"T = {record['steps']})")
+    if stats:
+        lat = stats.get("round_latency_ms") or {}
+        sps = stats.get("steps_per_s")
+        line = f"simulator: {record['steps']} steps in {stats.get('wall_s', 0):.2f} s"
+        if sps:
+            line += f" ({sps:.0f} steps/s)"
+        if lat:
+            line += f"; decision round p50 {lat['p50']:.2f} ms, p99 {lat['p99']:.2f} ms"
+        print(line)
+    if path is not None:
+        print(f"results in {path}")
+
+
+class _Monitor:
+    """The launcher's own ROS node: progress from /patrol/metrics, timings from /patrol/sim_status."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
+        from std_msgs.msg import String
+
+        from patrol_msgs_py import names
+        from patrol_msgs_py.ros import qos
+
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("patrol_launch", context=self.context,
+                                      start_parameter_services=False)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.step = None
+        self.agi = self.entropy = 0.0
+        self.final = None
+        self.end_stats = None
+        self.node.create_subscription(DiagnosticArray, names.METRICS, self._on_metrics, qos.LATEST)
+        self.node.create_subscription(String, names.SIM_STATUS, self._on_status, qos.PROTOCOL)
+
+    def _on_metrics(self, msg):
+        from patrol_msgs_py.protocol import WireError
+        from patrol_msgs_py.ros.codecs import decode_metrics
+
+        try:
+            m = decode_metrics(msg)
+        except WireError:
+            return
+        self.step, self.agi, self.entropy = m["step"], m["agi"], m["entropy"]
+        if m["message"] in ("complete", "interrupted"):
+            self.final = m
+
+    def _on_status(self, msg):
+        from patrol_msgs_py import protocol
+
+        try:
+            kind, body = protocol.parse(msg.data)
+        except protocol.WireError:
+            return
+        if kind == "sim_status" and body.get("state") == "end" and isinstance(body.get("stats"), dict):
+            self.end_stats = body["stats"]
+
+    def spin(self, timeout: float):
+        self.executor.spin_once(timeout_sec=timeout)
+
+    def spin_for(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end and self.end_stats is None:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        try:
+            self.node.destroy_node()
+        finally:
+            self.rclpy.try_shutdown(context=self.context)

@@ -1,0 +1,103 @@
+"""The `gat_mat` policy plugin: the learned strategy for one robot.
+
+`model` picks the weights: empty (default) = the bundled model trained for this map name and
+team size (models/<map>_n<N>.pt), or a path to a model file from `patrol train`. `temperature`
+divides the logits (lower = more efficient, higher = less predictable). The action is drawn
+from the robot's own random stream, so a run is deterministic given the seed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from patrol_sim.policy import Param, Policy, PolicyError
+
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+
+_models: dict[str, tuple[float, object, dict]] = {}  # path -> (mtime, net, meta)
+
+
+def bundled_model_path(map_name: str, robots: int) -> Path:
+    return MODELS_DIR / f"{map_name}_n{int(robots)}.pt"
+
+
+def bundled_models() -> list[str]:
+    return sorted(p.stem for p in MODELS_DIR.glob("*.pt")) if MODELS_DIR.is_dir() else []
+
+
+def resolve_model_path(model: str, map_name: str, robots: int) -> Path:
+    if model:
+        return Path(model).expanduser()
+    path = bundled_model_path(map_name, robots)
+    if not path.is_file():
+        have = ", ".join(bundled_models()) or "none"
+        raise PolicyError(f"gat_mat: no bundled model for map '{map_name}' with {robots} robots "
+                          f"(bundled: {have}); train one with `patrol train` and pass model=PATH")
+    return path
+
+
+def load_cached(path: Path):
+    """((torch net, numpy mirror), meta), loaded once per file and process (reloaded if the
+    file changes)."""
+    from patrol_policy.checkpoint import CheckpointError, load_model
+
+    key = str(path.resolve()) if path.exists() else str(path)
+    try:
+        mtime = path.stat().st_mtime
+    except OSError:
+        mtime = None
+    hit = _models.get(key)
+    if hit is None or hit[0] != mtime:
+        try:
+            net, meta = load_model(path)
+        except CheckpointError as exc:
+            raise PolicyError(f"gat_mat: {exc}") from None
+        from patrol_policy.fast_forward import NumpyGatMat
+
+        hit = _models[key] = (mtime, (net, NumpyGatMat(net)), meta)
+    return hit[1], hit[2]
+
+
+class GatMatPolicy(Policy):
+    name = "gat_mat"
+    params = {
+        "model": Param(str, "", "model file; empty = the bundled model for this map and team size"),
+        "temperature": Param(float, 1.0, "divides the logits: < 1 more efficient, > 1 less predictable",
+                             check=lambda v: v > 0, check_doc="positive"),
+    }
+
+    def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
+        super().__init__(patrol_map, robot_id, num_robots, rng, **params)
+        from patrol_policy.features import map_context
+        from patrol_policy.network import GraphTensors
+
+        path = resolve_model_path(self.p.model, patrol_map.name, num_robots)
+        (self.net, self.fast), self.meta = load_cached(path)
+        self.feature_set = self.net.cfg.feature_set
+        self.ctx = map_context(patrol_map, num_robots)
+        self.adj = GraphTensors.from_context(self.ctx).adj.numpy()
+
+    def probabilities(self, obs, buffer) -> np.ndarray:
+        """Action distribution over the neighbour slots of the robot's node (float64)."""
+        from patrol_policy.features import decision_inputs, observation_decision
+
+        inp = decision_inputs(self.ctx, self.feature_set, self.num_robots,
+                              [observation_decision(obs, self.robot_id, buffer)])
+        # numpy mirror of the torch network for one decision (fast_forward.py): same numbers,
+        # a fraction of torch's per-operator overhead
+        h = self.fast.encode(inp.x[0], self.adj)
+        logits = self.fast.logits(h, int(inp.own[0]), inp.buf_target[0], inp.buf_feat[0],
+                                  int(inp.buf_len[0]), self.ctx.nbr_idx, self.ctx.nbr_mask)
+        z = logits.astype(np.float64) / self.p.temperature
+        e = np.exp(z - z.max())
+        return e / e.sum()
+
+    def decide(self, obs, buffer):
+        node = obs.robot_node[self.robot_id]
+        probs = self.probabilities(obs, buffer)
+        k = len(self.map.neighbours[node])
+        cum = np.cumsum(probs[:k])  # softmax in float64 subtracts the max: finite, sums to ~1
+        slot = int(np.searchsorted(cum, self.rng.random() * cum[-1], side="right"))
+        return self.map.neighbours[node][min(slot, k - 1)]

@@ -1,0 +1,236 @@
+"""metrics_node: AGI, H_G and worst idleness live, and the run's results file.
+
+It rebuilds the visits from /patrol/idleness alone (node v was visited at step t exactly when
+its idleness at t is 0, t >= 1) and feeds them to `patrol_sim.metrics.IdlenessTracker`, the one
+metrics implementation, so its numbers are the offline ones. Each message names its step
+(layout label `t=<step>`) and must follow from the previous step (every entry 0 or one more than
+before); anything else is dropped with a log line. At the end of the run (`end` on
+/patrol/sim_status) or on SIGINT / SIGTERM it writes `output` atomically: the same JSON object as
+one `runs.jsonl` line of `patrol eval` (RunResult.record()), for the steps done.
+"""
+
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray, String
+
+from patrol_msgs_py import names
+from patrol_msgs_py.protocol import Ready, ReadyBoard, RunInfo, SimStatus, WireError, team_of
+from patrol_msgs_py.ros import qos
+from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_protocol,
+                                       metrics_msg, sim_time)
+from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
+from patrol_sim.engine import RunResult
+from patrol_sim.files import OutputError, prepare_output_dir, write_json_atomic
+from patrol_sim.maps import MapError, map_from_dict
+from patrol_sim.metrics import IdlenessTracker
+
+PARAMS = [
+    ParamSpec("entropy_bin", "int", 10, "bin width (steps) of the visit-time entropy H_G",
+              lambda v: None if v >= 1 else "must be at least 1"),
+    ParamSpec("output", "string", "", "results file (JSON, one runs.jsonl record); empty = none"),
+    ParamSpec("publish_rate", "double", 10.0,
+              "max wall-clock rate of /patrol/metrics; 0 = every step",
+              lambda v: None if v >= 0 else "must be >= 0"),
+]
+
+END_GRACE_S = 3.0  # after `end`, how long to wait for the last idleness messages
+
+
+class MetricsNode(Node):
+    def __init__(self):
+        super().__init__(names.METRICS_NODE, automatically_declare_parameters_from_overrides=True)
+        p = declare_parameters(self, PARAMS)
+        self.bin = p["entropy_bin"]
+        self.output = p["output"]
+        if self.output:
+            from pathlib import Path
+
+            try:
+                prepare_output_dir(Path(self.output).parent if Path(self.output).parent != Path("") else ".")
+            except OutputError as exc:
+                raise ConfigError(f"parameter 'output': {exc}") from None
+        self.period = 1.0 / p["publish_rate"] if p["publish_rate"] > 0 else 0.0
+        self.exit_code = None
+        self.drop = DropLog(self.get_logger())
+        self.pub_metrics = self.create_publisher(DiagnosticArray, names.METRICS, qos.LATEST)
+        self.pub_ready = self.create_publisher(String, names.READY, qos.LATCHED)
+        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED)
+        self.create_subscription(String, names.READY, self._on_ready, qos.LATCHED_READER)
+        self.sub_idleness = self.create_subscription(Float32MultiArray, names.IDLENESS,
+                                                     self._on_idleness, qos.STEP_STREAM)
+        self.create_subscription(String, names.SIM_STATUS, self._on_status, qos.PROTOCOL)
+        self.run: RunInfo | None = None
+        self.board = ReadyBoard()
+        self._reset()
+        self.create_timer(0.1, self._watchdog)
+        self.get_logger().info(f"entropy bin {self.bin}, results file "
+                               f"{self.output or '(none)'}; waiting for the run description")
+
+    def _reset(self):
+        self.map = None
+        self.tracker = None
+        self.t = -1                  # last step processed
+        self.idle: list[int] = []    # its idleness
+        self.decisions = 0
+        self.end: SimStatus | None = None
+        self.end_seen_at = 0.0
+        self.done = False            # results of this run written
+        self.announced = False
+        self._last_pub = -1e9
+
+    # -- inputs --------------------------------------------------------------------------------
+    def _on_run(self, msg):
+        try:
+            run = decode_protocol(msg, RunInfo)
+            if self.run is not None and run.session == self.run.session:
+                return
+            patrol_map = map_from_dict(run.map_doc, source=names.MAP)
+        except (WireError, MapError) as exc:
+            self.drop(names.MAP, str(exc))
+            return
+        if self.run is not None and self.t > 0 and not self.done:
+            self.get_logger().warning(f"a new run ({run.session}) replaces the unfinished run "
+                                      f"{self.run.session} at t={self.t}: its results are not written")
+        self._reset()
+        self.run, self.map = run, patrol_map
+        self.team = team_of(patrol_map, run.robots)
+        self.tracker = IdlenessTracker(patrol_map.num_patrol, self.bin)
+        self.get_logger().info(f"run {run.session}: map {patrol_map.name}, {run.robots} robots, "
+                               f"T = {run.steps or 'unbounded'}")
+
+    def _on_ready(self, msg):
+        try:
+            ready = decode_protocol(msg, Ready)
+        except WireError as exc:
+            self.drop(names.READY, str(exc))
+            return
+        self.board.add(ready)
+
+    def _on_status(self, msg):
+        try:
+            if self.run is None:
+                raise WireError("no run description yet")
+            status = decode_protocol(msg, SimStatus, self.team, self.run.session)
+        except WireError as exc:
+            self.drop(names.SIM_STATUS, str(exc))
+            return
+        self.decisions = max(self.decisions, status.decisions)
+        if status.state == "end" and self.end is None:
+            self.end, self.end_seen_at = status, time.monotonic()
+            self._maybe_finish()
+
+    def _on_idleness(self, msg):
+        try:
+            if self.run is None:
+                raise WireError("no run description yet")
+            t, idle = decode_idleness(msg, self.map.num_patrol)
+            if t <= self.t:
+                raise WireError(f"stale step {t} (step {self.t} already counted)")
+            if self.done:
+                raise WireError(f"step {t} after the end of the run")
+            if t == 0:
+                if any(idle):
+                    raise WireError("step 0 must have every idleness 0")
+                self.t, self.idle = 0, idle
+                return
+            prev_t, prev = (self.t, self.idle) if self.t >= 0 else (0, [0] * len(idle))
+            gap = t - prev_t
+            visits = []
+            for v, (a, b) in enumerate(zip(prev, idle)):
+                if b == a + gap:
+                    continue
+                if gap == 1 and b != 0:
+                    raise WireError(f"node {v}: idleness {b} at step {t} cannot follow {a} at step {prev_t}")
+                if b >= gap:  # its last visit would be at or before prev_t
+                    raise WireError(f"node {v}: idleness {b} at step {t} cannot follow {a} at step {prev_t}")
+                visits.append((t - b, v))
+        except WireError as exc:
+            self.drop(names.IDLENESS, str(exc))
+            return
+        if gap > 1:
+            self.get_logger().warning(
+                f"missed /patrol/idleness for steps {prev_t + 1}..{t - 1}: visits in between are "
+                f"rebuilt from step {t} (a node visited twice in the gap counts once)")
+        for when, v in sorted(visits):
+            self.tracker.visit(v, when)
+        self.t, self.idle = t, idle
+        now = time.monotonic()
+        if now - self._last_pub >= self.period:
+            self._last_pub = now
+            self._publish("running")
+        if self.end is not None:
+            self._maybe_finish()
+
+    # -- outputs -------------------------------------------------------------------------------
+    def _publish(self, message: str):
+        m = self.tracker.metrics(max(self.t, 0))
+        self.pub_metrics.publish(metrics_msg(max(self.t, 0), m.agi, m.entropy, m.worst_idleness,
+                                             message, sim_time(max(self.t, 0), self.run.step_duration),
+                                             hardware_id=self.map.name))
+
+    def record(self) -> dict:
+        """The results of the steps counted so far, as one runs.jsonl line."""
+        run, steps = self.run, max(self.t, 0)
+        policies = self.board.of(run.session, "policy")
+        per_robot = [(policies[r].policy, policies[r].params) if r in policies else ("unknown", {})
+                     for r in range(run.robots)]
+        coordinator = self.board.of(run.session, "coordinator").get(-1)
+        same = all(p == per_robot[0] for p in per_robot)
+        result = RunResult(
+            map=self.map.name, robots=run.robots,
+            policy=per_robot[0][0] if same else "mixed",
+            params=dict(per_robot[0][1]) if same else {str(r): dict(p[1]) for r, p in enumerate(per_robot)},
+            seed=run.seed, steps=steps, start_nodes=list(run.start_nodes),
+            order=coordinator.order if coordinator is not None and coordinator.order else "id",
+            metrics=self.tracker.metrics(steps),
+            intervals=[list(iv) for iv in self.tracker.intervals],
+            decisions=self.end.decisions if self.end is not None else self.decisions,
+            policies=None if same else [p[0] for p in per_robot],
+        )
+        return result.record()
+
+    def _write(self, state: str):
+        self.done = True
+        rec = self.record()
+        if self.output:
+            write_json_atomic(self.output, rec)
+        self.get_logger().info(
+            f"run {state} at t={rec['steps']}: AGI {rec['agi']:.3f}, H_G {rec['entropy']:.3f}, "
+            f"worst idleness {rec['worst_idleness']}"
+            + (f"; results in {self.output}" if self.output else ""))
+        self._publish(state)
+
+    def _maybe_finish(self):
+        if self.done or self.end is None:
+            return
+        if self.t >= self.end.t:
+            self._write("complete" if self.end.reason == "finished" else "interrupted")
+        elif time.monotonic() - self.end_seen_at >= END_GRACE_S:
+            self.get_logger().warning(f"the run ended at t={self.end.t} but idleness arrived only "
+                                      f"up to t={self.t}: writing what was counted")
+            self._write("interrupted")
+
+    def _watchdog(self):
+        if self.run is None:
+            return
+        if not self.announced and self.sub_idleness.get_publisher_count() >= 1:
+            self.announced = True
+            self.pub_ready.publish(encode_protocol(Ready(self.run.session, "metrics")))
+        if self.end is not None:
+            self._maybe_finish()
+
+    def stop(self, reason: str):
+        if self.run is not None and not self.done and self.t >= 0:
+            self._write("interrupted")
+
+
+def main():
+    main_entry(MetricsNode, names.METRICS_NODE)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,281 @@
+"""Evaluation and the `patrol` command (issue 2 item 6, DESIGN.md §8), end to end through the
+installed console script: the table, summary.json, runs.jsonl, --trace, the box plots, seeds,
+every bad input of issue 2 (exit 2, one line, no traceback, nothing written) and the map
+commands."""
+
+from __future__ import annotations
+
+import json
+import re
+import statistics
+
+import pytest
+
+from core_support import run_patrol
+from patrol_sim.maps import load_map
+from patrol_sim.metrics import metrics_from_intervals
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+RUN_KEYS = {"map", "robots", "policy", "params", "seed", "steps", "start_nodes", "agi", "entropy",
+            "worst_idleness", "mean_interval", "intervals"}
+
+
+def assert_png(path):
+    data = path.read_bytes()
+    assert data[:8] == PNG_MAGIC and len(data) > 1000
+    # IHDR: width and height of a real image
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert width > 100 and height > 100
+
+
+@pytest.fixture(scope="module")
+def eval_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval") / "res"
+    r = run_patrol("eval", "--map", "grid", "--robots", "3", "--policy", "greedy", "--policy",
+                   "cbls", "--policy", "cbls:lookahead_weight=0.5", "--runs", "3", "--steps", "400", "--seed", "5",
+                   "--out", out, "--trace", "--no-progress", cwd=tmp_path_factory.mktemp("cwd"))
+    return r, out
+
+
+def test_eval_prints_the_table(eval_run):
+    r, _ = eval_run
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr
+    lines = r.stdout.splitlines()
+    header = next(line for line in lines if line.startswith("policy"))
+    assert "AGI" in header and "H_G" in header and "worst idleness" in header
+    for label in ("greedy", "cbls", "cbls:lookahead_weight=0.5"):
+        row = next(line for line in lines if line.startswith(label + " "))
+        assert len(re.findall(r"[0-9.]+ ± [0-9.]+", row)) == 3
+
+
+def test_eval_runs_jsonl(eval_run):
+    _, out = eval_run
+    grid = load_map("grid")
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert len(records) == 9
+    assert [(r["policy"], r["seed"]) for r in records] == [
+        ("greedy", 5), ("greedy", 6), ("greedy", 7), ("cbls", 5), ("cbls", 6), ("cbls", 7),
+        ("cbls", 5), ("cbls", 6), ("cbls", 7)]
+    for rec in records:
+        assert RUN_KEYS <= set(rec)
+        assert rec["map"] == "grid" and rec["robots"] == 3 and rec["steps"] == 400
+        assert len(rec["start_nodes"]) == 3 and len(set(rec["start_nodes"])) == 3
+        assert all(0 <= s < 25 for s in rec["start_nodes"])
+        assert len(rec["intervals"]) == grid.num_patrol
+        # the intervals alone reproduce the metrics
+        m = metrics_from_intervals(rec["intervals"], rec["steps"])
+        assert rec["agi"] == pytest.approx(m.agi, abs=1e-9)
+        assert rec["entropy"] == pytest.approx(m.entropy, abs=1e-9)
+        assert rec["worst_idleness"] == m.worst_idleness
+        visits = rec["visits"]
+        assert visits == sorted(visits, key=lambda v: v[0])
+        assert all(1 <= t <= 400 and 0 <= robot < 3 and 0 <= v < 25 for t, robot, v in visits)
+        # every node's intervals are the gaps between its distinct visit times (from t = 0)
+        for v in range(grid.num_patrol):
+            times = sorted({t for t, _, node in visits if node == v})
+            assert rec["intervals"][v] == [b - a for a, b in zip([0] + times, times)]
+        # each robot moves along action edges from its start node
+        for robot in range(3):
+            path = [rec["start_nodes"][robot]] + [v for _, rr, v in visits if rr == robot]
+            assert all(grid.is_neighbour(a, b) for a, b in zip(path, path[1:]))
+    assert records[3]["params"]["lookahead_weight"] == 0.25
+    assert records[6]["params"]["lookahead_weight"] == 0.5
+    # the same seed gives every policy the same start nodes
+    assert [r["start_nodes"] for r in records[:3]] == [r["start_nodes"] for r in records[3:6]]
+    assert [r["start_nodes"] for r in records[:3]] == [r["start_nodes"] for r in records[6:]]
+    # a parameter changes the trajectory
+    assert records[3]["visits"] != records[6]["visits"]
+
+
+def test_eval_summary_json(eval_run):
+    _, out = eval_run
+    summary = json.loads((out / "summary.json").read_text())
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    assert summary["inputs"]["map"] == "grid" and summary["inputs"]["runs"] == 3
+    assert summary["inputs"]["seed"] == 5 and summary["inputs"]["steps"] == 400
+    assert list(summary["policies"]) == ["greedy", "cbls", "cbls:lookahead_weight=0.5"]
+    for label, recs in (("greedy", records[:3]), ("cbls", records[3:6]),
+                        ("cbls:lookahead_weight=0.5", records[6:])):
+        entry = summary["policies"][label]
+        for key in ("agi", "entropy", "worst_idleness"):
+            values = [r[key] for r in recs]
+            assert entry[key]["mean"] == pytest.approx(statistics.fmean(values))
+            assert entry[key]["std"] == pytest.approx(statistics.stdev(values))
+
+
+def test_eval_box_plots_are_pngs(eval_run):
+    _, out = eval_run
+    assert_png(out / "agi.png")
+    assert_png(out / "entropy.png")
+    assert sorted(p.name for p in out.iterdir()) == ["agi.png", "entropy.png", "runs.jsonl",
+                                                     "summary.json"]
+
+
+def test_run_k_uses_seed_plus_k(eval_run, patrol, tmp_path):
+    _, out = eval_run
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    r = patrol("eval", "--map", "grid", "--robots", "3", "--policy", "greedy", "--runs", "1",
+               "--steps", "400", "--seed", "7", "--out", tmp_path / "one", "--trace",
+               "--no-progress")
+    assert r.returncode == 0, r.stderr
+    (single,) = [json.loads(line) for line in (tmp_path / "one" / "runs.jsonl").read_text().splitlines()]
+    assert single == records[2]  # run 2 of the batch with seed 5
+
+
+def test_eval_with_a_yaml_map_path_and_fixed_starts(patrol, write_map, tmp_path):
+    path = write_map({"name": "tri", "nodes": {0: [0, 0], 1: [3, 0], 2: [0, 4]},
+                      "edges": [[0, 1], [1, 2], [2, 0]]})
+    r = patrol("eval", "--map", path, "--robots", "2", "--policy", "cyclic", "--runs", "2",
+               "--steps", "50", "--start-nodes", "2,0", "--out", tmp_path / "o", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(line) for line in (tmp_path / "o" / "runs.jsonl").read_text().splitlines()]
+    assert [rec["start_nodes"] for rec in recs] == [[2, 0], [2, 0]]
+    assert recs[0]["map"] == "tri" and "visits" not in recs[0]
+
+
+# -- bad input -----------------------------------------------------------------------------------------
+GOOD = ["--map", "grid", "--robots", "3", "--runs", "1", "--steps", "20", "--no-progress"]
+
+
+def with_flag(flag, value):
+    args = list(GOOD)
+    if flag in args:
+        args[args.index(flag) + 1] = value
+    else:
+        args += [flag, value]
+    return args
+
+
+BAD_INPUTS = {
+    "unknown map": with_flag("--map", "atlantis"),
+    "missing map file": with_flag("--map", "/nonexistent/m.yaml"),
+    "unknown policy": GOOD + ["--policy", "tabu"],
+    "bad policy param": GOOD + ["--policy", "cbls:foo=1"],
+    "bad policy value": GOOD + ["--policy", "cbls:lookahead_weight=high"],
+    "bad policy spec": GOOD + ["--policy", "cbls:lookahead_weight"],
+    "cbls clip range": GOOD + ["--policy", "cbls:min_count=3"],
+    "same policy twice": GOOD + ["--policy", "greedy", "--policy", "greedy"],
+    "robots 0": with_flag("--robots", "0"),
+    "robots negative": with_flag("--robots", "-2"),
+    "robots > patrol nodes": with_flag("--robots", "26"),
+    "robots not a number": with_flag("--robots", "three"),
+    "steps 0": with_flag("--steps", "0"),
+    "steps negative": with_flag("--steps", "-5"),
+    "runs 0": with_flag("--runs", "0"),
+    "negative bin width": with_flag("--entropy-bin", "-1"),
+    "zero bin width": with_flag("--entropy-bin", "0"),
+    "bad order": with_flag("--order", "fifo"),
+    "seed not an int": with_flag("--seed", "x"),
+    "seed negative": with_flag("--seed", "-1"),
+    "start nodes repeated": with_flag("--start-nodes", "1,1,2"),
+    "start nodes out of range": with_flag("--start-nodes", "0,1,25"),
+    "start nodes count": with_flag("--start-nodes", "0,1"),
+    "start nodes not ints": with_flag("--start-nodes", "a,b,c"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUTS))
+def test_bad_input_exit_2_one_line_nothing_written(patrol, tmp_path, case):
+    out = tmp_path / "out"
+    r = patrol("eval", *BAD_INPUTS[case], "--out", out, cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.stderr and "error" in lines[0]
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("doc", [
+    "nodes: {0: [0, 0], 1: [1, 0]\n",                                  # invalid YAML
+    "nodes: {0: [0, 0], 1: [1, 0]}\nedges: [[0, 1, -1]]\n",            # bad length
+    "nodes: {0: [0, 0], 1: [1, 0], 2: [5, 5]}\nedges: [[0, 1]]\n",     # isolated node
+])
+def test_malformed_map_file_on_the_cli(patrol, write_map, tmp_path, doc):
+    path = write_map(doc, "broken.yaml")
+    out = tmp_path / "out"
+    r = patrol("eval", "--map", path, "--robots", "1", "--steps", "5", "--runs", "1",
+               "--out", out, "--no-progress")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert str(path) in line
+    assert not out.exists()
+
+
+def test_malformed_graph_file_on_the_cli(patrol, tmp_path):
+    path = tmp_path / "broken.graph"
+    path.write_text("3 100 100 0.5 0 0\n0 1 1\n")
+    r = patrol("bound", "--map", path, "--robots", "1")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert str(path) in line and "truncated" in line
+
+
+def test_map_that_is_a_directory(patrol, tmp_path):
+    (tmp_path / "d.yaml").mkdir()
+    r = patrol("bound", "--map", tmp_path / "d.yaml", "--robots", "1")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("make", ["under a file", "is a file"])
+def test_unwritable_output_dir(patrol, tmp_path, make):
+    blocker = tmp_path / "plain.txt"
+    blocker.write_text("x")
+    out = blocker / "res" if make == "under a file" else blocker
+    r = patrol("eval", *GOOD, "--out", out, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert "output directory" in line and "Traceback" not in r.stderr
+    assert blocker.read_text() == "x"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plain.txt"]
+
+
+def test_bound_and_map_draw_bad_input(patrol, tmp_path):
+    for args in (["bound", "--map", "grid", "--robots", "40"],
+                 ["bound", "--map", "grid", "--robots", "0"],
+                 ["bound", "--map", "nowhere", "--robots", "1"],
+                 ["map", "draw", "grid", "--out", str(tmp_path / "x.txt")],
+                 ["map", "draw", "nowhere", "--out", str(tmp_path / "x.png")],
+                 ["map", "draw", "grid", "--out", str(tmp_path / "plain.txt" / "x.png")],
+                 ["nosuchcommand"]):
+        if "plain.txt" in " ".join(args):
+            (tmp_path / "plain.txt").write_text("x")
+        r = patrol(*args, cwd=tmp_path)
+        assert r.returncode == 2, (args, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, args
+    assert not (tmp_path / "x.png").exists() and not (tmp_path / "x.txt").exists()
+
+
+# -- map commands ---------------------------------------------------------------------------------------
+def test_patrol_maps_lists_counts(patrol, tmp_path):
+    r = patrol("maps", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()[1:]}
+    # nodes, corridor edges, patrol nodes, action edges, paper team
+    assert rows["strip"] == ["24", "23", "24", "23", "2"]
+    assert rows["grid"] == ["25", "37", "25", "37", "3"]
+    assert rows["irregular"] == ["34", "39", "20", "27", "4"]
+
+
+def test_map_draw_writes_a_png(patrol, tmp_path):
+    out = tmp_path / "x.png"
+    r = patrol("map", "draw", "grid", "--out", out, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert_png(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.png"]  # no temporary left behind
+    r = patrol("map", "draw", "irregular", "--out", "rel.png", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert_png(tmp_path / "rel.png")
+
+
+def test_core_commands_do_not_load_other_commands_plugins(tmp_path):
+    # `patrol maps` must not pay for torch, which only the patrol_policy commands need
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom patrol_sim.cli import main\nrc = main(['maps'])\n"
+            "assert rc in (0, None), rc\nprint('torch' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "False"

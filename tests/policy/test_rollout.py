@@ -1,0 +1,126 @@
+"""Rewards, the vectorised rollout and its agreement with `patrol eval`'s path."""
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from patrol_sim.engine import Engine, run_episode
+from patrol_sim.evaluation import resolve_policies, run_one
+from patrol_sim.maps import load_map
+
+from patrol_policy.checkpoint import save_checkpoint
+from patrol_policy.features import map_context
+from patrol_policy.network import GraphTensors, InputTensors
+from patrol_policy.ppo import PPOConfig, semi_mdp_targets
+from patrol_policy.vec_env import VecPatrolEnv, discounted_igi_sum
+
+from conftest import make_net
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), gamma=st.sampled_from([1.0, 0.99, 0.9]),
+       mapname=st.sampled_from(["irregular", "grid"]))
+def test_closed_form_reward_matches_step_by_step_sum(seed, gamma, mapname):
+    """Jumps of `advance()` against a twin engine stepped one step at a time."""
+    m = load_map(mapname)
+    robots = 4 if mapname == "irregular" else 3
+    jump = Engine(m, robots, seed=seed, steps=400)
+    walk = Engine(m, robots, seed=seed, steps=400)
+    rng = np.random.default_rng(seed)
+    while True:
+        for r in jump.deciding():
+            nb = m.neighbours[jump.robot_node[r]]
+            v = nb[int(rng.integers(len(nb)))]
+            jump.assign(r, v)
+            walk.assign(r, v)
+        t0 = jump.t
+        idle0 = t0 - jump.tracker.last_visit
+        if not jump.advance():
+            break
+        delta = jump.t - t0
+        closed = discounted_igi_sum(idle0, jump.t - jump.tracker.last_visit, delta, gamma)
+        stepped = 0.0
+        for k in range(1, delta + 1):
+            walk.step()
+            stepped += gamma ** (k - 1) * walk.tracker.igi(walk.t)
+        assert walk.t == jump.t
+        assert closed == pytest.approx(stepped, rel=1e-9, abs=1e-9)
+        if jump.done:
+            break
+
+
+def test_rollout_rewards_add_up_to_the_idleness_integral(tmp_path, grid):
+    """γ = 1: a robot's segment rewards over its chain of decisions are -scale · Σ IGI(t) from
+    t = 1 to its last decision; the eval path run to that time gives Σ IGI = t · AGI."""
+    net = make_net(seed=1)
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, net, {"map": "grid", "robots": 3})
+    ctx = map_context(grid, 3)
+    graph = GraphTensors.from_context(ctx)
+    env = VecPatrolEnv(grid, 3, 300, "extended", gamma=1.0, reward_scale=2.0)
+
+    def act(inp):
+        with torch.no_grad():
+            logits, value = net(InputTensors.from_numpy(inp), graph)
+        return logits.argmax(-1).numpy(), np.zeros(len(inp.own)), value.numpy()
+
+    ro = env.run([11], act)
+    valid = ro.nxt >= 0
+    assert np.all(ro.nxt[valid] > np.flatnonzero(valid))  # a robot's next decision comes later
+    assert (~valid).sum() == 3  # each robot's last decision has no successor before T
+    assert set(ro.seg_steps[valid]) == {9}  # grid: every action edge is 9 steps
+    spec = resolve_policies([f"gat_mat:model={path},temperature=0.0001"])[0]
+    for first in range(3):  # samples 0..2: the t = 0 decisions of robots 0, 1, 2
+        total, steps, i = 0.0, 0, first
+        while ro.nxt[i] >= 0:
+            total += ro.seg_return[i]
+            steps += int(ro.seg_steps[i])
+            i = ro.nxt[i]
+        agi = run_one(grid, 3, spec, 11, steps).metrics.agi
+        assert total == pytest.approx(-2.0 * agi * steps, rel=1e-9)
+
+
+def test_targets_td0_and_gae():
+    """Hand-worked chain of three decisions of one robot (the last one truncated)."""
+    from patrol_policy.vec_env import Rollout
+
+    ro = Rollout(inputs=None, action=np.zeros(3, dtype=np.int64), logp=np.zeros(3),
+                 value=np.zeros(3), nxt=np.array([1, 2, -1]), seg_return=np.array([-1.0, -2.0, 0.0]),
+                 seg_steps=np.array([1, 2, 0]))
+    v_old = np.array([0.5, 0.25, 1.0])
+    v_targ = np.array([0.0, 1.0, 2.0])
+    g = 0.5
+    adv, y, valid = semi_mdp_targets(ro, v_old, v_targ, g, 0.0)
+    assert valid.tolist() == [True, True, False]
+    # TD(0): δ_1 = -2 + 0.25·1 - 0.25, δ_0 = -1 + 0.5·0.25 - 0.5; y uses the target critic
+    assert adv[:2] == pytest.approx([-1.375, -2.0])
+    assert y[:2] == pytest.approx([-1 + 0.5 * 1.0, -2 + 0.25 * 2.0])
+    adv, y, _ = semi_mdp_targets(ro, v_old, v_targ, g, 1.0)
+    assert adv[0] == pytest.approx(-1.375 + 0.5 * -2.0)
+    assert y[0] == pytest.approx(-1 + 0.5 * (-2 + 0.25 * 2.0))
+
+
+def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular):
+    """The trainer's batched rollout and `patrol eval`'s gat_mat (near-greedy temperature) make
+    the same decisions under the engine's round semantics (asynchronous map, random order)."""
+    net = make_net(seed=2)
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, net, {"map": "irregular", "robots": 4})
+    ctx = map_context(irregular, 4)
+    graph = GraphTensors.from_context(ctx)
+    for order in ("id", "random"):
+        env = VecPatrolEnv(irregular, 4, 500, "extended", gamma=0.99, reward_scale=1.0, order=order)
+
+        def act(inp):
+            with torch.no_grad():
+                logits, value = net(InputTensors.from_numpy(inp), graph)
+            return logits.argmax(-1).numpy(), np.zeros(len(inp.own)), value.numpy()
+
+        ro = env.run([3, 4], act)
+        spec = resolve_policies([f"gat_mat:model={path},temperature=0.0001"])[0]
+        for k, seed in enumerate((3, 4)):
+            res = run_one(irregular, 4, spec, seed, 500, order=order)
+            assert res.metrics.agi == ro.episodes[k].agi
+            assert res.metrics.entropy == ro.episodes[k].entropy
