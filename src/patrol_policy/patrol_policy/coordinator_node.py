@@ -26,7 +26,7 @@ from patrol_msgs_py.protocol import (Decision, DecisionRequest, JointAction, Rea
                                      RoundRequest, RunInfo, WireError, team_of)
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import decode_protocol, encode_protocol
-from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
+from patrol_msgs_py.ros.runtime import DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.engine import ORDERS, DecisionOrder
 from patrol_sim.maps import MapError, map_from_dict
 from patrol_sim.policy import Observation, PolicyError, check_policy, make_policy
@@ -97,6 +97,7 @@ class CoordinatorNode(Node):
         self.resent = False
         self.request_text = None
         self.answered: tuple[int, String] | None = None  # (round, joint action) last published
+        self.accepted: dict[int, int] = {}  # robot -> round of its last accepted answer
 
     # -- run description and readiness ---------------------------------------------------------
     def _on_run(self, msg):
@@ -225,6 +226,8 @@ class CoordinatorNode(Node):
             if self.team is None:
                 raise WireError("no run description yet")
             d = decode_protocol(msg, Decision, self.team, self.run.session)
+            if self.accepted.get(d.robot) == d.round:
+                return  # the answer to our resend of a request it had already answered
             if d.robot in self.absent:
                 self.absent.discard(d.robot)
                 self.get_logger().info(f"robot {d.robot} answers again: asking it from its next round")
@@ -239,6 +242,7 @@ class CoordinatorNode(Node):
         except WireError as exc:
             self.drop(names.DECISIONS, str(exc))
             return
+        self.accepted[d.robot] = d.round
         if d.target < 0:
             self._fall_back(d.robot, f"declined ({d.error or 'no reason'})")
         else:

@@ -62,19 +62,19 @@ def launch_command(sub, name):
 
 
 # -- arguments -> node command lines ---------------------------------------------------------------
-def robot_policies(specs: list[str] | None, robots: int) -> list[tuple[str, dict]]:
-    """--policy given once (every robot) or once per robot -> validated (name, raw params) per robot."""
-    from patrol_sim.policy import parse_policy_spec, policy_class
+def robot_policies(specs: list[str] | None, patrol_map, robots: int, seed: int) -> list[tuple[str, dict]]:
+    """--policy given once (every robot) or once per robot -> (name, raw params) per robot,
+    each built once here (a missing model file, say, fails now with one line, not in a node)."""
+    from patrol_sim.policy import make_policy, parse_policy_spec
 
     specs = specs or ["greedy"]
     if len(specs) not in (1, robots):
         raise CLIError(f"give --policy once (every robot) or once per robot ({robots}), got {len(specs)}")
-    out = []
-    for spec in specs:
-        name, raw = parse_policy_spec(spec)
-        policy_class(name).validate_params(raw)
-        out.append((name, raw))
-    return out * robots if len(out) == 1 else out
+    out = [parse_policy_spec(spec) for spec in specs]
+    out = out * robots if len(out) == 1 else out
+    for r, (name, raw) in enumerate(out):
+        make_policy(name, patrol_map, r, robots, seed, raw)
+    return out
 
 
 def plan_nodes(args, results_path: str, robots: list[tuple[str, dict]]):
@@ -131,7 +131,7 @@ def run_launch(args) -> int:
     from patrol_sim.policy import check_policy
 
     m = load_team_map(args)
-    robots = robot_policies(args.policy, args.robots)
+    robots = robot_policies(args.policy, m, args.robots, args.seed)
     if args.start_nodes is not None:
         check_start_nodes(m, args.robots, args.start_nodes)
     check_policy(args.fallback, {})
@@ -203,8 +203,9 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
                           file=sys.stderr)
                 for line in list(n.tail)[-8:]:
                     bar.write(f"  | {line}", file=sys.stderr)
-            if any(n.role != "policy" and n.label in failed for n in nodes):
-                break
+            if failed and (monitor.step is None or any(n.role != "policy" and n.label in failed
+                                                       for n in nodes)):
+                break  # before the start every node is needed; after it, all but policy nodes
             if monitor.step is None and time.monotonic() - t_start > args.start_timeout:
                 bar.write(f"patrol launch: the stack did not start within {args.start_timeout:g} s",
                           file=sys.stderr)

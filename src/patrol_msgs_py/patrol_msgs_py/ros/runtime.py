@@ -174,10 +174,9 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
     """Start rclpy, build the node (ConfigError -> one log line, exit 2), spin until a signal
     or until the node sets `exit_code`, then call its `stop(reason)` and shut down."""
     argv = sys.argv if argv is None else argv
-    signals = _Signals()
+    signals = _Signals()  # kept until the process exits: a late second Ctrl-C must not raise
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    code = EXIT_OK
+    node = executor = None
     try:
         try:
             node = make_node()
@@ -198,13 +197,13 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
             stop(reason)
         return code
     finally:
-        if node is not None:
+        for step in (lambda: executor.shutdown(), lambda: node.destroy_node()):
             try:
-                node.destroy_node()
+                if executor is not None and node is not None:
+                    step()
             except Exception:  # shutting down anyway
                 pass
         rclpy.try_shutdown()
-        signals.restore()
 
 
 def main_entry(make_node: Callable[[], Any], name: str) -> None:

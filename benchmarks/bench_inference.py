@@ -1,0 +1,82 @@
+"""Cost of one gat_mat decision on grid (target: at most 5 ms), next to greedy's in the same
+process and to the torch forward of the same network.
+
+    .venv/bin/python benchmarks/bench_inference.py [--decisions 2000] [--model PATH]
+
+Prints wall and CPU milliseconds per decision (the machine is shared: CPU time is the steadier
+figure).
+"""
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from patrol_sim.engine import Engine
+from patrol_sim.maps import load_map
+from patrol_sim.policy import make_policy
+
+
+def collect_states(m, robots, count, seed=0):
+    """(obs, buffer, robot) decision points from a greedy run."""
+    eng = Engine(m, robots, seed=seed, steps=0)
+    pols = [make_policy("greedy", m, r, robots, seed) for r in range(robots)]
+    out = []
+    while len(out) < count:
+        obs = eng.observation()
+        buffer = eng.travelling_buffer()
+        for r in eng.order.arrange(eng.deciding()):
+            out.append((obs, list(buffer), r))
+            g = pols[r].decide(obs, buffer)
+            eng.assign(r, g)
+            buffer.append((r, g))
+        eng.advance()
+    return out[:count]
+
+
+def time_it(fn, states):
+    fn(*states[0])
+    w0, c0 = time.perf_counter(), time.process_time()
+    for s in states:
+        fn(*s)
+    n = len(states)
+    return 1000 * (time.perf_counter() - w0) / n, 1000 * (time.process_time() - c0) / n
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--decisions", type=int, default=2000)
+    ap.add_argument("--model", default="")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    m = load_map("grid")
+    states = collect_states(m, 3, args.decisions)
+    params = {"model": args.model} if args.model else {}
+    gat = [make_policy("gat_mat", m, r, 3, 0, params) for r in range(3)]
+    greedy = [make_policy("greedy", m, r, 3, 0) for r in range(3)]
+
+    from patrol_policy.features import decision_inputs, observation_decision
+    from patrol_policy.network import InputTensors
+
+    def torch_decide(obs, buffer, r):
+        p = gat[r]
+        inp = decision_inputs(p.ctx, p.feature_set, 3, [observation_decision(obs, r, buffer)])
+        with torch.inference_mode():
+            t = InputTensors.from_numpy(inp)
+            from patrol_policy.network import GraphTensors
+            g = GraphTensors.from_context(p.ctx)
+            p.net.logits(p.net.encode(t.x, g), t, g)
+
+    rows = [("gat_mat (plugin, numpy path)", time_it(lambda o, b, r: gat[r].decide(o, b), states)),
+            ("gat_mat (torch forward)", time_it(torch_decide, states[: max(200, len(states) // 5)])),
+            ("greedy", time_it(lambda o, b, r: greedy[r].decide(o, b), states))]
+    print(f"grid, 3 robots, {len(states)} decisions; target: gat_mat <= 5 ms per decision")
+    for name, (wall, cpu) in rows:
+        print(f"  {name:30s} {wall:8.3f} ms wall  {cpu:8.3f} ms CPU per decision")
+    print(f"  gat_mat / greedy (CPU): {rows[0][1][1] / max(rows[2][1][1], 1e-9):.0f}x; "
+          f"numpy path vs torch forward: {rows[1][1][1] / rows[0][1][1]:.1f}x faster")
+
+
+if __name__ == "__main__":
+    main()

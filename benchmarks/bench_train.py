@@ -1,0 +1,48 @@
+"""Seconds per training episode of 1000 steps (rollout + PPO update, default PPOConfig) against
+the 9-16 s per episode of the paper's reference code on this machine (target: >= 20x fewer).
+
+    .venv/bin/python benchmarks/bench_train.py [--map grid --robots 3] [--updates 2]
+"""
+
+import argparse
+import time
+
+from patrol_policy.ppo import PPOConfig, Trainer
+
+REFERENCE_S_PER_EPISODE = (9.0, 16.0)  # issue 3: the reference code on this machine
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--map", default="grid")
+    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--updates", type=int, default=2)
+    ap.add_argument("--envs", type=int, default=PPOConfig.num_envs)
+    args = ap.parse_args()
+    cfg = PPOConfig(map=args.map, robots=args.robots, num_envs=args.envs, steps=1000,
+                    episodes=args.envs * args.updates)
+    tr = Trainer(cfg)
+    roll = upd = cpu = 0.0
+    eps = 0
+    for _ in range(args.updates):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        ro = tr.collect()
+        t1 = time.perf_counter()
+        tr.update(ro)
+        t2 = time.perf_counter()
+        cpu += time.process_time() - c0
+        roll += t1 - t0
+        upd += t2 - t1
+        eps += len(ro.episodes)
+    per = (roll + upd) / eps
+    print(f"{args.map}, {args.robots} robots, {eps} episodes of 1000 steps, {args.envs} at once")
+    print(f"  rollout {roll / eps:.3f} s/episode, update {upd / eps:.3f} s/episode, "
+          f"total {per:.3f} s/episode wall ({cpu / eps:.3f} s CPU)")
+    lo, hi = REFERENCE_S_PER_EPISODE
+    print(f"  vs the reference code's {lo:g}-{hi:g} s/episode: {lo / per:.0f}x-{hi / per:.0f}x fewer "
+          f"seconds (target >= 20x)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,116 @@
+"""A short real training and the `patrol train / reproduce / frontier` commands."""
+
+import csv
+import statistics
+import subprocess
+import sys
+
+import pytest
+
+from patrol_sim.evaluation import resolve_policies, run_one
+from patrol_sim.maps import load_map
+
+from patrol_policy.checkpoint import load_model, save_checkpoint
+from patrol_policy.ppo import PPOConfig, Trainer
+
+
+def _mean_agi(path, m, robots, seeds, steps):
+    spec = resolve_policies([f"gat_mat:model={path}"])[0]
+    return statistics.fmean(run_one(m, robots, spec, s, steps).metrics.agi for s in seeds)
+
+
+def test_short_training_beats_the_untrained_policy(tmp_path):
+    cfg = PPOConfig(map="strip", robots=2, seed=1, episodes=96, num_envs=8, steps=300,
+                    update_epochs=4, threads=1)
+    trainer = Trainer(cfg)
+    untrained = tmp_path / "untrained.pt"
+    trainer.save(untrained)
+    model = tmp_path / "trained.pt"
+    last = trainer.train(model, progress=False)
+    m = load_map("strip")
+    seeds = range(500, 506)
+    before = _mean_agi(untrained, m, 2, seeds, 1000)
+    after = _mean_agi(model, m, 2, seeds, 1000)
+    assert after < 0.7 * before, (before, after)
+    # the log has one row per update with every named number, and the learning curve exists
+    rows = list(csv.DictReader(open(model.with_suffix(".csv"))))
+    assert len(rows) == 12 and int(rows[-1]["episodes"]) == 96
+    assert float(rows[-1]["agi"]) == pytest.approx(last["agi"])
+    assert model.with_suffix(".png").stat().st_size > 1000
+    _, meta = load_model(model)
+    assert meta["map"] == "strip" and meta["robots"] == 2 and meta["episodes"] == 96
+
+
+def test_resume_continues_where_it_stopped(tmp_path):
+    out = tmp_path / "m.pt"
+    # constant lr: the annealing schedule depends on the planned episodes, which resuming extends
+    cfg = PPOConfig(map="grid", robots=3, seed=2, episodes=4, num_envs=2, steps=60, threads=1,
+                    anneal_lr=False)
+    Trainer(cfg).train(out, progress=False)
+    cfg2 = PPOConfig(map="grid", robots=3, seed=2, episodes=8, num_envs=2, steps=60, threads=1,
+                     anneal_lr=False)
+    tr = Trainer(cfg2, resume=str(out))
+    assert tr.episodes_done == 4 and tr.update_index == 2
+    tr.train(out, progress=False)
+    rows = list(csv.DictReader(open(out.with_suffix(".csv"))))
+    assert [int(r["update"]) for r in rows] == [1, 2, 3, 4]
+    # same seed, same run: the resumed training equals one that never stopped
+    straight = tmp_path / "s.pt"
+    Trainer(cfg2).train(straight, progress=False)
+    a, _ = load_model(out)
+    b, _ = load_model(straight)
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert ka == kb and (va - vb).abs().max().item() < 1e-5, ka
+
+
+def _patrol(*args):
+    return subprocess.run([sys.executable, "-m", "patrol_sim.cli", *args], capture_output=True,
+                          text=True)
+
+
+def test_train_command_writes_model_log_and_curve(tmp_path):
+    out = tmp_path / "cli.pt"
+    proc = _patrol("train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
+                   "--steps", "40", "--seed", "3", "--out", str(out), "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    assert out.is_file() and out.with_suffix(".csv").is_file() and out.with_suffix(".png").is_file()
+    _, meta = load_model(out)
+    assert meta["command"].startswith("patrol train") or "train" in meta["command"]
+
+
+@pytest.mark.parametrize("args", [
+    ["train", "--map", "nowhere", "--robots", "3", "--out", "x.pt"],
+    ["train", "--map", "grid", "--robots", "0", "--out", "x.pt"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.txt"],
+    ["train", "--map", "grid", "--robots", "30", "--out", "x.pt"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--resume", "missing.pt"],
+    ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
+    ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
+    ["reproduce", "--runs", "0", "--out", "o"],
+])
+def test_bad_input_exits_2_with_one_line(tmp_path, args):
+    proc = subprocess.run([sys.executable, "-m", "patrol_sim.cli", *args], capture_output=True,
+                          text=True, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert not (tmp_path / "o").exists() and not (tmp_path / "x.pt").exists()
+
+
+def test_frontier_and_reproduce_write_their_results(tmp_path):
+    out = tmp_path / "frontier"
+    proc = _patrol("frontier", "--map", "grid", "--robots", "3", "--temperature", "0.5,2",
+                   "--runs", "2", "--steps", "200", "--baselines", "greedy", "--out", str(out),
+                   "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    text = (out / "frontier.md").read_text()
+    assert "gat_mat T=0.5" in text and "gat_mat T=2" in text and "greedy" in text
+    assert (out / "frontier.png").stat().st_size > 1000
+    rep = tmp_path / "rep"
+    proc = _patrol("reproduce", "--runs", "2", "--steps", "150", "--out", str(rep), "--no-progress")
+    assert proc.returncode == 0, proc.stderr
+    md = (rep / "results.md").read_text()
+    for name in ("strip", "grid", "irregular"):
+        assert f"## {name}" in md
+        assert (rep / f"{name}_agi.png").is_file() and (rep / f"{name}_entropy.png").is_file()
+    for policy in ("gat_mat", "cbls", "greedy", "random"):
+        assert f"| {policy} |" in md

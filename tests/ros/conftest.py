@@ -1,0 +1,107 @@
+"""Fixtures of the ROS tests: real node processes talking over real DDS on loopback.
+
+Every test gets its own ROS_DOMAIN_ID (so tests cannot hear each other, nor other runs on this
+machine), discovery limited to this host, a temporary ROS_LOG_DIR, and a `stack` that stops
+every process it started (SIGINT, then SIGKILL after a deadline) when the test ends.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from ros_support import BIN, SCRIPTS, Stack  # noqa: E402
+
+# Domains 1..100 (Fast DDS maps each to its own ports); start from this process's id so that two
+# test sessions running at once are unlikely to share one.
+_DOMAINS = itertools.count((os.getpid() * 7) % 100)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def ros_session_env(tmp_path_factory):
+    for script in SCRIPTS.values():
+        if not (BIN / script).is_file():
+            pytest.fail(f"{BIN / script} missing: run ./dev setup")
+    saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR")}
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
+    yield
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
+@pytest.fixture
+def domain_id() -> int:
+    return next(_DOMAINS) % 100 + 1
+
+
+@pytest.fixture
+def ros_env(domain_id) -> dict:
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               RCUTILS_COLORIZED_OUTPUT="0", PYTHONUNBUFFERED="1")
+    return env
+
+
+@pytest.fixture
+def stack(ros_env, tmp_path):
+    s = Stack(ros_env, tmp_path)
+    try:
+        yield s
+    finally:
+        s.stop_all()
+
+
+@pytest.fixture
+def peer(domain_id):
+    """An rclpy node in this test process, on the test's domain: `peer.node`, `peer.spin(s)`."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from patrol_msgs_py.ros.runtime import make_executor
+
+    class Peer:
+        def __init__(self):
+            self.context = rclpy.Context()
+            rclpy.init(context=self.context, domain_id=domain_id,
+                       signal_handler_options=SignalHandlerOptions.NO)
+            self.node = rclpy.create_node("test_peer", context=self.context)
+            self.executor = make_executor(context=self.context)
+            self.executor.add_node(self.node)
+
+        def spin(self, seconds: float):
+            import time
+
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+        def spin_until(self, predicate, timeout: float, what: str):
+            import time
+
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                if predicate():
+                    return
+                self.executor.spin_once(timeout_sec=0.05)
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+        def close(self):
+            self.node.destroy_node()
+            rclpy.try_shutdown(context=self.context)
+
+    p = Peer()
+    try:
+        yield p
+    finally:
+        p.close()

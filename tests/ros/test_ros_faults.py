@@ -1,0 +1,291 @@
+"""Start order, bad messages, a killed policy node, SIGINT mid-run and a live policy swap — each
+with real node processes over DDS, checked against the offline run where the run must equal it."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+
+from ros_support import (BIN, assert_same_run, offline, read_results, wait_for)
+
+from patrol_msgs_py import names
+from patrol_msgs_py.protocol import (Decision, DecisionRequest, JointAction, Ready, RoundRequest,
+                                     Snapshot, WireError, decode, encode, team_of)
+
+
+@pytest.mark.timeout(120)
+def test_any_start_order_gives_the_offline_run(stack, tmp_path):
+    """Policy nodes first, then the coordinator, the simulator, and the metrics node last: the run
+    still starts only when everyone is there, and equals the offline one (asynchronous map)."""
+    out = tmp_path / "run.json"
+    stack.team(4, policy="cbls")
+    time.sleep(1.0)
+    stack.node("coordinator")
+    time.sleep(0.5)
+    sim = stack.node("sim", map="irregular", robots=4, steps=600, seed=5)
+    time.sleep(2.0)
+    assert "starting the run" not in sim.output()  # it waits for the metrics node
+    stack.node("metrics", output=str(out))
+    wait_for(out.exists, 60, "the results file", stack)
+    assert_same_run(read_results(out), offline("irregular", 4, "cbls", 5, 600))
+
+
+class Injector:
+    """Publishes only invalid messages on every topic the nodes subscribe to: malformed JSON,
+    wrong schema version, wrong sizes, NaN, unknown robots, non-neighbour targets, stale rounds
+    and steps. On each round it sees it fires one volley aimed at that round."""
+
+    def __init__(self, peer, patrol_map, robots):
+        from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401 (type registry warm-up)
+        from std_msgs.msg import Float32MultiArray, String
+
+        from patrol_msgs_py.ros import qos
+        from patrol_msgs_py.ros.codecs import idleness_msg
+
+        self.String, self.idleness_msg = String, idleness_msg
+        self.map, self.n = patrol_map, robots
+        self.team = team_of(patrol_map, robots)
+        node = peer.node
+        self.pubs = {t: node.create_publisher(String, t, qos.PROTOCOL)
+                     for t in (names.ROUND, names.DECISIONS, names.JOINT_ACTION, names.SIM_STATUS)}
+        for t in (names.MAP, names.READY):
+            self.pubs[t] = node.create_publisher(String, t, qos.LATCHED)
+        for r in range(robots):
+            t = names.decision_request_topic(r)
+            self.pubs[t] = node.create_publisher(String, t, qos.PROTOCOL)
+        self.pub_idle = node.create_publisher(Float32MultiArray, names.IDLENESS, qos.STEP_STREAM)
+        node.create_subscription(String, names.ROUND, self.on_round, qos.PROTOCOL)
+        node.create_subscription(Float32MultiArray, names.IDLENESS, self.on_idleness, qos.STEP_STREAM)
+        self.last_step = -1
+        self.volleys = 0
+        self.rounds_seen = 0
+
+    def text(self, topic, data):
+        self.pubs[topic].publish(self.String(data=data))
+
+    def generic(self):
+        """Garbage every String topic gets."""
+        for topic in self.pubs:
+            self.text(topic, "{not json")
+            self.text(topic, json.dumps({"v": 99, "kind": "round", "session": "x"}))
+            self.text(topic, "[1, 2, 3]")
+        self.text(names.READY, json.dumps({"v": 1, "kind": "ready", "session": "s", "role": "pilot"}))
+        self.text(names.READY, json.dumps({"v": 1, "kind": "ready", "session": "s", "role": "policy",
+                                           "robot": 99, "policy": "x", "params": {}, "order": ""}))
+        bad_map = {"name": "bad", "nodes": {"0": [0, 0], "1": [1, 0]}, "edges": [[0, 0]]}
+        self.text(names.MAP, json.dumps({"v": 1, "kind": "run", "session": "bad", "map": bad_map,
+                                         "robots": 1, "seed": 0, "steps": 5, "start_nodes": [0],
+                                         "rate": 0.0, "step_duration": 1.0}))
+        self.text(names.SIM_STATUS, json.dumps({"v": 1, "kind": "sim_status", "session": "x",
+                                                "state": "exploded", "t": 1, "decisions": 0}))
+        m = self.map.num_patrol
+        for vals, label_t in (([1.0] * (m + 3), 5), ([float("nan")] * m, 5), ([-1.0] * m, 5),
+                              ([0.5] * m, 5)):
+            self.pub_idle.publish(self.idleness_msg(label_t, vals))
+        msg = self.idleness_msg(5, [0.0] * m)
+        msg.layout.dim[0].label = "step five"
+        self.pub_idle.publish(msg)
+
+    def on_idleness(self, msg):
+        try:
+            self.last_step = max(self.last_step, int(msg.layout.dim[0].label[2:]))
+        except (ValueError, IndexError):
+            pass
+
+    def on_round(self, msg):
+        try:
+            req = decode(msg.data, RoundRequest, self.team)
+        except WireError:
+            return  # one of ours
+        self.rounds_seen += 1
+        if req.round < 2 or req.round % 7:
+            return
+        self.volleys += 1
+        s, sess, k = req.snapshot, req.session, req.round
+        deciding = s.deciding
+        r0 = deciding[0]
+        # rounds: stale id, wrong sizes
+        self.text(names.ROUND, encode(RoundRequest(sess, k - 1, s)))
+        bad = Snapshot(s.t, s.last_visit[:-1], s.visit_counts, s.robot_node, s.robot_target,
+                       s.robot_remaining)
+        self.text(names.ROUND, encode(RoundRequest(sess, k + 1, bad)))
+        # decisions: unknown robot, non-neighbour target, stale round, NaN target
+        self.text(names.DECISIONS, encode(Decision(sess, k, 99, 0)))
+        self.text(names.DECISIONS, encode(Decision(sess, k, r0, s.robot_node[r0])))
+        self.text(names.DECISIONS, encode(Decision(sess, k - 1, r0, self.map.neighbours[s.robot_node[r0]][0])))
+        self.text(names.DECISIONS, encode(Decision(sess, k, r0, 0)).replace('"target":0', '"target":NaN'))
+        # joint actions: non-neighbour targets for this round, stale round
+        self.text(names.JOINT_ACTION, encode(JointAction(sess, k, s.t, [(r, s.robot_node[r]) for r in deciding])))
+        self.text(names.JOINT_ACTION, encode(JointAction(
+            sess, k - 1, s.t, [(r, self.map.neighbours[s.robot_node[r]][0]) for r in deciding])))
+        # requests: another robot's request on robot r0's topic, a travelling robot, round 0 again
+        topic = names.decision_request_topic(r0)
+        other = (r0 + 1) % self.n
+        self.text(topic, encode(DecisionRequest(sess, k, other, s, [])))
+        travelling = [r for r in range(self.n) if s.robot_target[r] >= 0]
+        if travelling:
+            self.text(topic, encode(DecisionRequest(sess, k, travelling[0], s, [])))
+        self.text(topic, encode(DecisionRequest(sess, 0, r0, s, [])))
+        wrong = json.loads(encode(DecisionRequest(sess, k, r0, s, [])))
+        wrong["obs"]["robot_node"] = wrong["obs"]["robot_node"] + [0]
+        self.text(topic, json.dumps(wrong))
+        # ready and status of this run with unknown robots / states
+        self.text(names.READY, encode(Ready(sess, "policy", 99, "greedy")))
+        self.text(names.SIM_STATUS, json.dumps({"v": 1, "kind": "sim_status", "session": sess,
+                                                "state": "running", "t": -4, "decisions": 0}))
+        # idleness: a stale step, wrong size, NaN
+        m = self.map.num_patrol
+        if self.last_step > 1:
+            self.pub_idle.publish(self.idleness_msg(self.last_step - 1, [1.0] * m))
+        self.pub_idle.publish(self.idleness_msg(s.t, [1.0] * (m - 1)))
+        self.pub_idle.publish(self.idleness_msg(s.t, [float("nan")] * m))
+        self.generic()
+
+
+@pytest.mark.timeout(150)
+def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer):
+    from patrol_sim.maps import load_map
+
+    out = tmp_path / "run.json"
+    inj = Injector(peer, load_map("grid"), 3)
+    peer.spin(1.0)
+    inj.generic()  # before the run: every node sees garbage first
+    team = stack.team(3, policy="cbls")
+    coord = stack.node("coordinator")
+    metrics = stack.node("metrics", output=str(out))
+    peer.spin(1.5)
+    inj.generic()
+    sim = stack.node("sim", map="grid", robots=3, steps=1500, seed=2)
+    peer.spin_until(out.exists, 90, "the results file")
+    assert inj.volleys >= 5, f"only {inj.volleys} volleys were fired ({inj.rounds_seen} rounds seen)"
+    assert_same_run(read_results(out), offline("grid", 3, "cbls", 2, 1500))
+    for proc, topics in [(sim, [names.READY, names.JOINT_ACTION]),
+                         (coord, [names.MAP, names.READY, names.ROUND, names.DECISIONS]),
+                         (metrics, [names.MAP, names.READY, names.IDLENESS, names.SIM_STATUS]),
+                         (team[0], [names.MAP, names.decision_request_topic(0)])]:
+        log = proc.output()
+        for topic in topics:
+            assert f"dropped a message on {topic}:" in log, f"{proc.label}: no drop logged on {topic}\n{log[-3000:]}"
+        assert "Traceback" not in log
+    coord_log = coord.output()
+    assert "not a neighbour" in coord_log and "stale round" in coord_log
+    assert "not a neighbour" in sim.output() and "NaN" not in metrics.output().split("dropped")[0]
+    assert all(p.alive() for p in stack.procs)
+
+
+@pytest.mark.timeout(150)
+def test_killed_policy_node_gets_fallback_and_comes_back(stack, tmp_path, peer):
+    from std_msgs.msg import String
+
+    from patrol_msgs_py.ros import qos
+
+    out = tmp_path / "run.json"
+    answers = []  # (time, robot, policy)
+
+    def on_decision(msg):
+        d = json.loads(msg.data)
+        answers.append((time.monotonic(), d["robot"], d["policy"]))
+
+    peer.node.create_subscription(String, names.DECISIONS, on_decision, qos.PROTOCOL)
+    team = stack.team(3)
+    coord = stack.node("coordinator", decision_timeout=0.3)
+    stack.node("metrics", output=str(out))
+    stack.node("sim", map="grid", robots=3, steps=1500, seed=4, rate=250.0)
+    peer.spin_until(lambda: len(answers) >= 6, 60, "the first decisions")
+    team[1].p.kill()  # no clean shutdown: a crash
+    team[1].p.wait()
+    killed_at = time.monotonic()
+    peer.spin_until(lambda: "did not answer" in coord.output(), 20, "the fallback warning")
+    peer.spin(0.5)
+    stack.node("policy", robot_id=1, policy="greedy", __ns="/robot_1")  # it comes back
+    peer.spin_until(out.exists, 60, "the results file")
+    rec = read_results(out)
+    assert rec["steps"] == 1500
+    log = coord.output()
+    assert "robot 1 did not answer within 0.3 s" in log and "fallback greedy" in log
+    assert "robot 1 is back" in log
+    assert any(r == 1 and t > killed_at + 0.5 for t, r, _ in answers), "robot 1 never answered again"
+    from patrol_sim.metrics import metrics_from_intervals
+
+    m = metrics_from_intervals(rec["intervals"], rec["steps"])
+    assert (m.agi, m.entropy, m.worst_idleness) == (rec["agi"], rec["entropy"], rec["worst_idleness"])
+
+
+@pytest.mark.timeout(150)
+def test_sigint_mid_run_writes_the_steps_done(stack, tmp_path):
+    """Ctrl-C on `patrol launch` (SIGINT to its whole process group, so every node gets it twice:
+    from the terminal and from the launcher): exit 130, every node gone, and run.json holds the
+    steps done, equal to an offline run of that many steps."""
+    import os
+
+    out = tmp_path / "out"
+    launch = stack.command("launch", [BIN / "patrol", "launch", "--map", "grid", "--robots", 3,
+                                      "--policy", "greedy", "--steps", 400000, "--seed", 0,
+                                      "--out", out, "--no-progress", "--verbose"])
+    wait_for(lambda: "starting the run" in launch.output(), 90, "the run to start", stack)
+    time.sleep(1.5)
+    children = [int(x) for x in open(f"/proc/{launch.pid}/task/{launch.pid}/children").read().split()]
+    assert len(children) == 6
+    os.killpg(launch.pid, signal.SIGINT)
+    rc = launch.wait(timeout=30)
+    text = launch.output()
+    assert rc == 130, text
+    assert all(not os.path.exists(f"/proc/{c}") or open(f"/proc/{c}/stat").read().split()[2] == "Z"
+               for c in children), "a node outlived the launcher"
+    rec = read_results(out / "run.json")
+    assert 0 < rec["steps"] < 400000
+    assert_same_run(rec, offline("grid", 3, "greedy", 0, rec["steps"]), extra=("intervals", "steps"))
+    assert f"metrics of the {rec['steps']} steps done (interrupted)" in text
+    assert "Traceback" not in text
+
+
+@pytest.mark.timeout(150)
+def test_live_policy_swap_takes_effect_at_the_next_decision(stack, tmp_path, peer):
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from patrol_msgs_py.ros import qos
+
+    out = tmp_path / "run.json"
+    answers = []  # (time, robot, policy)
+    peer.node.create_subscription(
+        String, names.DECISIONS,
+        lambda msg: answers.append((time.monotonic(), *(lambda d: (d["robot"], d["policy"]))(json.loads(msg.data)))),
+        qos.PROTOCOL)
+    stack.team(3, policy="greedy")
+    stack.node("coordinator")
+    stack.node("metrics", output=str(out))
+    stack.node("sim", map="grid", robots=3, steps=2000, seed=1, rate=250.0)
+    client = peer.node.create_client(SetParameters, "/robot_0/policy_node/set_parameters")
+    peer.spin_until(lambda: len([a for a in answers if a[1] == 0]) >= 3, 60, "robot 0's first decisions")
+
+    def set_params(**values):
+        req = SetParameters.Request()
+        req.parameters = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        future = client.call_async(req)
+        peer.spin_until(future.done, 10, "the parameter service")
+        return future.result().results[0]
+
+    bad = set_params(policy="no_such_policy")
+    assert not bad.successful and "unknown policy 'no_such_policy'" in bad.reason
+    bad = set_params(**{"cbls.lookahead_weight": 5.0})
+    assert not bad.successful and "lookahead_weight" in bad.reason
+    bad = set_params(robot_id=2)
+    assert not bad.successful
+    ok = set_params(policy="cbls")
+    assert ok.successful, ok.reason
+    swapped_at = time.monotonic()
+    peer.spin_until(out.exists, 60, "the results file")
+    mine = [(t, p) for t, r, p in answers if r == 0]
+    before = [p for t, p in mine if t < swapped_at]
+    after = [p for t, p in mine if t > swapped_at]
+    assert before and set(before) == {"greedy"}
+    # the answer to a request already in flight may still be greedy; from then on only cbls
+    assert after and set(after[1:]) == {"cbls"}, after[:5]
+    assert {p for t, r, p in answers if r != 0} == {"greedy"}
+    rec = read_results(out)
+    assert rec["policy"] == "mixed" and rec["policies"] == ["cbls", "greedy", "greedy"]

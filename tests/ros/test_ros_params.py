@@ -1,0 +1,99 @@
+"""Start-up validation (one clear log line, exit status 2), signals (SIGTERM, SIGINT twice) and
+`patrol launch` argument errors — real node processes, started all at once to save time."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+import pytest
+
+from ros_support import BIN, wait_for
+
+BAD = [
+    # (node kind, parameters, text the one error line must contain)
+    ("sim", {"map": "atlantis"}, "unknown map 'atlantis'"),
+    ("sim", {"robots": 0}, "parameter 'robots': must be at least 1"),
+    ("sim", {"robots": 30}, "fewer patrol nodes (25) than robots (30)"),
+    ("sim", {"rate": -1.0}, "parameter 'rate': must be >= 0"),
+    ("sim", {"steps": "many"}, "parameter 'steps': expected int"),
+    ("sim", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
+    ("sim", {"mapp": "grid"}, "unknown parameter 'mapp'"),
+    ("policy", {"policy": "greedy"}, "parameter 'robot_id': must be set"),
+    ("policy", {"robot_id": 0, "policy": "telepathy"}, "unknown policy 'telepathy'"),
+    ("policy", {"robot_id": 0, "policy": "cbls", "cbls.lookahead_weight": 5.0}, "'lookahead_weight': 5.0 is not in [0, 1]"),
+    ("policy", {"robot_id": 0, "greedy.speed": 2}, "policy 'greedy': unknown parameter 'speed'"),
+    ("policy", {"robot_id": 0, "warp.x": 1}, "no policy 'warp' is installed"),
+    ("coordinator", {"order": "alphabetical"}, "parameter 'order': must be one of id, random"),
+    ("coordinator", {"decision_timeout": 0.0}, "parameter 'decision_timeout': must be > 0"),
+    ("coordinator", {"fallback": "telepathy"}, "unknown policy 'telepathy'"),
+    ("metrics", {"entropy_bin": 0}, "parameter 'entropy_bin': must be at least 1"),
+    ("metrics", {"output": "/proc/no/such/dir/run.json"}, "cannot write to output directory"),
+]
+
+
+def _error_lines(text: str) -> list[str]:
+    return [line for line in text.splitlines() if "[ERROR]" in line]
+
+
+@pytest.mark.timeout(180)
+def test_bad_parameters_exit_2_with_one_line(stack):
+    procs = [(stack.node(kind, **params), expect) for kind, params, expect in BAD]
+    # robot_id out of range: only the run description (robots: 3) can tell
+    late = stack.node("policy", robot_id=5, __ns="/robot_5")
+    stack.node("sim", map="grid", robots=3, wait_for_metrics=False)
+    for proc, expect in procs + [(late, "'robot_id': 5 is out of range for a team of 3 robots")]:
+        rc = proc.wait(timeout=90)
+        text = proc.output()
+        errors = _error_lines(text)
+        assert rc == 2, f"{proc.argv}: rc {rc}\n{text}"
+        assert len(errors) == 1 and expect in errors[0], f"{proc.argv}:\n{text}"
+        assert "Traceback" not in text
+
+
+@pytest.mark.timeout(120)
+def test_signals_stop_nodes_cleanly(stack):
+    """SIGTERM, and SIGINT twice in a row (a launcher forwarding the terminal's Ctrl-C), end every
+    node with status 0 and no traceback; integer-valued doubles (`rate:=20`) and doubles for
+    ints (`robots:=3.0`) are accepted."""
+    sim = stack.node("sim", map="grid", robots=3.0, rate=20, step_duration=1, wait_for_metrics=False)
+    others = [stack.node("coordinator", decision_timeout=2), stack.node("metrics"),
+              stack.node("policy", robot_id=0, __ns="/robot_0")]
+    wait_for(lambda: all("waiting for" in p.output() for p in [sim] + others), 60, "start-up", stack)
+    sim.signal(signal.SIGTERM)
+    for p in others:
+        p.signal(signal.SIGINT)
+        p.signal(signal.SIGINT)
+    for p in [sim] + others:
+        assert p.wait(timeout=20) == 0, p.output()
+        assert "Traceback" not in p.output() and "[ERROR]" not in p.output()
+    assert "stopped before the run started" in sim.output()
+
+
+def _patrol(*args, timeout=120):
+    return subprocess.run([str(BIN / "patrol"), *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("args,expect", [
+    (["--policy", "telepathy"], "unknown policy 'telepathy'"),
+    (["--policy", "greedy", "--policy", "cbls"], "give --policy once (every robot) or once per robot (3), got 2"),
+    (["--policy", "cbls:lookahead_weight=7"], "'lookahead_weight': '7' is not in [0, 1]"),
+    (["--rate", "-2"], "--rate: must be >= 0"),
+    (["--start-nodes", "1,1,2"], "start nodes must be distinct"),
+    (["--map", "atlantis"], "unknown map 'atlantis'"),
+])
+def test_launch_rejects_bad_arguments_with_one_line(args, expect):
+    base = {"--map": "grid", "--robots": "3", "--steps": "100"}
+    for k in list(base):
+        if k in args:
+            base.pop(k)
+    flat = [x for kv in base.items() for x in kv] + args
+    t0 = time.monotonic()
+    result = _patrol("launch", *flat)
+    assert result.returncode == 2, result
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and expect in lines[0], result.stderr
+    assert time.monotonic() - t0 < 60  # nothing was started

@@ -1,0 +1,83 @@
+"""Lockstep parity: `patrol launch --rate 0` (separate processes over DDS) gives the run that
+`patrol eval --runs 1` gives offline, on a synchronous map (grid) and an asynchronous one
+(irregular), for every bundled strategy, per-robot policies and a random decision order."""
+
+from __future__ import annotations
+
+import pytest
+
+from ros_support import BIN, assert_same_run, gat_mat_installed, offline, read_results
+
+STEPS = 400
+
+CASES = [
+    # (map, robots, policies (one spec, or one per robot), order)
+    ("grid", 3, ["greedy"], "id"),
+    ("grid", 3, ["cbls"], "id"),
+    ("grid", 3, ["random"], "id"),
+    ("irregular", 4, ["greedy"], "id"),
+    ("irregular", 4, ["cbls"], "id"),
+    ("irregular", 4, ["random"], "id"),
+    ("irregular", 4, ["greedy", "cbls:lookahead_weight=0.5", "random", "greedy"], "random"),
+]
+
+
+def _launch(stack, tmp_path, map_name, robots, policies, order, seed, steps):
+    out = tmp_path / "out"
+    argv = [BIN / "patrol", "launch", "--map", map_name, "--robots", robots, "--steps", steps,
+            "--seed", seed, "--order", order, "--rate", "0", "--out", out, "--no-progress"]
+    for spec in policies:
+        argv += ["--policy", spec]
+    proc = stack.command("launch", argv)
+    rc = proc.wait(timeout=150)
+    text = proc.output()
+    assert rc == 0, text
+    return read_results(out / "run.json"), text
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("map_name,robots,policies,order", CASES,
+                         ids=[f"{c[0]}-{'+'.join(p.split(':')[0] for p in c[2])}-{c[3]}" for c in CASES])
+def test_launch_lockstep_equals_offline(stack, tmp_path, map_name, robots, policies, order):
+    seed = 3
+    ros, text = _launch(stack, tmp_path, map_name, robots, policies, order, seed, STEPS)
+    ref = offline(map_name, robots, policies[0] if len(policies) == 1 else policies, seed, STEPS, order)
+    assert_same_run(ros, ref)
+    assert set(ros) == set(ref) - {"policies"} | ({"policies"} if len(policies) > 1 else set())
+    assert ros["order"] == order and ros["map"] == map_name and ros["robots"] == robots
+    if len(policies) == 1:
+        assert (ros["policy"], ros["params"]) == (ref["policy"], ref["params"])
+    else:
+        assert ros["policy"] == "mixed"
+        assert ros["policies"] == [p.split(":")[0] for p in policies]
+        assert ros["params"]["1"]["lookahead_weight"] == 0.5
+    # the launcher prints the metrics it got from the results file
+    assert f"AGI {ref['agi']:.3f}" in text and f"worst idleness {ref['worst_idleness']}" in text
+    assert "steps/s" in text and "p99" in text
+
+
+def _gat_mat_spec(tmp_path, map_name, robots) -> str:
+    """The bundled model if there is one for this map and team, else an untrained network saved
+    as a model file (parity needs the same weights on both sides, not good ones)."""
+    from patrol_policy import plugin
+
+    if plugin.bundled_model_path(map_name, robots).is_file():
+        return "gat_mat"
+    import torch
+
+    from patrol_policy.checkpoint import save_checkpoint
+    from patrol_policy.network import GatMatNet, NetConfig
+
+    torch.manual_seed(0)
+    path = tmp_path / f"untrained_{map_name}.pt"
+    save_checkpoint(path, GatMatNet(NetConfig()), {"map": map_name, "robots": robots})
+    return f"gat_mat:model={path}"
+
+
+@pytest.mark.timeout(240)
+@pytest.mark.skipif(not gat_mat_installed(), reason="the gat_mat policy is not installed")
+@pytest.mark.parametrize("map_name,robots", [("grid", 3), ("irregular", 4)])
+def test_launch_lockstep_gat_mat_equals_offline(stack, tmp_path, map_name, robots):
+    spec = _gat_mat_spec(tmp_path, map_name, robots)
+    ros, _ = _launch(stack, tmp_path, map_name, robots, [spec], "id", 1, 200)
+    assert_same_run(ros, offline(map_name, robots, spec, 1, 200))
