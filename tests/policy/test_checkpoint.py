@@ -2,9 +2,12 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+PATROL = str(Path(sys.executable).parent / "patrol")  # the console script
 import torch
 
 from patrol_sim.evaluation import resolve_policies, run_one
@@ -73,7 +76,7 @@ def test_bad_files_give_one_line_errors(tmp_path):
 def test_eval_with_a_bad_model_exits_2_with_one_line(tmp_path):
     bad = tmp_path / "bad.pt"
     bad.write_text("garbage")
-    proc = subprocess.run([sys.executable, "-m", "patrol_sim.cli", "eval", "--map", "grid",
+    proc = subprocess.run([PATROL, "eval", "--map", "grid",
                            "--robots", "3", "--runs", "1", "--steps", "50",
                            "--policy", f"gat_mat:model={bad}"], capture_output=True, text=True)
     assert proc.returncode == 2

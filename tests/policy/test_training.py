@@ -4,8 +4,11 @@ import csv
 import statistics
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+PATROL = str(Path(sys.executable).parent / "patrol")  # the console script
 
 from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.maps import load_map
@@ -64,7 +67,7 @@ def test_resume_continues_where_it_stopped(tmp_path):
 
 
 def _patrol(*args):
-    return subprocess.run([sys.executable, "-m", "patrol_sim.cli", *args], capture_output=True,
+    return subprocess.run([PATROL, *args], capture_output=True,
                           text=True)
 
 
@@ -89,7 +92,7 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["reproduce", "--runs", "0", "--out", "o"],
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args):
-    proc = subprocess.run([sys.executable, "-m", "patrol_sim.cli", *args], capture_output=True,
+    proc = subprocess.run([PATROL, *args], capture_output=True,
                           text=True, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr, proc.stderr

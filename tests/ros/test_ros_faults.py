@@ -112,6 +112,16 @@ class Injector:
         bad = Snapshot(s.t, s.last_visit[:-1], s.visit_counts, s.robot_node, s.robot_target,
                        s.robot_remaining)
         self.text(names.ROUND, encode(RoundRequest(sess, k + 1, bad)))
+        # a snapshot whose travelling robot heads for a node that is not a neighbour of its own
+        far = next(v for v in range(self.map.num_patrol)
+                   if v != s.robot_node[r0] and not self.map.is_neighbour(s.robot_node[r0], v))
+        astray = Snapshot(s.t, s.last_visit, s.visit_counts, s.robot_node,
+                          [far if r == r0 else g for r, g in enumerate(s.robot_target)],
+                          [3 if r == r0 else x for r, x in enumerate(s.robot_remaining)])
+        self.text(names.ROUND, encode(RoundRequest(sess, k + 1, astray)))
+        if len(deciding) > 1:
+            self.text(names.decision_request_topic(deciding[1]),
+                      encode(DecisionRequest(sess, k + 1, deciding[1], astray, [])))
         # decisions: unknown robot, non-neighbour target, stale round, NaN target
         self.text(names.DECISIONS, encode(Decision(sess, k, 99, 0)))
         self.text(names.DECISIONS, encode(Decision(sess, k, r0, s.robot_node[r0])))
@@ -170,9 +180,14 @@ def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer
         for topic in topics:
             assert f"dropped a message on {topic}:" in log, f"{proc.label}: no drop logged on {topic}\n{log[-3000:]}"
         assert "Traceback" not in log
-    coord_log = coord.output()
-    assert "not a neighbour" in coord_log and "stale round" in coord_log
-    assert "not a neighbour" in sim.output() and "NaN" not in metrics.output().split("dropped")[0]
+    # reasons that do not depend on when a volley lands in a round
+    coord_log, sim_log, metrics_log = coord.output(), sim.output(), metrics.output()
+    assert "not a neighbour of node" in coord_log and "stale round" in coord_log
+    assert "'robot' = 99 out of range" in coord_log and "schema version 99" in coord_log
+    assert any("not a neighbour of node" in p.output() for p in team)
+    assert "stale round" in sim_log or "not a neighbour" in sim_log
+    for reason in ("layout size", "is not an integer in", "stale step", "'t=<step>'"):
+        assert reason in metrics_log, reason
     assert all(p.alive() for p in stack.procs)
 
 

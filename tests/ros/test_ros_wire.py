@@ -179,6 +179,7 @@ def test_launch_file_rviz_config_and_wrappers_are_installed():
     import ast
     import importlib.util
     import os
+    import re
     import sys
     from pathlib import Path
 
@@ -203,5 +204,6 @@ def test_launch_file_rviz_config_and_wrappers_are_installed():
                      ("patrol_policy", "coordinator_node"), ("patrol_policy", "policy_node")]:
         wrapper = prefix / "lib" / pkg / exe
         assert wrapper.is_file() and os.access(wrapper, os.X_OK), wrapper
-        target = (wrapper.parent / "../../bin").resolve() / wrapper.read_text().split("bin/")[1].split('"')[0]
-        assert target.is_file(), target
+        script = re.search(r'"\$\(dirname "\$0"\)/\.\./\.\./bin/(patrol_\w+)"', wrapper.read_text())
+        assert script, wrapper.read_text()
+        assert (wrapper.parent / "../../bin" / script[1]).resolve().is_file(), script[1]

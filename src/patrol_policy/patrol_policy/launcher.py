@@ -215,7 +215,7 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
             deadline = time.monotonic() + 5.0
             while _file_id(results) == before and time.monotonic() < deadline:
                 monitor.spin(0.05)
-            monitor.spin_for(0.3)  # the sim repeats its end status every second; catch it if we can
+            monitor.spin_for(1.5)  # the sim repeats its end status every second: catch one
     finally:
         bar.close()
         sim_first = sorted(nodes, key=lambda n: {"sim": 0, "coordinator": 1, "policy": 2, "metrics": 3}[n.role])

@@ -66,4 +66,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # `python -m patrol_sim.cli`: run the installed module, not this __main__ copy, so that the
+    # error classes raised by the commands are the ones caught above.
+    from patrol_sim.cli import main as installed_main
+
+    sys.exit(installed_main())

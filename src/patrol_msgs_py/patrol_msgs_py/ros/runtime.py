@@ -7,6 +7,7 @@ Exit statuses: 0 after a clean stop, 2 for a bad parameter (one log line), 1 for
 from __future__ import annotations
 
 import math
+import re
 import signal
 import sys
 import time
@@ -114,23 +115,27 @@ def accept() -> SetParametersResult:
 
 # -- dropped messages ----------------------------------------------------------------------------
 class DropLog:
-    """Log every dropped message, but at most `burst` lines per topic and then one per `period`
-    seconds (with the running count), so a flood cannot drown the log."""
+    """Log every kind of dropped message, but at most `burst` lines per topic and kind of problem
+    (the reason with its numbers masked) and then one per `period` seconds with the running
+    count, so a flood of one kind can neither drown the log nor hide another kind."""
 
     def __init__(self, logger, burst: int = 5, period: float = 1.0):
         self.logger = logger
         self.burst, self.period = burst, period
-        self.counts: dict[str, int] = {}
-        self._last: dict[str, float] = {}
+        self.counts: dict[str, int] = {}     # per topic
+        self._kinds: dict[tuple[str, str], tuple[int, float]] = {}
 
     def __call__(self, topic: str, reason: str) -> None:
-        n = self.counts.get(topic, 0) + 1
-        self.counts[topic] = n
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        key = (topic, re.sub(r"\d+", "#", reason)[:60])
+        n, last = self._kinds.get(key, (0, 0.0))
+        n += 1
         now = time.monotonic()
-        if n <= self.burst or now - self._last.get(topic, 0.0) >= self.period:
-            self._last[topic] = now
-            more = f" ({n} dropped on this topic so far)" if n > self.burst else ""
+        if n <= self.burst or now - last >= self.period:
+            last = now
+            more = f" ({self.counts[topic]} dropped on this topic so far)" if n > self.burst else ""
             self.logger.warning(f"dropped a message on {topic}: {reason}{more}")
+        self._kinds[key] = (n, last)
 
 
 # -- main loop -----------------------------------------------------------------------------------
