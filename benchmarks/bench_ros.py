@@ -101,6 +101,7 @@ def main() -> int:
     print("-" * len(header))
     for map_name, robots, spec in cases:
         for k in range(args.repeats):
+            offline_seconds(map_name, robots, spec, args.seed, 10)  # warm: imports, model load
             base = offline_seconds(map_name, robots, spec, args.seed, args.steps)
             r = ros_run(map_name, robots, spec, args.seed, args.steps, domain, str(tmp / "log"))
             domain += 1

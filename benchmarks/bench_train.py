@@ -18,9 +18,12 @@ def main():
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--updates", type=int, default=2)
     ap.add_argument("--envs", type=int, default=PPOConfig.num_envs)
+    ap.add_argument("--epochs", type=int, default=PPOConfig.update_epochs)
+    ap.add_argument("--minibatches", type=int, default=PPOConfig.minibatches)
     args = ap.parse_args()
     cfg = PPOConfig(map=args.map, robots=args.robots, num_envs=args.envs, steps=1000,
-                    episodes=args.envs * args.updates)
+                    episodes=args.envs * args.updates, update_epochs=args.epochs,
+                    minibatches=args.minibatches)
     tr = Trainer(cfg)
     roll = upd = cpu = 0.0
     eps = 0
@@ -36,7 +39,8 @@ def main():
         upd += t2 - t1
         eps += len(ro.episodes)
     per = (roll + upd) / eps
-    print(f"{args.map}, {args.robots} robots, {eps} episodes of 1000 steps, {args.envs} at once")
+    print(f"{args.map}, {args.robots} robots, {eps} episodes of 1000 steps, {args.envs} at once, "
+          f"{args.epochs} epochs x {args.minibatches} minibatches")
     print(f"  rollout {roll / eps:.3f} s/episode, update {upd / eps:.3f} s/episode, "
           f"total {per:.3f} s/episode wall ({cpu / eps:.3f} s CPU)")
     lo, hi = REFERENCE_S_PER_EPISODE

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -23,15 +26,44 @@ from ros_support import BIN, SCRIPTS, Stack  # noqa: E402
 _DOMAINS = itertools.count((os.getpid() * 7) % 100)
 
 
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    setattr(item, f"rep_{call.when}", outcome.get_result())
+
+
+@pytest.fixture(scope="session")
+def ros_tmp_root():
+    """Our own temporary root: pytest's shared basetemp rotation (keep 3 sessions) could remove
+    a directory that a running node still writes to when other pytest sessions start."""
+    root = Path(tempfile.mkdtemp(prefix="patrol-ros-tests-"))
+    yield root
+    if not any(root.iterdir()):
+        root.rmdir()
+
+
+@pytest.fixture
+def tmp_path(ros_tmp_root, request):
+    """Per test; removed when the test passed, kept (with every node's log) when it failed."""
+    d = ros_tmp_root / re.sub(r"[^\w.-]+", "_", request.node.name)[:100]
+    d.mkdir()
+    yield d
+    rep = getattr(request.node, "rep_call", None)
+    if rep is not None and rep.passed:
+        shutil.rmtree(d, ignore_errors=True)
+
+
 @pytest.fixture(scope="session", autouse=True)
-def ros_session_env(tmp_path_factory):
+def ros_session_env(ros_tmp_root):
     for script in SCRIPTS.values():
         if not (BIN / script).is_file():
             pytest.fail(f"{BIN / script} missing: run ./dev setup")
     saved = {k: os.environ.get(k) for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOG_DIR")}
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ["ROS_LOG_DIR"] = str(tmp_path_factory.mktemp("ros_log"))
+    log_dir = Path(tempfile.mkdtemp(prefix="patrol-ros-log-"))
+    os.environ["ROS_LOG_DIR"] = str(log_dir)
     yield
+    shutil.rmtree(log_dir, ignore_errors=True)
     for k, v in saved.items():
         if v is None:
             os.environ.pop(k, None)

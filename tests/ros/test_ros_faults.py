@@ -39,7 +39,6 @@ class Injector:
     and steps. On each round it sees it fires one volley aimed at that round."""
 
     def __init__(self, peer, patrol_map, robots):
-        from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401 (type registry warm-up)
         from std_msgs.msg import Float32MultiArray, String
 
         from patrol_msgs_py.ros import qos
@@ -271,10 +270,11 @@ def test_live_policy_swap_takes_effect_at_the_next_decision(stack, tmp_path, pee
         String, names.DECISIONS,
         lambda msg: answers.append((time.monotonic(), *(lambda d: (d["robot"], d["policy"]))(json.loads(msg.data)))),
         qos.PROTOCOL)
+    topics = _Watch(peer)
     stack.team(3, policy="greedy")
     stack.node("coordinator")
     stack.node("metrics", output=str(out))
-    stack.node("sim", map="grid", robots=3, steps=2000, seed=1, rate=250.0)
+    stack.node("sim", map="grid", robots=3, steps=2000, seed=1, rate=250.0, step_duration=0.5)
     client = peer.node.create_client(SetParameters, "/robot_0/policy_node/set_parameters")
     peer.spin_until(lambda: len([a for a in answers if a[1] == 0]) >= 3, 60, "robot 0's first decisions")
 
@@ -304,3 +304,112 @@ def test_live_policy_swap_takes_effect_at_the_next_decision(stack, tmp_path, pee
     assert {p for t, r, p in answers if r != 0} == {"greedy"}
     rec = read_results(out)
     assert rec["policy"] == "mixed" and rec["policies"] == ["cbls", "greedy", "greedy"]
+    peer.spin(1.0)
+    topics.check(peer, rec, steps=2000, step_duration=0.5)
+
+
+class _Watch:
+    """The public topics of a real-time run, as a user's node (or RViz) sees them."""
+
+    def __init__(self, peer):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseArray
+        from rosgraph_msgs.msg import Clock
+        from std_msgs.msg import Float32MultiArray
+        from visualization_msgs.msg import MarkerArray
+
+        from patrol_msgs_py.ros import qos
+
+        self.idleness, self.poses, self.markers, self.clock, self.metrics = [], [], [], [], []
+        n = peer.node
+        n.create_subscription(Float32MultiArray, names.IDLENESS, self.idleness.append, qos.STEP_STREAM)
+        n.create_subscription(PoseArray, names.ROBOT_POSES, self.poses.append, 100)
+        n.create_subscription(MarkerArray, names.MARKERS, self.markers.append, 100)
+        n.create_subscription(Clock, names.CLOCK, self.clock.append, 100)
+        n.create_subscription(DiagnosticArray, names.METRICS, self.metrics.append, 100)
+
+    def check(self, peer, rec, steps, step_duration):
+        from std_msgs.msg import String
+
+        from patrol_msgs_py.protocol import RunInfo
+        from patrol_msgs_py.ros import qos
+        from patrol_msgs_py.ros.codecs import decode_idleness, decode_metrics
+        from patrol_sim.maps import load_map
+        from patrol_sim.metrics import IdlenessTracker
+
+        m = load_map("grid")
+        # every step 0..T, in order, and the visits they imply are the metrics node's
+        decoded = [decode_idleness(msg, m.num_patrol) for msg in self.idleness]
+        assert [t for t, _ in decoded] == list(range(steps + 1))
+        tracker = IdlenessTracker(m.num_patrol)
+        for t, idle in decoded[1:]:
+            for v, x in enumerate(idle):
+                if x == 0:
+                    tracker.visit(v, t)
+        mine = tracker.metrics(steps)
+        assert (mine.agi, mine.entropy, mine.worst_idleness) == (rec["agi"], rec["entropy"], rec["worst_idleness"])
+        # poses: frame map, one per robot, stamped with sim time, on the map's extent
+        last = self.poses[-1]
+        assert last.header.frame_id == "map" and len(last.poses) == 3
+        assert last.header.stamp.sec + last.header.stamp.nanosec * 1e-9 == steps * step_duration
+        xs = [p.position.x for msg in self.poses for p in msg.poses]
+        assert min(xs) >= m.coords[:, 0].min() and max(xs) <= m.coords[:, 0].max()
+        assert len({round(x, 3) for x in xs}) > m.num_patrol  # interpolated along the edges
+        ns = {mk.ns: mk for mk in self.markers[-1].markers}
+        assert len(ns["patrol_nodes"].colors) == m.num_patrol and len(ns["robots"].points) == 3
+        ticks = [c.clock.sec + c.clock.nanosec * 1e-9 for c in self.clock]
+        assert ticks == sorted(ticks) and ticks[-1] == steps * step_duration
+        final = decode_metrics(self.metrics[-1])
+        assert final["message"] == "complete" and final["step"] == steps
+        assert (final["agi"], final["worst_idleness"]) == (rec["agi"], rec["worst_idleness"])
+        # the map is latched: a node that joins after the run still gets it
+        got = []
+        peer.node.create_subscription(String, names.MAP, got.append, qos.LATCHED)
+        peer.spin_until(lambda: got, 10, "the latched run description")
+        from patrol_msgs_py.protocol import decode
+
+        info = decode(got[0].data, RunInfo)
+        assert info.robots == 3 and info.steps == steps and info.map_doc["name"] == "grid"
+
+
+def _children(pid: int) -> dict[int, str]:
+    """pid -> command line of a process's children."""
+    out = {}
+    for c in open(f"/proc/{pid}/task/{pid}/children").read().split():
+        try:
+            out[int(c)] = open(f"/proc/{c}/cmdline").read().replace("\0", " ")
+        except FileNotFoundError:
+            pass
+    return out
+
+
+@pytest.mark.timeout(150)
+def test_launch_exits_nonzero_when_a_node_fails(stack, tmp_path):
+    """A policy node that dies mid-run: the run completes on fallback decisions, the launcher
+    names the node and exits 1. The simulator dying: the launcher stops everything and exits 1."""
+    import os
+
+    out = tmp_path / "out"
+    launch = stack.command("launch", [BIN / "patrol", "launch", "--map", "grid", "--robots", 3,
+                                      "--steps", 1500, "--rate", 500, "--decision-timeout", 0.2,
+                                      "--out", out, "--no-progress", "--verbose"])
+    wait_for(lambda: "starting the run" in launch.output(), 90, "the run to start", stack)
+    victim = next(p for p, cmd in _children(launch.pid).items() if "robot_id:=1" in cmd)
+    os.kill(victim, signal.SIGKILL)
+    assert launch.wait(timeout=60) == 1
+    text = launch.output()
+    assert "robot_1/policy_node exited with status -9 before the run ended" in text
+    assert "final metrics:" in text and read_results(out / "run.json")["steps"] == 1500
+
+    launch = stack.command("launch2", [BIN / "patrol", "launch", "--map", "grid", "--robots", 3,
+                                       "--steps", 100000, "--rate", 200, "--no-progress", "--verbose"])
+    wait_for(lambda: "starting the run" in launch.output(), 90, "the second run to start", stack)
+    kids = _children(launch.pid)
+    sim = next(p for p, cmd in kids.items() if "patrol_sim_node" in cmd)
+    os.kill(sim, signal.SIGKILL)
+    t0 = time.monotonic()
+    assert launch.wait(timeout=30) == 1
+    assert time.monotonic() - t0 < 15
+    assert "sim_node exited with status -9 before the run ended" in launch.output()
+    assert not any(os.path.exists(f"/proc/{p}") and open(f"/proc/{p}/stat").read().split()[2] != "Z"
+                   for p in kids), "a node outlived the launcher"

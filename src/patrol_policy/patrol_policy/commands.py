@@ -46,6 +46,16 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _nonnegative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a non-negative number, got {v}")
+    return v
+
+
 # -- patrol train ---------------------------------------------------------------------------
 def train_command(sub, name):
     from patrol_policy.ppo import PPOConfig
@@ -67,8 +77,23 @@ def train_command(sub, name):
     p.add_argument("--lr", type=_positive_float, default=d.lr)
     p.add_argument("--gae-lambda", type=_unit_float, default=d.gae_lambda,
                    help=f"GAE λ per decision; 0 = TD(0) (default {d.gae_lambda})")
-    p.add_argument("--ent-coef", type=float, default=d.ent_coef)
+    p.add_argument("--ent-coef", type=_nonnegative_float, default=d.ent_coef,
+                   help=f"entropy bonus; the initial one with --target-entropy (default {d.ent_coef})")
+    p.add_argument("--target-entropy", type=_nonnegative_float, default=d.target_entropy,
+                   help="adapt the entropy bonus to keep this many nats per decision "
+                        "(default 0 = fixed --ent-coef)")
+    p.add_argument("--ent-lr", type=_nonnegative_float, default=d.ent_lr,
+                   help=f"step of log(ent-coef) per update and nat of error (default {d.ent_lr})")
+    p.add_argument("--hg-bonus", type=_nonnegative_float, default=d.hg_bonus,
+                   help="reward visits whose revisit interval is rare for that node "
+                        "(default 0 = the paper's -IGI reward only)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
+    p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
+    p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
+                   help="stop and save once training took this long (default 0 = no limit)")
+    p.add_argument("--default-temperature", type=_positive_float, default=None,
+                   help="temperature stored in the model; gat_mat uses it when no temperature "
+                        "is given (calibrate it on held-out seeds, not the reproduce ones)")
     p.add_argument("--threads", type=positive_int, default=d.threads)
     p.add_argument("--resume", metavar="MODEL.pt", help="continue a training from its checkpoint")
     p.add_argument("--out", required=True, metavar="MODEL.pt",
@@ -88,14 +113,29 @@ def _run_train(args):
     cfg = PPOConfig(map=args.map, robots=args.robots, seed=args.seed, episodes=args.episodes,
                     num_envs=args.envs, steps=args.steps, feature_set=args.features,
                     gat_blocks=args.gat_blocks, lr=args.lr, gae_lambda=args.gae_lambda,
-                    ent_coef=args.ent_coef, update_epochs=args.epochs, threads=args.threads)
+                    ent_coef=args.ent_coef, target_entropy=args.target_entropy,
+                    ent_lr=args.ent_lr, hg_bonus=args.hg_bonus, update_epochs=args.epochs, minibatches=args.minibatches,
+                    max_minutes=args.max_minutes, threads=args.threads)
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
     trainer = Trainer(cfg, resume=args.resume)
+    old = {}
+    if args.resume:  # its metadata before the training overwrites the file
+        from patrol_policy.checkpoint import read_checkpoint
+
+        old = read_checkpoint(args.resume)["meta"]
     command = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     start = time.perf_counter()
     last = trainer.train(out, progress=not args.no_progress)
-    trainer.save(out, {"command": command})
+    meta = {"command": command}
+    if args.default_temperature is not None:
+        meta["temperature"] = args.default_temperature
+    if args.resume:  # keep the first command and a calibrated temperature across a resume
+        if old.get("command"):
+            meta["command"] = f"{old['command']} ; {command}"
+        if args.default_temperature is None and old.get("temperature") is not None:
+            meta["temperature"] = old["temperature"]
+    trainer.save(out, meta)
     print(f"trained {trainer.episodes_done} episodes in {time.perf_counter() - start:.0f} s "
           f"(training time in total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")
     print(f"wrote {out}, {out.with_suffix('.csv')}, {out.with_suffix('.png')}")
@@ -133,8 +173,8 @@ def reproduce_command(sub, name):
     p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
     p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
-    p.add_argument("--temperature", type=_positive_float, default=1.0,
-                   help="gat_mat temperature (default 1)")
+    p.add_argument("--temperature", type=_positive_float, default=None,
+                   help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
     p.add_argument("--out", required=True, help="directory for the table, plots and runs")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_reproduce)
@@ -150,7 +190,7 @@ def _run_reproduce(args):
     from patrol_sim.tour import ideal_cyclic_agi
 
     out = prepare_output_dir(args.out)
-    gat = "gat_mat" if args.temperature == 1.0 else f"gat_mat:temperature={args.temperature}"
+    gat = "gat_mat" if args.temperature is None else f"gat_mat:temperature={args.temperature:g}"
     specs = resolve_policies([gat, *REPRODUCE_POLICIES[1:]])
     maps = [(load_map(n), r) for n, r in PAPER_MAPS]
     for m, r in maps:  # fail before the work: every bundled model must load

@@ -42,6 +42,11 @@ def launch_command(sub, name):
     p = sub.add_parser(name, help="run the ROS 2 node stack (sim, coordinator, metrics, policy nodes)",
                        description=__doc__.split("\n\n")[1] if __doc__ else None)
     add_run_arguments(p)
+    for action in p._actions:  # the shared flag means something else here
+        if action.dest == "policy":
+            action.help = "policy with plugin parameters: once for every robot, or once per robot (default greedy)"
+        elif action.dest == "seed":
+            action.help = "run seed (start nodes, decision order, each robot's random stream)"
     p.add_argument("--rate", type=_float_at_least(0.0, False), default=0.0,
                    help="steps per second; 0 = lockstep, deterministic (default 0)")
     p.add_argument("--out", help="directory for run.json (the metrics node's results file)")
@@ -177,17 +182,22 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
     failed: list[str] = []
     outcome = "failed"
     try:
+        monitor = _Monitor()  # first, so that it has joined the graph when the run starts
         for n in nodes:
             rp.start(n, env)
-        for n in nodes:
             rp.read_output(n, on_line)
-        monitor = _Monitor()
         t_start = time.monotonic()
+        shown_tenth = 0
         while True:
             monitor.spin(0.1)
             if monitor.step is not None:
                 bar.n = min(monitor.step, args.steps)
                 bar.set_postfix_str(f"AGI {monitor.agi:.2f} H_G {monitor.entropy:.2f}", refresh=True)
+                tenth = 10 * monitor.step // args.steps
+                if bar.disable and not args.no_progress and tenth > shown_tenth:
+                    shown_tenth = tenth  # no terminal for a bar: a line per tenth of the run
+                    print(f"  t = {monitor.step}/{args.steps}  AGI {monitor.agi:.2f}  "
+                          f"H_G {monitor.entropy:.2f}", file=sys.stderr, flush=True)
             if signals.count:
                 outcome = "interrupted"
                 break
@@ -215,7 +225,7 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
             deadline = time.monotonic() + 5.0
             while _file_id(results) == before and time.monotonic() < deadline:
                 monitor.spin(0.05)
-            monitor.spin_for(1.5)  # the sim repeats its end status every second: catch one
+            monitor.spin_for(4.0)  # latched end status; DDS may need a re-announcement (<= 3 s) to match us
     finally:
         bar.close()
         sim_first = sorted(nodes, key=lambda n: {"sim": 0, "coordinator": 1, "policy": 2, "metrics": 3}[n.role])
@@ -288,7 +298,7 @@ class _Monitor:
         self.final = None
         self.end_stats = None
         self.node.create_subscription(DiagnosticArray, names.METRICS, self._on_metrics, qos.LATEST)
-        self.node.create_subscription(String, names.SIM_STATUS, self._on_status, qos.PROTOCOL)
+        self.node.create_subscription(String, names.SIM_STATUS, self._on_status, qos.STATUS)
 
     def _on_metrics(self, msg):
         from patrol_msgs_py.protocol import WireError

@@ -2,7 +2,9 @@
 
 `model` picks the weights: empty (default) = the bundled model trained for this map name and
 team size (models/<map>_n<N>.pt), or a path to a model file from `patrol train`. `temperature`
-divides the logits (lower = more efficient, higher = less predictable). The action is drawn
+divides the logits (lower = more efficient, higher = less predictable); 0 (the default) means
+the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
+--default-temperature` after calibration on held-out seeds), or 1 for a model without one. The action is drawn
 from the robot's own random stream, so a run is deterministic given the seed.
 """
 
@@ -60,12 +62,25 @@ def load_cached(path: Path):
     return hit[1], hit[2]
 
 
+def model_temperature(meta: dict) -> float:
+    """The calibrated default temperature a model file carries, 1 without one."""
+    t = meta.get("temperature", 1.0)
+    try:
+        t = float(t)
+    except (TypeError, ValueError):
+        raise PolicyError(f"gat_mat: model temperature {t!r} is not a number") from None
+    if not (t > 0 and np.isfinite(t)):
+        raise PolicyError(f"gat_mat: model temperature {t!r} is not positive")
+    return t
+
+
 class GatMatPolicy(Policy):
     name = "gat_mat"
     params = {
         "model": Param(str, "", "model file; empty = the bundled model for this map and team size"),
-        "temperature": Param(float, 1.0, "divides the logits: < 1 more efficient, > 1 less predictable",
-                             check=lambda v: v > 0, check_doc="positive"),
+        "temperature": Param(float, 0.0, "divides the logits: < 1 more efficient, > 1 less "
+                             "predictable; 0 = the model's calibrated one (1 if it has none)",
+                             check=lambda v: v >= 0, check_doc="non-negative"),
     }
 
     def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
@@ -78,6 +93,7 @@ class GatMatPolicy(Policy):
         self.feature_set = self.net.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
         self.adj = GraphTensors.from_context(self.ctx).adj.numpy()
+        self.temperature = self.p.temperature or model_temperature(self.meta)
 
     def probabilities(self, obs, buffer) -> np.ndarray:
         """Action distribution over the neighbour slots of the robot's node (float64)."""
@@ -90,7 +106,7 @@ class GatMatPolicy(Policy):
         h = self.fast.encode(inp.x[0], self.adj)
         logits = self.fast.logits(h, int(inp.own[0]), inp.buf_target[0], inp.buf_feat[0],
                                   int(inp.buf_len[0]), self.ctx.nbr_idx, self.ctx.nbr_mask)
-        z = logits.astype(np.float64) / self.p.temperature
+        z = logits.astype(np.float64) / self.temperature
         e = np.exp(z - z.max())
         return e / e.sum()
 

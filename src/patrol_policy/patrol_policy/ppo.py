@@ -11,6 +11,11 @@
   A_i = δ_i + γ^{Δ_i} λ A_{i'}, δ_i = G_i + γ^{Δ_i} V(o_{i'}) - V(o_i); λ = 0 gives TD(0).
 - Reward per step r(t) = -IGI(t) · (1 - γ) / time_scale (time_scale = ideal revisit interval,
   features.py) so that values are O(1) on every map.
+- Entropy bonus: fixed `ent_coef`, or with `target_entropy` > 0 an adaptive coefficient (as
+  SAC's temperature tuning): after each update log(ent_coef) moves by ent_lr · (target − mean
+  policy entropy), so the policy keeps about `target_entropy` nats per decision and learns to
+  randomise among good moves instead of collapsing to a deterministic tour (unpredictability is
+  half the goal).
 Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
 nothing and are left out of the loss.
 """
@@ -42,6 +47,7 @@ LOG_COLUMNS = (
     "agi",                # mean AGI of this update's training episodes
     "entropy_hg",         # mean H_G of those episodes
     "policy_entropy",     # mean entropy (nats) of the action distributions
+    "ent_coef",           # entropy coefficient used in this update
     "policy_loss", "value_loss", "approx_kl", "clip_fraction", "explained_variance",
     "decisions",          # decisions collected in this update
     "rollout_s", "update_s",
@@ -72,11 +78,17 @@ class PPOConfig:
     clip_coef: float = 0.2
     update_epochs: int = 4
     minibatches: int = 4
-    ent_coef: float = 0.01
+    ent_coef: float = 0.01  # the initial one when target_entropy > 0
+    target_entropy: float = 0.0  # nats per decision; 0 = keep ent_coef fixed
+    ent_lr: float = 1.0  # step of log(ent_coef) per update and nat of entropy error
+    hg_bonus: float = 0.0  # interval-surprise bonus per visit (vec_env.py); 0 = the paper's reward
+    ent_coef_min: float = 0.005  # bounds of the adapted coefficient: the floor keeps it from
+    ent_coef_max: float = 0.5  # sinking so low early (entropy above target) that it lags later
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     target_tau: float = 0.1  # Polyak step of the target critic per update
     norm_adv: bool = True
+    max_minutes: float = 0.0  # stop (and save) once training has taken this long; 0 = no limit
     threads: int = 1  # small tensors: more threads mostly add contention on a shared CPU
 
     def net_config(self) -> NetConfig:
@@ -97,6 +109,13 @@ class PPOConfig:
             raise ValueError(f"target_tau must be in (0, 1] (got {self.target_tau})")
         if self.lr <= 0:
             raise ValueError(f"lr must be positive (got {self.lr})")
+        if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus) < 0:
+            raise ValueError("ent_coef, target_entropy, ent_lr and hg_bonus must not be negative")
+        if not 0 < self.ent_coef_min <= self.ent_coef_max:
+            raise ValueError("need 0 < ent_coef_min <= ent_coef_max")
+        if self.target_entropy > 0 and not 0 < self.ent_coef <= self.ent_coef_max:
+            raise ValueError(f"with target_entropy the initial ent_coef must be in (0, "
+                             f"{self.ent_coef_max}] (got {self.ent_coef})")
         return self
 
     @classmethod
@@ -132,6 +151,13 @@ def semi_mdp_targets(ro: Rollout, v_old: np.ndarray, v_targ: np.ndarray, gamma: 
     return adv, y, valid
 
 
+def adapt_ent_coef(coef: float, entropy: float, cfg: PPOConfig) -> float:
+    """One step of the entropy-coefficient controller: up when the policy is less random than
+    the target, down when more; bounded to [ent_coef_min, ent_coef_max]."""
+    new = coef * math.exp(cfg.ent_lr * (cfg.target_entropy - entropy))
+    return float(min(max(new, cfg.ent_coef_min), cfg.ent_coef_max))
+
+
 class Trainer:
     def __init__(self, cfg: PPOConfig, resume: str | None = None):
         self.cfg = cfg.check()
@@ -142,7 +168,7 @@ class Trainer:
         self.time_scale = ctx.time_scale
         self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
         self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
-                                self.reward_scale, cfg.order)
+                                self.reward_scale, cfg.order, cfg.hg_bonus)
         self.graph = GraphTensors.from_context(ctx)
         torch.manual_seed(cfg.seed)
         self.net = GatMatNet(cfg.net_config())
@@ -154,6 +180,7 @@ class Trainer:
         self.update_index = 0
         self.episodes_done = 0
         self.wall_s = 0.0
+        self.ent_coef = float(cfg.ent_coef)
         self.history: list[dict] = []
         if resume:
             self._resume(resume)
@@ -179,6 +206,7 @@ class Trainer:
         self.update_index = int(st["update"])
         self.episodes_done = int(st["episodes"])
         self.wall_s = float(st["wall_s"])
+        self.ent_coef = float(st.get("ent_coef", self.cfg.ent_coef))
         self.history = list(st.get("history", []))
 
     def save(self, path, extra_meta: dict | None = None) -> None:
@@ -189,7 +217,7 @@ class Trainer:
         state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
                  "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
                  "update": self.update_index, "episodes": self.episodes_done,
-                 "wall_s": self.wall_s, "history": self.history}
+                 "wall_s": self.wall_s, "ent_coef": self.ent_coef, "history": self.history}
         save_checkpoint(path, self.net, meta, state)
 
     # -- acting --------------------------------------------------------------------------------
@@ -252,7 +280,7 @@ class Trainer:
                                     -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
                 v_loss = 0.5 * F.mse_loss(value, y_t[mb])
                 ent = masked_entropy(logits).mean()
-                loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent
+                loss = pg_loss + cfg.vf_coef * v_loss - self.ent_coef * ent
                 self.opt.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
@@ -270,6 +298,9 @@ class Trainer:
         ev = float("nan") if var_y == 0 else 1.0 - float(np.var(y[idx] - v_old[idx])) / var_y
         out = {k: float(np.mean(v)) for k, v in stats.items()}
         out["explained_variance"] = ev
+        out["ent_coef"] = self.ent_coef
+        if cfg.target_entropy > 0:
+            self.ent_coef = adapt_ent_coef(self.ent_coef, out["policy_entropy"], cfg)
         return out
 
     def train(self, out_path, progress: bool = True, save_every: int = 10, log=None) -> dict:
@@ -285,6 +316,8 @@ class Trainer:
                    desc="train", disable=not progress, file=sys.stderr, dynamic_ncols=True)
         try:
             while self.episodes_done < cfg.episodes:
+                if cfg.max_minutes > 0 and self.wall_s >= 60.0 * cfg.max_minutes:
+                    break  # the wall-time budget: the checkpoint records the episodes done
                 start = time.perf_counter()
                 if cfg.anneal_lr:
                     frac = 1.0 - self.update_index / max(total_updates, 1)

@@ -1,13 +1,13 @@
-"""Starting and stopping the stack's node processes (used by `patrol launch` and the benchmark).
+"""Starting and stopping the stack's node processes (used by `patrol launch`).
 
-Children get PR_SET_PDEATHSIG = SIGTERM, so they stop cleanly even if the launcher is killed;
-`stop` sends SIGINT, waits, and SIGKILLs whatever is left after the deadline.
+Children get PATROL_SUPERVISOR_PID, so they stop cleanly by themselves if the launcher is
+killed (see patrol_msgs_py.ros.runtime); `stop` sends SIGINT, waits, and SIGKILLs whatever is
+left after the deadline.
 """
 
 from __future__ import annotations
 
 import collections
-import ctypes
 import os
 import shutil
 import signal
@@ -19,9 +19,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from patrol_msgs_py.names import EXECUTABLES
-
-PR_SET_PDEATHSIG = 1
-
 
 def find_executable(package: str, exe: str) -> str:
     """The console script of `ros2 run <package> <exe>`: next to this Python, else on PATH."""
@@ -49,13 +46,6 @@ def ros_args(params: dict, remaps: dict | None = None) -> list[str]:
     return out
 
 
-def _die_with_parent():  # runs in the child between fork and exec
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
-
-
 @dataclass
 class NodeProcess:
     label: str           # e.g. "sim_node", "robot_1/policy_node"
@@ -74,7 +64,7 @@ def start(node: NodeProcess, env: dict) -> NodeProcess:
     """Start a node with its stdout and stderr merged into one pipe (see `read_output`)."""
     node.proc = subprocess.Popen(node.argv, env=env, stdin=subprocess.DEVNULL,
                                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 bufsize=1, errors="replace", preexec_fn=_die_with_parent)
+                                 bufsize=1, errors="replace")
     return node
 
 
@@ -119,4 +109,5 @@ def node_env(base: dict | None = None) -> dict:
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     env.setdefault("PYTHONUNBUFFERED", "1")
+    env["PATROL_SUPERVISOR_PID"] = str(os.getpid())
     return env

@@ -11,6 +11,12 @@ Rewards (semi-MDP, per robot): robot n's transition runs from one of its decisio
 one; its reward is the discounted sum of r(t) = -IGI(t) · reward_scale over the steps in
 between. The engine jumps over quiet steps, so each jump's sum is computed in closed form
 (`discounted_igi_sum`) from the idleness before and after it.
+
+Optional interval-surprise bonus (`hg_bonus` > 0, off by default): H_G is the entropy of each
+node's binned revisit intervals, so a visit whose interval falls in a bin that node has seldom
+seen this episode earns the robot that made it hg_bonus · (1 − γ) · (−ln p̂), p̂ = (count of
+that bin + 1) / (visits so far + 10). It rewards spreading the intervals, which the −IGI reward
+alone never does.
 """
 
 from __future__ import annotations
@@ -65,7 +71,7 @@ class Rollout:
 
 class VecPatrolEnv:
     def __init__(self, patrol_map: PatrolMap, robots: int, steps: int, feature_set: str,
-                 gamma: float, reward_scale: float, order: str = "id"):
+                 gamma: float, reward_scale: float, order: str = "id", hg_bonus: float = 0.0):
         self.map = patrol_map
         self.robots = robots
         self.steps = steps
@@ -73,6 +79,7 @@ class VecPatrolEnv:
         self.gamma = gamma
         self.reward_scale = reward_scale
         self.order = order
+        self.hg_bonus = float(hg_bonus)
         self.ctx = map_context(patrol_map, robots)
 
     def run(self, seeds, act) -> Rollout:
@@ -91,6 +98,7 @@ class VecPatrolEnv:
         seg_return: list[float] = []
         seg_steps: list[int] = []
         metrics: list[Metrics | None] = [None] * E
+        bins = [dict() for _ in range(E)]  # (node, interval bin) -> visits, for hg_bonus
         active = list(range(E))
         count = 0
         while active:
@@ -143,11 +151,34 @@ class VecPatrolEnv:
                                                                 delta, gamma)
                     acc_g[e] += (gamma ** acc_steps[e]) * g
                     acc_steps[e] += delta
+                if self.hg_bonus > 0 and delta > 0:
+                    self._surprise_bonus(eng, arrived, idle0, delta, bins[e], acc_g[e],
+                                         acc_steps[e])
                 if arrived and not eng.done:
                     still.append(e)
                 else:
                     metrics[e] = eng.metrics()
             active = still
+        return self._rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics)
+
+    def _surprise_bonus(self, eng, arrived, idle0, delta, bins, acc_g, acc_steps) -> None:
+        seen = set()
+        for r in arrived:  # one visit per node and step, however many robots arrive
+            v = int(eng.robot_node[r])
+            if v in seen or eng.tracker.last_visit[v] != eng.t:
+                continue
+            seen.add(v)
+            b = int(idle0[v] + delta) // eng.tracker.bin_width
+            n = bins.get((v, -1), 0)
+            c = bins.get((v, b), 0)
+            bins[(v, -1)] = n + 1
+            bins[(v, b)] = c + 1
+            surprise = -np.log((c + 1.0) / (n + 10.0))
+            # at the last step of this robot's segment (acc_steps already includes it)
+            acc_g[r] += self.gamma ** (acc_steps[r] - 1) * self.hg_bonus * (1.0 - self.gamma) * surprise
+
+    @staticmethod
+    def _rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics) -> Rollout:
         inputs = DecisionInputs(
             np.concatenate([p.x for p in parts]), np.concatenate([p.own for p in parts]),
             np.concatenate([p.buf_target for p in parts]), np.concatenate([p.buf_feat for p in parts]),

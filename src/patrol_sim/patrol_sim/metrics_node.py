@@ -224,7 +224,7 @@ class MetricsNode(Node):
             self._maybe_finish()
 
     def stop(self, reason: str):
-        if self.run is not None and not self.done and self.t >= 0:
+        if self.run is not None and not self.done and self.t >= 1:
             self._write("interrupted")
 
 

@@ -30,7 +30,7 @@ from std_msgs.msg import Float32MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
 from patrol_msgs_py import names
-from patrol_msgs_py.protocol import (JointAction, Ready, RoundRequest, RunInfo, SimStatus, Snapshot,
+from patrol_msgs_py.protocol import (FLOAT32_EXACT, JointAction, Ready, RoundRequest, RunInfo, SimStatus, Snapshot,
                                      WireError, map_document, team_of)
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import (MarkerBuilder, clock_msg, decode_protocol, encode_protocol,
@@ -44,7 +44,8 @@ PARAMS = [
               lambda v: None if v.strip() else "must not be empty"),
     ParamSpec("robots", "int", 3, "team size N", lambda v: None if v >= 1 else "must be at least 1"),
     ParamSpec("steps", "int", 5000, "horizon T in steps; 0 = run until stopped",
-              lambda v: None if v >= 0 else "must be >= 0"),
+              lambda v: None if 0 <= v <= FLOAT32_EXACT else
+              f"must be in 0..{FLOAT32_EXACT} (idleness travels as float32)"),
     ParamSpec("seed", "int", 0, "run seed (start nodes; policies and order derive from it)"),
     ParamSpec("rate", "double", 0.0, "steps per second; 0 = lockstep (as fast as decisions come)",
               lambda v: None if v >= 0 else "must be >= 0"),
@@ -127,7 +128,7 @@ class SimNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATEST)
         self.pub_clock = self.create_publisher(Clock, names.CLOCK, qos.LATEST)
         self.pub_round = self.create_publisher(String, names.ROUND, qos.PROTOCOL)
-        self.pub_status = self.create_publisher(String, names.SIM_STATUS, qos.PROTOCOL)
+        self.pub_status = self.create_publisher(String, names.SIM_STATUS, qos.STATUS)
         self.create_subscription(String, names.READY, self._on_ready, qos.LATCHED_READER)
         self.create_subscription(String, names.JOINT_ACTION, self._on_joint_action, qos.PROTOCOL)
 
@@ -226,6 +227,8 @@ class SimNode(Node):
     def _on_joint_action(self, msg):
         try:
             action = decode_protocol(msg, JointAction, self.team, self.session)
+            if self.state == "ended":
+                return  # the answer to a round that the end of the run (real time) overtook
             if self.state != "running":
                 raise WireError(f"no round is open (sim is {self.state})")
             if self.pending is None or action.round != self.round:

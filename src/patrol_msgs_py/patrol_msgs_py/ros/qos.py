@@ -27,6 +27,12 @@ PROTOCOL = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
+# /patrol/sim_status: the simulator's latest states, latched, so that a tool that joins late
+# (the launcher, say, after a very short run) still gets the `end` status with the timings.
+STATUS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 # Visualisation and live status (poses, markers, metrics, clock): the latest value matters.
 # Reliable writers match both reliable (RViz default) and best-effort readers.
 LATEST = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
@@ -42,7 +48,7 @@ PROFILES = {
     "/robot_<i>/decision_request": (PROTOCOL, PROTOCOL),
     "/patrol/decisions": (PROTOCOL, PROTOCOL),
     "/patrol/joint_action": (PROTOCOL, PROTOCOL),
-    "/patrol/sim_status": (PROTOCOL, PROTOCOL),
+    "/patrol/sim_status": (STATUS, PROTOCOL),  # the launcher reads it with STATUS
     "/patrol/robot_poses": (LATEST, LATEST),
     "/patrol/markers": (LATEST, LATEST),
     "/patrol/metrics": (LATEST, LATEST),

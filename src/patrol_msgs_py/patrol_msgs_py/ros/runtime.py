@@ -7,6 +7,7 @@ Exit statuses: 0 after a clean stop, 2 for a bad parameter (one log line), 1 for
 from __future__ import annotations
 
 import math
+import os
 import re
 import signal
 import sys
@@ -163,8 +164,6 @@ EXECUTOR_ENV = "PATROL_EXECUTOR"
 def make_executor(context=None):
     """rclpy's C++ EventsExecutor (about 5x less CPU per message than the SingleThreadedExecutor,
     measured with a two-process ping-pong here), unless PATROL_EXECUTOR=single or it is missing."""
-    import os
-
     if os.environ.get(EXECUTOR_ENV, "events") != "single":
         try:
             from rclpy.experimental.events_executor import EventsExecutor
@@ -173,6 +172,18 @@ def make_executor(context=None):
         except ImportError:
             pass
     return SingleThreadedExecutor(context=context)
+
+
+SUPERVISOR_ENV = "PATROL_SUPERVISOR_PID"
+
+
+def _supervisor_pid() -> int | None:
+    """Set by `patrol launch` for its children: they stop (cleanly) when it is gone, even if
+    it was killed with SIGKILL and could not stop them."""
+    try:
+        return int(os.environ[SUPERVISOR_ENV])
+    except (KeyError, ValueError):
+        return None
 
 
 def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
@@ -190,9 +201,13 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
             return EXIT_CONFIG
         executor = make_executor()
         executor.add_node(node)
+        parent = _supervisor_pid()
         try:
             while not signals.received and getattr(node, "exit_code", None) is None:
                 executor.spin_once(timeout_sec=0.1)
+                if parent is not None and os.getppid() != parent:
+                    node.get_logger().warning("the launcher that started this node is gone: stopping")
+                    break
         except ExternalShutdownException:
             pass
         reason = "signal" if signals.received else "exit"

@@ -1,0 +1,122 @@
+"""A model's calibrated default temperature, and the adaptive entropy bonus."""
+
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from patrol_sim.engine import Engine
+from patrol_sim.evaluation import resolve_policies
+from patrol_sim.policy import PolicyError, make_policy
+
+from patrol_policy.checkpoint import load_model, save_checkpoint
+from patrol_policy.ppo import PPOConfig, adapt_ent_coef
+
+from conftest import make_net
+
+PATROL = str(Path(sys.executable).parent / "patrol")
+
+
+def _model(tmp_path, name, **meta):
+    path = tmp_path / name
+    save_checkpoint(path, make_net(seed=4), {"map": "grid", "robots": 3, **meta})
+    return str(path)
+
+
+def _probs(grid, path, seed=7, **params):
+    eng = Engine(grid, 3, seed=seed, steps=0)
+    for _ in range(5):  # a mid-run state
+        for r in eng.deciding():
+            eng.assign(r, grid.neighbours[eng.robot_node[r]][0])
+        eng.advance()
+    r = eng.order.arrange(eng.deciding())[0]
+    pol = make_policy("gat_mat", grid, r, 3, 0, {"model": path, **params})
+    return pol, pol.probabilities(eng.observation(), eng.travelling_buffer())
+
+
+def test_model_temperature_is_the_default_and_an_explicit_one_wins(tmp_path, grid):
+    hot = _model(tmp_path, "hot.pt", temperature=3.0)
+    plain = _model(tmp_path, "plain.pt")  # same weights, no calibrated temperature
+    pol, p_default = _probs(grid, hot)
+    assert pol.temperature == 3.0
+    _, p_plain_t3 = _probs(grid, plain, temperature=3.0)
+    np.testing.assert_allclose(p_default, p_plain_t3, rtol=1e-12)
+    pol, p_plain = _probs(grid, plain)
+    assert pol.temperature == 1.0
+    assert np.abs(p_plain - p_default).max() > 1e-3  # the temperature did change something
+    pol, p_explicit = _probs(grid, hot, temperature=1.0)  # explicit beats the model's
+    assert pol.temperature == 1.0
+    np.testing.assert_allclose(p_explicit, p_plain, rtol=1e-12)
+    # higher temperature, flatter distribution: entropy rises
+    ent = lambda p: -sum(x * math.log(x) for x in p if x > 0)
+    assert ent(p_default) > ent(p_plain)
+
+
+def test_bad_model_temperature_is_a_one_line_policy_error(tmp_path, grid):
+    bad = _model(tmp_path, "bad.pt", temperature=-1.0)
+    with pytest.raises(PolicyError, match="temperature"):
+        _probs(grid, bad)
+    with pytest.raises(PolicyError, match="temperature"):
+        resolve_policies(["gat_mat:temperature=-2"])
+
+
+def test_entropy_coefficient_follows_the_target():
+    cfg = PPOConfig(target_entropy=0.5, ent_lr=2.0, ent_coef=0.05)
+    up = adapt_ent_coef(0.05, 0.3, cfg)  # too deterministic: stronger bonus
+    down = adapt_ent_coef(0.05, 0.8, cfg)  # too random: weaker bonus
+    assert up == pytest.approx(0.05 * math.exp(0.4)) and down == pytest.approx(0.05 * math.exp(-0.6))
+    assert adapt_ent_coef(0.05, 0.5, cfg) == pytest.approx(0.05)
+    assert adapt_ent_coef(0.4, 0.0, cfg) == cfg.ent_coef_max
+    assert adapt_ent_coef(0.006, 1.1, cfg) == cfg.ent_coef_min
+    with pytest.raises(ValueError):
+        PPOConfig(target_entropy=0.5, ent_coef=0.0).check()
+
+
+def test_train_stores_the_default_temperature_and_adapts_the_bonus(tmp_path):
+    out = tmp_path / "t.pt"
+    args = ["train", "--map", "grid", "--robots", "3", "--episodes", "4", "--envs", "2",
+            "--steps", "60", "--seed", "5", "--target-entropy", "0.3", "--ent-coef", "0.05",
+            "--out", str(out), "--no-progress"]
+    proc = subprocess.run([PATROL, *args], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    _, meta = load_model(out)
+    assert "temperature" not in meta
+    import csv
+    rows = list(csv.DictReader(open(out.with_suffix(".csv"))))
+    # untrained policies are far more random than 0.3 nats: the bonus shrinks after update 1
+    assert float(rows[0]["ent_coef"]) == pytest.approx(0.05)
+    assert float(rows[1]["ent_coef"]) < 0.05
+    # calibrate afterwards: resume with no episodes left, store the temperature
+    proc = subprocess.run([PATROL, *args[:-3], "--resume", str(out), "--out", str(out),
+                           "--default-temperature", "1.5", "--no-progress"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    _, meta2 = load_model(out)
+    assert meta2["temperature"] == 1.5 and meta2["episodes"] == 4
+    assert meta2["command"].startswith(meta["command"])
+    spec = resolve_policies([f"gat_mat:model={out}"])[0]
+    from patrol_sim.maps import load_map
+    assert spec.build(load_map("grid"), 3, 0)[0].temperature == 1.5
+
+
+def test_interval_surprise_bonus_only_adds_reward_and_rewards_rare_intervals(grid):
+    from patrol_policy.features import map_context
+    from patrol_policy.vec_env import VecPatrolEnv
+
+    def first_slot(inp):  # a fixed policy: both runs make the same decisions
+        n = inp.own.shape[0]
+        return np.zeros(n, dtype=np.int64), np.zeros(n, np.float32), np.zeros(n, np.float32)
+
+    scale = 0.01 / map_context(grid, 3).time_scale
+    plain = VecPatrolEnv(grid, 3, 300, "extended", 0.99, scale).run([11, 12], first_slot)
+    bonus = VecPatrolEnv(grid, 3, 300, "extended", 0.99, scale, hg_bonus=0.5).run([11, 12],
+                                                                                first_slot)
+    np.testing.assert_array_equal(plain.action, bonus.action)
+    np.testing.assert_array_equal(plain.seg_steps, bonus.seg_steps)
+    extra = bonus.seg_return - plain.seg_return
+    assert (extra >= -1e-12).all() and extra.max() > 0
+    # each bonus is at most hg_bonus (1 - γ) ln(10 + visits), at least hg_bonus (1 - γ) ln(1 + 1/...)
+    assert extra.max() <= 0.5 * 0.01 * np.log(10 + 300) + 1e-12
