@@ -207,7 +207,8 @@ def test_killed_policy_node_gets_fallback_and_comes_back(stack, tmp_path, peer):
     team = stack.team(3)
     coord = stack.node("coordinator", decision_timeout=0.3)
     stack.node("metrics", output=str(out))
-    stack.node("sim", map="grid", robots=3, steps=1500, seed=4, rate=250.0)
+    # 3000 steps at 250 steps/s: 12 s, room for the restarted node to start up on a busy machine
+    stack.node("sim", map="grid", robots=3, steps=3000, seed=4, rate=250.0)
     peer.spin_until(lambda: len(answers) >= 6, 60, "the first decisions")
     team[1].p.kill()  # no clean shutdown: a crash
     team[1].p.wait()
@@ -217,7 +218,7 @@ def test_killed_policy_node_gets_fallback_and_comes_back(stack, tmp_path, peer):
     stack.node("policy", robot_id=1, policy="greedy", __ns="/robot_1")  # it comes back
     peer.spin_until(out.exists, 60, "the results file")
     rec = read_results(out)
-    assert rec["steps"] == 1500
+    assert rec["steps"] == 3000
     log = coord.output()
     assert "robot 1 did not answer within 0.3 s" in log and "fallback greedy" in log
     assert "robot 1 is back" in log

@@ -174,7 +174,13 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
     bar = tqdm(total=args.steps, desc="run", unit="step", file=sys.stderr, dynamic_ncols=True,
                disable=args.no_progress or None)
 
+    started = False  # the simulator has said it is starting the run
+
     def on_line(node, line):
+        nonlocal started
+        if node.role == "sim" and "starting the run" in line:
+            # Our own monitor may not have joined discovery yet: the sim's word is the start.
+            started = True
         if args.verbose or "[WARN]" in line or "[ERROR]" in line or "Traceback" in line:
             bar.write(f"[{node.label}] {line}", file=sys.stderr)
 
@@ -213,8 +219,9 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
                           file=sys.stderr)
                 for line in list(n.tail)[-8:]:
                     bar.write(f"  | {line}", file=sys.stderr)
-            if failed and (monitor.step is None or any(n.role != "policy" and n.label in failed
-                                                       for n in nodes)):
+            running = started or monitor.step is not None
+            if failed and (not running or any(n.role != "policy" and n.label in failed
+                                              for n in nodes)):
                 break  # before the start every node is needed; after it, all but policy nodes
             if monitor.step is None and time.monotonic() - t_start > args.start_timeout:
                 bar.write(f"patrol launch: the stack did not start within {args.start_timeout:g} s",
