@@ -112,14 +112,19 @@ def plan_nodes(args, results_path: str, robots: list[tuple[str, dict]]):
 class _Signals:
     def __init__(self):
         self.count = 0
-        self._old = {s: signal.signal(s, self._on) for s in (signal.SIGINT, signal.SIGTERM)}
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, self._on)
 
     def _on(self, signum, frame):
         self.count += 1
 
-    def restore(self):
-        for s, old in self._old.items():
-            signal.signal(s, old)
+    def ignore_rest(self):
+        # Every node is stopped and only the report is left; a late Ctrl-C must not turn a clean
+        # end into a KeyboardInterrupt, nor (during interpreter exit, when Python restores the
+        # default action) into death by SIGINT.
+        from patrol_msgs_py.ros.runtime import ignore_stop_signals
+
+        ignore_stop_signals()
 
 
 def _file_id(path: Path):
@@ -240,7 +245,7 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
         stats = monitor.end_stats if monitor is not None else None
         if monitor is not None:
             monitor.close()
-        signals.restore()
+        signals.ignore_rest()
     for n in nodes:
         if n.returncode not in (0, None) and n.label not in failed:
             failed.append(n.label)

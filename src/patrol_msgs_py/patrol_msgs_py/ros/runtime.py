@@ -228,4 +228,14 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
 
 def main_entry(make_node: Callable[[], Any], name: str) -> None:
     """Console-script body: `sys.exit(run(...))`."""
-    sys.exit(run(make_node, name))
+    code = run(make_node, name)
+    # The node is done. Python's finalisation puts back the default action of every signal that
+    # has a Python handler, so a launcher's second SIGINT arriving while the interpreter exits
+    # would kill the process (status -2) instead of letting it exit cleanly: ignore them now.
+    ignore_stop_signals()
+    sys.exit(code)
+
+
+def ignore_stop_signals() -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
