@@ -272,10 +272,15 @@ def test_live_policy_swap_takes_effect_at_the_next_decision(stack, tmp_path, pee
         lambda msg: answers.append((time.monotonic(), *(lambda d: (d["robot"], d["policy"]))(json.loads(msg.data)))),
         qos.PROTOCOL)
     topics = _Watch(peer)
-    stack.team(3, policy="greedy")
+    stack.node("policy", robot_id=0, policy="greedy", __ns="/robot_0")
+    stack.node("policy", robot_id=1, policy="greedy", __ns="/robot_1")
     stack.node("coordinator")
     stack.node("metrics", output=str(out))
     stack.node("sim", map="grid", robots=3, steps=2000, seed=1, rate=250.0, step_duration=0.5)
+    # /patrol/idleness is volatile, as for any late subscriber: this watcher must be matched to
+    # the simulator before the run starts, so the last robot joins only then.
+    topics.wait_for_simulator(peer)
+    stack.node("policy", robot_id=2, policy="greedy", __ns="/robot_2")
     client = peer.node.create_client(SetParameters, "/robot_0/policy_node/set_parameters")
     peer.spin_until(lambda: len([a for a in answers if a[1] == 0]) >= 3, 60, "robot 0's first decisions")
 
@@ -328,6 +333,11 @@ class _Watch:
         n.create_subscription(MarkerArray, names.MARKERS, self.markers.append, 100)
         n.create_subscription(Clock, names.CLOCK, self.clock.append, 100)
         n.create_subscription(DiagnosticArray, names.METRICS, self.metrics.append, 100)
+
+    def wait_for_simulator(self, peer) -> None:
+        peer.spin_until(lambda: peer.node.count_publishers(names.IDLENESS) >= 1, 60,
+                        "the simulator's /patrol/idleness publisher")
+        peer.spin(1.0)  # discovery is symmetric but not simultaneous: let the writer match us too
 
     def check(self, peer, rec, steps, step_duration):
         from std_msgs.msg import String
