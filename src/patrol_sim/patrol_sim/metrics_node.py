@@ -37,6 +37,7 @@ PARAMS = [
               lambda v: None if v >= 0 else "must be >= 0"),
 ]
 
+POLICY_LABEL_GRACE_S = 3.0  # seconds to wait after the end for missing ready announcements
 END_GRACE_S = 3.0  # after `end`, how long to wait for the last idleness messages
 
 
@@ -208,6 +209,12 @@ class MetricsNode(Node):
         if self.done or self.end is None:
             return
         if self.t >= self.end.t:
+            # Which policy each robot ran comes from its latched /patrol/ready announcement; on a
+            # short run discovery may deliver one after the end: give it a moment to arrive.
+            known = self.board.of(self.run.session, "policy")
+            if (len(known) < self.run.robots
+                    and time.monotonic() - self.end_seen_at < POLICY_LABEL_GRACE_S):
+                return
             self._write("complete" if self.end.reason == "finished" else "interrupted")
         elif time.monotonic() - self.end_seen_at >= END_GRACE_S:
             self.get_logger().warning(f"the run ended at t={self.end.t} but idleness arrived only "
