@@ -28,7 +28,7 @@ from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import decode_protocol, encode_protocol
 from patrol_msgs_py.ros.runtime import DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.engine import ORDERS, DecisionOrder
-from patrol_sim.maps import MapError, map_from_dict
+from patrol_sim.ros_run import read_new_run
 from patrol_sim.policy import Observation, PolicyError, check_policy, make_policy
 
 FALLBACK_DEFAULT = "greedy"
@@ -101,14 +101,10 @@ class CoordinatorNode(Node):
 
     # -- run description and readiness ---------------------------------------------------------
     def _on_run(self, msg):
-        try:
-            run = decode_protocol(msg, RunInfo)
-            if self.run is not None and run.session == self.run.session:
-                return
-            patrol_map = map_from_dict(run.map_doc, source=names.MAP)
-        except (WireError, MapError) as exc:
-            self.drop(names.MAP, str(exc))
+        new = read_new_run(msg, self.run, self.drop)
+        if new is None:
             return
+        run, patrol_map = new
         self._reset_run()
         self.run, self.map = run, patrol_map
         self.team = team_of(patrol_map, run.robots)

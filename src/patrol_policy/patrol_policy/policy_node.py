@@ -25,7 +25,7 @@ from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import decode_protocol, encode_protocol
 from patrol_msgs_py.ros.runtime import (EXIT_CONFIG, ConfigError, DropLog, ParamSpec, accept,
                                         coerce, declare_parameters, main_entry, refuse)
-from patrol_sim.maps import MapError, map_from_dict
+from patrol_sim.ros_run import read_new_run
 from patrol_sim.policy import (Observation, PolicyError, available_policies, make_policy,
                                policy_class)
 
@@ -140,14 +140,10 @@ class PolicyNode(Node):
 
     # -- run description -----------------------------------------------------------------------
     def _on_run(self, msg):
-        try:
-            run = decode_protocol(msg, RunInfo)
-            if self.run is not None and run.session == self.run.session:
-                return
-            patrol_map = map_from_dict(run.map_doc, source=names.MAP)
-        except (WireError, MapError) as exc:
-            self.drop(names.MAP, str(exc))
+        new = read_new_run(msg, self.run, self.drop)
+        if new is None:
             return
+        run, patrol_map = new
         if not self.robot_id < run.robots:
             self.get_logger().error(f"parameter 'robot_id': {self.robot_id} is out of range for a "
                                     f"team of {run.robots} robots (0..{run.robots - 1})")

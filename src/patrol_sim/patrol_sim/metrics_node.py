@@ -25,7 +25,7 @@ from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.engine import RunResult
 from patrol_sim.files import OutputError, prepare_output_dir, write_json_atomic
-from patrol_sim.maps import MapError, map_from_dict
+from patrol_sim.ros_run import read_new_run
 from patrol_sim.metrics import IdlenessTracker
 
 PARAMS = [
@@ -85,14 +85,10 @@ class MetricsNode(Node):
 
     # -- inputs --------------------------------------------------------------------------------
     def _on_run(self, msg):
-        try:
-            run = decode_protocol(msg, RunInfo)
-            if self.run is not None and run.session == self.run.session:
-                return
-            patrol_map = map_from_dict(run.map_doc, source=names.MAP)
-        except (WireError, MapError) as exc:
-            self.drop(names.MAP, str(exc))
+        new = read_new_run(msg, self.run, self.drop)
+        if new is None:
             return
+        run, patrol_map = new
         if self.run is not None and self.t > 0 and not self.done:
             self.get_logger().warning(f"a new run ({run.session}) replaces the unfinished run "
                                       f"{self.run.session} at t={self.t}: its results are not written")
