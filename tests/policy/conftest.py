@@ -7,7 +7,7 @@ import torch
 from patrol_sim.engine import Engine
 from patrol_sim.maps import load_map
 
-from patrol_policy.features import decision_inputs, map_context
+from patrol_policy.features import VisitMemory, decision_inputs, map_context
 from patrol_policy.network import GatMatNet, GraphTensors, NetConfig
 
 torch.set_num_threads(1)
@@ -31,18 +31,21 @@ def make_net(feature_set="extended", seed=0, **kw):
 
 
 def random_decisions(m, robots, count, seed):
-    """(decisions, engines): mid-run states of random walks, one deciding robot each, with the
-    buffer that robot would see."""
+    """Mid-run states of random walks, one deciding robot each, with the buffer that robot
+    would see and a `VisitMemory` that saw every round (for the `history` feature set)."""
     rng = np.random.default_rng(seed)
     out = []
     for k in range(count):
         eng = Engine(m, robots, seed=int(rng.integers(1 << 30)), steps=0)
+        memory = VisitMemory(m.num_patrol)
         for _ in range(int(rng.integers(0, 40))):
+            memory.update(eng.observation().last_visit)
             for r in eng.deciding():
                 nb = m.neighbours[eng.robot_node[r]]
                 eng.assign(r, nb[int(rng.integers(len(nb)))])
             eng.advance()
         obs = eng.observation()
+        memory.update(obs.last_visit)
         buffer = eng.travelling_buffer()
         order = eng.order.arrange(eng.deciding())
         j = int(rng.integers(len(order)))
@@ -50,7 +53,7 @@ def random_decisions(m, robots, count, seed):
             nb = m.neighbours[eng.robot_node[r]]
             buffer.append((r, nb[int(rng.integers(len(nb)))]))
         out.append((obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining,
-                    order[j], buffer))
+                    order[j], buffer, memory))
     return out
 
 

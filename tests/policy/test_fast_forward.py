@@ -14,7 +14,8 @@ from conftest import make_net, random_decisions
 
 
 @pytest.mark.parametrize("mapname,robots,feature_set,blocks", [
-    ("grid", 3, "extended", 1), ("irregular", 4, "paper", 2), ("strip", 2, "extended", 1)])
+    ("grid", 3, "extended", 1), ("irregular", 4, "paper", 2), ("strip", 2, "extended", 1),
+    ("irregular", 4, "history", 1)])
 def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks):
     m = load_map(mapname)
     ctx = map_context(m, robots)

@@ -102,16 +102,18 @@ def test_targets_td0_and_gae():
     assert y[0] == pytest.approx(-1 + 0.5 * (-2 + 0.25 * 2.0))
 
 
-def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular):
+@pytest.mark.parametrize("feature_set", ["extended", "history"])
+def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular, feature_set):
     """The trainer's batched rollout and `patrol eval`'s gat_mat (near-greedy temperature) make
-    the same decisions under the engine's round semantics (asynchronous map, random order)."""
-    net = make_net(seed=2)
+    the same decisions under the engine's round semantics (asynchronous map, random order);
+    with `history` each robot's visit memory is the same in both."""
+    net = make_net(feature_set, seed=2)
     path = tmp_path / "m.pt"
     save_checkpoint(path, net, {"map": "irregular", "robots": 4})
     ctx = map_context(irregular, 4)
     graph = GraphTensors.from_context(ctx)
     for order in ("id", "random"):
-        env = VecPatrolEnv(irregular, 4, 500, "extended", gamma=0.99, reward_scale=1.0, order=order)
+        env = VecPatrolEnv(irregular, 4, 500, feature_set, gamma=0.99, reward_scale=1.0, order=order)
 
         def act(inp):
             with torch.no_grad():

@@ -120,3 +120,30 @@ def test_interval_surprise_bonus_only_adds_reward_and_rewards_rare_intervals(gri
     assert (extra >= -1e-12).all() and extra.max() > 0
     # each bonus is at most hg_bonus (1 - γ) ln(10 + visits), at least hg_bonus (1 - γ) ln(1 + 1/...)
     assert extra.max() <= 0.5 * 0.01 * np.log(10 + 300) + 1e-12
+
+
+def test_hg_weight_reward_adds_up_to_the_episodes_h_g():
+    """With γ = 1 the H_G reward of an episode is λ · reward_scale · steps · H_G(T): the changes
+    of every H(v) add up (no robot of these seeds arrives at T itself, whose visits end no
+    segment). Visits into a common bin lower H(v), so some rewards are negative."""
+    from patrol_sim.maps import load_map
+    from patrol_policy.vec_env import VecPatrolEnv
+
+    irregular = load_map("irregular")
+
+    def first_slot(inp):
+        n = inp.own.shape[0]
+        return np.zeros(n, dtype=np.int64), np.zeros(n, np.float32), np.zeros(n, np.float32)
+
+    def run(weight):
+        env = VecPatrolEnv(irregular, 4, 600, "extended", 1.0, 0.5, hg_weight=weight)
+        return env.run([5, 6], first_slot)
+
+    plain, one, two = run(0.0), run(1.0), run(2.0)
+    np.testing.assert_array_equal(plain.action, one.action)
+    extra = one.seg_return - plain.seg_return
+    h_g = sum(m.entropy for m in one.episodes)
+    assert h_g > 1.0
+    assert extra.sum() == pytest.approx(0.5 * 600 * h_g, rel=1e-9)
+    assert extra.min() < 0 < extra.max()
+    np.testing.assert_allclose(two.seg_return - plain.seg_return, 2 * extra, rtol=1e-9, atol=1e-9)

@@ -66,6 +66,28 @@ def test_resume_continues_where_it_stopped(tmp_path):
         assert ka == kb and (va - vb).abs().max().item() < 1e-5, ka
 
 
+def test_stop_after_is_the_start_of_the_planned_training(tmp_path):
+    """`stop_after` stops with the learning-rate schedule of the planned `episodes`: what a
+    wall-time stop did can be rerun exactly, and resuming it finishes the planned training."""
+    cfg = dict(map="grid", robots=3, seed=4, episodes=8, num_envs=2, steps=60, threads=1)
+    full = tmp_path / "full.pt"
+    Trainer(PPOConfig(**cfg)).train(full, progress=False)
+    part = tmp_path / "part.pt"
+    Trainer(PPOConfig(**cfg, stop_after=4)).train(part, progress=False)
+    rows_full = list(csv.DictReader(open(full.with_suffix(".csv"))))
+    rows_part = list(csv.DictReader(open(part.with_suffix(".csv"))))
+    assert len(rows_part) == 2 and len(rows_full) == 4
+    for a, b in zip(rows_part, rows_full):
+        assert a["lr"] == b["lr"] and a["agi"] == b["agi"] and a["policy_loss"] == b["policy_loss"]
+    assert float(rows_part[1]["lr"]) < float(rows_part[0]["lr"])  # annealed over 8, not 4
+    tr = Trainer(PPOConfig(**cfg), resume=str(part))
+    tr.train(part, progress=False)
+    a, _ = load_model(part)
+    b, _ = load_model(full)
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert (va - vb).abs().max().item() < 1e-5, ka
+
+
 def _patrol(*args):
     return subprocess.run([PATROL, *args], capture_output=True,
                           text=True)
@@ -87,6 +109,9 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["train", "--map", "grid", "--robots", "3", "--out", "x.txt"],
     ["train", "--map", "grid", "--robots", "30", "--out", "x.pt"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--resume", "missing.pt"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--stop-after", "-1"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-weight", "-0.5"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--features", "idleness"],
     ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from patrol_sim.cli import CLIError
-from patrol_sim.commands import any_int, positive_int
+from patrol_sim.commands import any_int, nonnegative_int, positive_int
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random")
@@ -71,7 +71,7 @@ def train_command(sub, name):
     p.add_argument("--seed", type=any_int, default=d.seed)
     p.add_argument("--envs", type=positive_int, default=d.num_envs,
                    help=f"episodes run at once per update (default {d.num_envs})")
-    p.add_argument("--features", choices=("paper", "extended"), default=d.feature_set,
+    p.add_argument("--features", choices=("paper", "extended", "history"), default=d.feature_set,
                    help=f"node feature set (default {d.feature_set})")
     p.add_argument("--gat-blocks", type=positive_int, default=d.gat_blocks)
     p.add_argument("--lr", type=_positive_float, default=d.lr)
@@ -87,10 +87,17 @@ def train_command(sub, name):
     p.add_argument("--hg-bonus", type=_nonnegative_float, default=d.hg_bonus,
                    help="reward visits whose revisit interval is rare for that node "
                         "(default 0 = the paper's -IGI reward only)")
+    p.add_argument("--hg-weight", type=_nonnegative_float, default=d.hg_weight,
+                   help="reward each visit's change of H_G, λ AGI per nat, so an episode's "
+                        "return is λ·H_G − AGI (default 0 = the paper's -IGI reward only)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
     p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
                    help="stop and save once training took this long (default 0 = no limit)")
+    p.add_argument("--stop-after", type=nonnegative_int, default=0, metavar="EPISODES",
+                   help="stop and save after this many episodes while the learning-rate "
+                        "schedule still runs to --episodes: reruns exactly a training that "
+                        "--max-minutes stopped (default 0 = no stop)")
     p.add_argument("--default-temperature", type=_positive_float, default=None,
                    help="temperature stored in the model; gat_mat uses it when no temperature "
                         "is given (calibrate it on held-out seeds, not the reproduce ones)")
@@ -114,8 +121,8 @@ def _run_train(args):
                     num_envs=args.envs, steps=args.steps, feature_set=args.features,
                     gat_blocks=args.gat_blocks, lr=args.lr, gae_lambda=args.gae_lambda,
                     ent_coef=args.ent_coef, target_entropy=args.target_entropy,
-                    ent_lr=args.ent_lr, hg_bonus=args.hg_bonus, update_epochs=args.epochs, minibatches=args.minibatches,
-                    max_minutes=args.max_minutes, threads=args.threads)
+                    ent_lr=args.ent_lr, hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, update_epochs=args.epochs, minibatches=args.minibatches,
+                    max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
     trainer = Trainer(cfg, resume=args.resume)

@@ -13,6 +13,14 @@ Scales (documented, map-derived, no learned size depends on M or N):
   as long as an ideal team takes to come back";
 - ETA of other robots is capped at ETA_CAP intervals (also when there is no other robot).
 
+The `history` feature set adds, per node m, what visiting m next would do to H(v_m) (H_G's term
+of m, DESIGN.md §5): with the interval Δ = idleness(m) + travel time robot -> m, it is
+(n + 1) · (H(m) with Δ added − H(m)) / HISTORY_SCALE, n = the intervals m has had. A robot
+cannot see the intervals, only last visits, so each robot keeps a `VisitMemory`: at each of
+its decisions, every node whose last visit moved since the robot's previous decision adds one
+interval (two visits of a node between two decisions of one robot count as one). The memory
+lives with the robot's policy instance; training keeps one per robot in the same way.
+
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.
 """
@@ -24,8 +32,50 @@ import numpy as np
 
 from patrol_sim.maps import PatrolMap
 
-FEATURE_SETS = {"paper": 5, "extended": 7}
+FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8}
 ETA_CAP = 3.0
+HISTORY_BIN = 10  # the default entropy bin (DESIGN.md §5)
+HISTORY_SCALE = 4.0
+
+
+class VisitMemory:
+    """One robot's record of the revisit intervals it has seen, binned as H_G bins them."""
+
+    def __init__(self, num_nodes: int, bin_width: int = HISTORY_BIN):
+        self.bin_width = bin_width
+        self.seen = np.zeros(num_nodes, dtype=np.int64)  # last visit time seen per node
+        self.counts = np.zeros((num_nodes, 64), dtype=np.int64)  # intervals per (node, bin)
+        self.n = np.zeros(num_nodes, dtype=np.int64)
+        self.clogc = np.zeros(num_nodes)  # Σ_b c ln c per node
+
+    def update(self, last_visit) -> None:
+        last = np.asarray(last_visit, dtype=np.int64)
+        moved = np.nonzero(last > self.seen)[0]
+        for v in moved:
+            b = int(last[v] - self.seen[v]) // self.bin_width
+            if b >= self.counts.shape[1]:
+                grow = max(b + 1, 2 * self.counts.shape[1]) - self.counts.shape[1]
+                self.counts = np.pad(self.counts, ((0, 0), (0, grow)))
+            c = int(self.counts[v, b])
+            self.clogc[v] += (c + 1) * np.log(c + 1) - (c * np.log(c) if c else 0.0)
+            self.counts[v, b] = c + 1
+            self.n[v] += 1
+        self.seen[moved] = last[moved]
+
+    def gains(self, intervals: np.ndarray) -> np.ndarray:
+        """(n + 1) · ΔH(v) for one more interval `intervals[v]` at every node v."""
+        b = np.minimum(np.asarray(intervals, dtype=np.int64) // self.bin_width,
+                       self.counts.shape[1] - 1)
+        c = self.counts[np.arange(self.n.shape[0]), b].astype(np.float64)
+        # an interval beyond the table's last bin falls into a new (empty) bin
+        c[np.asarray(intervals) // self.bin_width >= self.counts.shape[1]] = 0.0
+        n = self.n.astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h0 = np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
+            clogc1 = self.clogc - np.where(c > 0, c * np.log(np.maximum(c, 1)), 0.0) \
+                + (c + 1) * np.log(c + 1)
+            h1 = np.where(n + 1 >= 2, np.log(n + 1) - clogc1 / (n + 1), 0.0)
+        return (n + 1) * (h1 - h0)
 
 
 def check_feature_set(name: str) -> str:
@@ -111,8 +161,9 @@ def buffer_length(robots: int) -> int:
 
 def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
-    robot_remaining, robot, buffer)` as seen by `Policy.decide` (Observation fields, the robot
-    id and the action buffer so far)."""
+    robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
+    the robot id, the action buffer so far and, for the `history` set, the robot's
+    `VisitMemory`, already updated with this observation)."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
     x = np.empty((B, M, F), dtype=np.float32)
@@ -122,7 +173,8 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
     buf_len = np.zeros(B, dtype=np.int64)
     x[:, :, 0:2] = ctx.coords
     scale = ctx.time_scale
-    for b, (idleness, robot_node, robot_target, robot_remaining, robot, buffer) in enumerate(decisions):
+    for b, decision in enumerate(decisions):
+        idleness, robot_node, robot_target, robot_remaining, robot, buffer = decision[:6]
         l = int(robot_node[robot])
         own[b] = l
         x[b, :, 2] = np.asarray(idleness, dtype=np.float32) / scale
@@ -160,9 +212,13 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
                     cand = ctx.dist[robot_node[r]]
                 np.minimum(eta, cand, out=eta)
             x[b, :, 6] = np.minimum(eta, ETA_CAP)
+        if F > 7:
+            arrival = np.asarray(idleness, dtype=np.int64) + np.rint(ctx.dist[l] * scale).astype(np.int64)
+            x[b, :, 7] = decision[6].gains(arrival) / HISTORY_SCALE
     return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
 
 
-def observation_decision(obs, robot: int, buffer):
+def observation_decision(obs, robot: int, buffer, memory: VisitMemory | None = None):
     """The decision tuple of `decision_inputs` from a `patrol_sim.policy.Observation`."""
-    return (obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining, robot, buffer)
+    return (obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining, robot, buffer,
+            memory)

@@ -94,13 +94,20 @@ class GatMatPolicy(Policy):
         self.ctx = map_context(patrol_map, num_robots)
         self.adj = GraphTensors.from_context(self.ctx).adj.numpy()
         self.temperature = self.p.temperature or model_temperature(self.meta)
+        self.memory = None
+        if self.feature_set == "history":
+            from patrol_policy.features import VisitMemory
+
+            self.memory = VisitMemory(patrol_map.num_patrol)
 
     def probabilities(self, obs, buffer) -> np.ndarray:
         """Action distribution over the neighbour slots of the robot's node (float64)."""
         from patrol_policy.features import decision_inputs, observation_decision
 
+        if self.memory is not None:  # idempotent: a second call for one observation adds nothing
+            self.memory.update(obs.last_visit)
         inp = decision_inputs(self.ctx, self.feature_set, self.num_robots,
-                              [observation_decision(obs, self.robot_id, buffer)])
+                              [observation_decision(obs, self.robot_id, buffer, self.memory)])
         # numpy mirror of the torch network for one decision (fast_forward.py): same numbers,
         # a fraction of torch's per-operator overhead
         h = self.fast.encode(inp.x[0], self.adj)

@@ -82,6 +82,7 @@ class PPOConfig:
     target_entropy: float = 0.0  # nats per decision; 0 = keep ent_coef fixed
     ent_lr: float = 1.0  # step of log(ent_coef) per update and nat of entropy error
     hg_bonus: float = 0.0  # interval-surprise bonus per visit (vec_env.py); 0 = the paper's reward
+    hg_weight: float = 0.0  # λ of the H_G reward (vec_env.py): AGI per nat of H_G; 0 = paper's
     ent_coef_min: float = 0.005  # bounds of the adapted coefficient: the floor keeps it from
     ent_coef_max: float = 0.5  # sinking so low early (entropy above target) that it lags later
     vf_coef: float = 0.5
@@ -89,6 +90,8 @@ class PPOConfig:
     target_tau: float = 0.1  # Polyak step of the target critic per update
     norm_adv: bool = True
     max_minutes: float = 0.0  # stop (and save) once training has taken this long; 0 = no limit
+    stop_after: int = 0  # stop (and save) after this many episodes, the lr schedule still
+    # running to `episodes`: reruns a training that `max_minutes` stopped exactly; 0 = no stop
     threads: int = 1  # small tensors: more threads mostly add contention on a shared CPU
 
     def net_config(self) -> NetConfig:
@@ -109,8 +112,9 @@ class PPOConfig:
             raise ValueError(f"target_tau must be in (0, 1] (got {self.target_tau})")
         if self.lr <= 0:
             raise ValueError(f"lr must be positive (got {self.lr})")
-        if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus) < 0:
-            raise ValueError("ent_coef, target_entropy, ent_lr and hg_bonus must not be negative")
+        if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus, self.hg_weight) < 0:
+            raise ValueError("ent_coef, target_entropy, ent_lr, hg_bonus and hg_weight must not "
+                             "be negative")
         if not 0 < self.ent_coef_min <= self.ent_coef_max:
             raise ValueError("need 0 < ent_coef_min <= ent_coef_max")
         if self.target_entropy > 0 and not 0 < self.ent_coef <= self.ent_coef_max:
@@ -168,7 +172,7 @@ class Trainer:
         self.time_scale = ctx.time_scale
         self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
         self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
-                                self.reward_scale, cfg.order, cfg.hg_bonus)
+                                self.reward_scale, cfg.order, cfg.hg_bonus, cfg.hg_weight)
         self.graph = GraphTensors.from_context(ctx)
         torch.manual_seed(cfg.seed)
         self.net = GatMatNet(cfg.net_config())
@@ -318,6 +322,8 @@ class Trainer:
             while self.episodes_done < cfg.episodes:
                 if cfg.max_minutes > 0 and self.wall_s >= 60.0 * cfg.max_minutes:
                     break  # the wall-time budget: the checkpoint records the episodes done
+                if 0 < cfg.stop_after <= self.episodes_done:
+                    break
                 start = time.perf_counter()
                 if cfg.anneal_lr:
                     frac = 1.0 - self.update_index / max(total_updates, 1)

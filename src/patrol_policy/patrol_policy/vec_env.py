@@ -16,7 +16,14 @@ Optional interval-surprise bonus (`hg_bonus` > 0, off by default): H_G is the en
 node's binned revisit intervals, so a visit whose interval falls in a bin that node has seldom
 seen this episode earns the robot that made it hg_bonus · (1 − γ) · (−ln p̂), p̂ = (count of
 that bin + 1) / (visits so far + 10). It rewards spreading the intervals, which the −IGI reward
-alone never does.
+alone never does. (Tried on grid; it did not move the trade-off: its mean is positive, so it
+also pays for visiting often.)
+
+Optional H_G reward (`hg_weight` = λ > 0, off by default): each visit that changes its node's
+H(v) by ΔH (`IdlenessTracker.node_entropy`, the metrics module's own term) earns the robot(s)
+that made it λ · reward_scale · steps · ΔH. Those increments add up to the episode's H_G
+exactly, so the undiscounted return of an episode is reward_scale · steps · (λ · H_G − AGI)
+(up to the open intervals at the end): λ is the AGI a nat of H_G is worth.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from patrol_sim.engine import Engine
 from patrol_sim.maps import PatrolMap
 from patrol_sim.metrics import Metrics
 
-from patrol_policy.features import DecisionInputs, decision_inputs, map_context
+from patrol_policy.features import DecisionInputs, VisitMemory, decision_inputs, map_context
 
 
 def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: int,
@@ -71,7 +78,8 @@ class Rollout:
 
 class VecPatrolEnv:
     def __init__(self, patrol_map: PatrolMap, robots: int, steps: int, feature_set: str,
-                 gamma: float, reward_scale: float, order: str = "id", hg_bonus: float = 0.0):
+                 gamma: float, reward_scale: float, order: str = "id", hg_bonus: float = 0.0,
+                 hg_weight: float = 0.0):
         self.map = patrol_map
         self.robots = robots
         self.steps = steps
@@ -80,6 +88,7 @@ class VecPatrolEnv:
         self.reward_scale = reward_scale
         self.order = order
         self.hg_bonus = float(hg_bonus)
+        self.hg_weight = float(hg_weight)
         self.ctx = map_context(patrol_map, robots)
 
     def run(self, seeds, act) -> Rollout:
@@ -99,6 +108,9 @@ class VecPatrolEnv:
         seg_steps: list[int] = []
         metrics: list[Metrics | None] = [None] * E
         bins = [dict() for _ in range(E)]  # (node, interval bin) -> visits, for hg_bonus
+        node_h = np.zeros((E, self.map.num_patrol))  # H(v) so far, for hg_weight
+        memory = ([[VisitMemory(self.map.num_patrol) for _ in range(N)] for _ in range(E)]
+                  if self.feature_set == "history" else None)  # one per robot, as the plugin
         active = list(range(E))
         count = 0
         while active:
@@ -112,9 +124,13 @@ class VecPatrolEnv:
                     break
                 decisions = []
                 for e in batch:
-                    o = obs[e]
+                    o, r = obs[e], order[e][k]
+                    mem = None
+                    if memory is not None:
+                        mem = memory[e][r]
+                        mem.update(o.last_visit)
                     decisions.append((o.idleness, o.robot_node, o.robot_target, o.robot_remaining,
-                                      order[e][k], buffers[e]))
+                                      r, buffers[e], mem))
                 inp = decision_inputs(self.ctx, self.feature_set, N, decisions)
                 slot, logp, value = act(inp)
                 for i, e in enumerate(batch):
@@ -154,6 +170,8 @@ class VecPatrolEnv:
                 if self.hg_bonus > 0 and delta > 0:
                     self._surprise_bonus(eng, arrived, idle0, delta, bins[e], acc_g[e],
                                          acc_steps[e])
+                if self.hg_weight > 0 and delta > 0:
+                    self._entropy_gain(eng, arrived, node_h[e], acc_g[e], acc_steps[e])
                 if arrived and not eng.done:
                     still.append(e)
                 else:
@@ -176,6 +194,20 @@ class VecPatrolEnv:
             surprise = -np.log((c + 1.0) / (n + 10.0))
             # at the last step of this robot's segment (acc_steps already includes it)
             acc_g[r] += self.gamma ** (acc_steps[r] - 1) * self.hg_bonus * (1.0 - self.gamma) * surprise
+
+    def _entropy_gain(self, eng, arrived, node_h, acc_g, acc_steps) -> None:
+        by_node: dict[int, list[int]] = {}
+        for r in arrived:
+            v = int(eng.robot_node[r])
+            if eng.tracker.last_visit[v] == eng.t:
+                by_node.setdefault(v, []).append(int(r))
+        scale = self.hg_weight * self.reward_scale * self.steps
+        for v, robots in by_node.items():
+            h = eng.tracker.node_entropy(v)
+            gain = (h - node_h[v]) * scale / len(robots)  # robots arriving together share it
+            node_h[v] = h
+            for r in robots:  # at the last step of the robot's segment (acc_steps includes it)
+                acc_g[r] += self.gamma ** (acc_steps[r] - 1) * gain
 
     @staticmethod
     def _rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics) -> Rollout:

@@ -97,6 +97,11 @@ class IdlenessTracker:
             self.t = t
         return d
 
+    def node_entropy(self, v: int) -> float:
+        """H(v) of the intervals recorded so far (the term of node v in H_G)."""
+        n = len(self.intervals[v])
+        return _entropy_of_counts(self._bins[v].values(), n) if n >= 2 else 0.0
+
     def idleness(self, t: int) -> np.ndarray:
         return t - self.last_visit
 
@@ -112,9 +117,7 @@ class IdlenessTracker:
         agi = (self._completed_area + open_area) / (self.num_nodes * t) if t > 0 else 0.0
         entropy = 0.0
         for v in range(self.num_nodes):
-            n = len(self.intervals[v])
-            if n >= 2:
-                entropy += _entropy_of_counts(self._bins[v].values(), n)
+            entropy += self.node_entropy(v)
         worst = max(self._max_interval, int(open_idle.max()) if self.num_nodes else 0)
         total = sum(len(iv) for iv in self.intervals)
         mean_interval = (

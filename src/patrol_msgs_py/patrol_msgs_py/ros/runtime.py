@@ -233,7 +233,15 @@ def main_entry(make_node: Callable[[], Any], name: str) -> None:
     # has a Python handler, so a launcher's second SIGINT arriving while the interpreter exits
     # would kill the process (status -2) instead of letting it exit cleanly: ignore them now.
     ignore_stop_signals()
-    sys.exit(code)
+    # Everything the node owns is shut down and its files are written; skip the interpreter's
+    # finalisation, where threads left by the DDS and torch libraries can keep a process from
+    # ending (a node that hangs there is SIGKILLed by its launcher).
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def ignore_stop_signals() -> None:
