@@ -61,7 +61,10 @@ def main():
 
     def torch_decide(obs, buffer, r):
         p = gat[r]
-        inp = decision_inputs(p.ctx, p.feature_set, 3, [observation_decision(obs, r, buffer)])
+        if p.memory is not None:  # the `history` features: the robot's visit memory
+            p.memory.update(obs.last_visit)
+        inp = decision_inputs(p.ctx, p.feature_set, 3,
+                              [observation_decision(obs, r, buffer, p.memory)])
         with torch.inference_mode():
             t = InputTensors.from_numpy(inp)
             from patrol_policy.network import GraphTensors
