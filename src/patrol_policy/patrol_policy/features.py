@@ -64,17 +64,14 @@ class VisitMemory:
 
     def gains(self, intervals: np.ndarray) -> np.ndarray:
         """(n + 1) · ΔH(v) for one more interval `intervals[v]` at every node v."""
-        b = np.minimum(np.asarray(intervals, dtype=np.int64) // self.bin_width,
-                       self.counts.shape[1] - 1)
-        c = self.counts[np.arange(self.n.shape[0]), b].astype(np.float64)
-        # an interval beyond the table's last bin falls into a new (empty) bin
-        c[np.asarray(intervals) // self.bin_width >= self.counts.shape[1]] = 0.0
+        b = np.asarray(intervals, dtype=np.int64) // self.bin_width
+        inside = b < self.counts.shape[1]  # a bin beyond the table is still empty
+        c = np.zeros(self.n.shape[0])
+        c[inside] = self.counts[np.flatnonzero(inside), b[inside]]
         n = self.n.astype(np.float64)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h0 = np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
-            clogc1 = self.clogc - np.where(c > 0, c * np.log(np.maximum(c, 1)), 0.0) \
-                + (c + 1) * np.log(c + 1)
-            h1 = np.where(n + 1 >= 2, np.log(n + 1) - clogc1 / (n + 1), 0.0)
+        h0 = np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
+        clogc1 = self.clogc - c * np.log(np.maximum(c, 1)) + (c + 1) * np.log(c + 1)
+        h1 = np.where(n >= 1, np.log(n + 1) - clogc1 / (n + 1), 0.0)
         return (n + 1) * (h1 - h0)
 
 

@@ -179,13 +179,20 @@ class VecPatrolEnv:
             active = still
         return self._rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics)
 
-    def _surprise_bonus(self, eng, arrived, idle0, delta, bins, acc_g, acc_steps) -> None:
-        seen = set()
-        for r in arrived:  # one visit per node and step, however many robots arrive
+    @staticmethod
+    def _visits(eng, arrived) -> dict[int, list[int]]:
+        """The nodes visited at this step -> the robots that arrived there (one visit per node
+        and step, however many robots arrive)."""
+        by_node: dict[int, list[int]] = {}
+        for r in arrived:
             v = int(eng.robot_node[r])
-            if v in seen or eng.tracker.last_visit[v] != eng.t:
-                continue
-            seen.add(v)
+            if eng.tracker.last_visit[v] == eng.t:
+                by_node.setdefault(v, []).append(int(r))
+        return by_node
+
+    def _surprise_bonus(self, eng, arrived, idle0, delta, bins, acc_g, acc_steps) -> None:
+        for v, robots in self._visits(eng, arrived).items():
+            r = robots[0]  # the first robot to arrive gets the whole bonus
             b = int(idle0[v] + delta) // eng.tracker.bin_width
             n = bins.get((v, -1), 0)
             c = bins.get((v, b), 0)
@@ -196,13 +203,8 @@ class VecPatrolEnv:
             acc_g[r] += self.gamma ** (acc_steps[r] - 1) * self.hg_bonus * (1.0 - self.gamma) * surprise
 
     def _entropy_gain(self, eng, arrived, node_h, acc_g, acc_steps) -> None:
-        by_node: dict[int, list[int]] = {}
-        for r in arrived:
-            v = int(eng.robot_node[r])
-            if eng.tracker.last_visit[v] == eng.t:
-                by_node.setdefault(v, []).append(int(r))
         scale = self.hg_weight * self.reward_scale * self.steps
-        for v, robots in by_node.items():
+        for v, robots in self._visits(eng, arrived).items():
             h = eng.tracker.node_entropy(v)
             gain = (h - node_h[v]) * scale / len(robots)  # robots arriving together share it
             node_h[v] = h
