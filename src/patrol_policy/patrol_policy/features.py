@@ -21,6 +21,11 @@ its decisions, every node whose last visit moved since the robot's previous deci
 interval (two visits of a node between two decisions of one robot count as one). The memory
 lives with the robot's policy instance; training keeps one per robot in the same way.
 
+The `spread` feature set adds, per node m, H(m) itself / HISTORY_SCALE: how spread m's intervals
+are so far. Low values everywhere mean a team whose visits can only fall on a coarse lattice of
+times (on grid: every robot started on one colour, so every interval is a multiple of 18), where
+entropy has to come from wider spreads than with mixed starts.
+
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.
 """
@@ -32,7 +37,7 @@ import numpy as np
 
 from patrol_sim.maps import PatrolMap
 
-FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8}
+FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8, "spread": 9}
 ETA_CAP = 3.0
 HISTORY_BIN = 10  # the default entropy bin (DESIGN.md §5)
 HISTORY_SCALE = 4.0
@@ -62,6 +67,11 @@ class VisitMemory:
             self.n[v] += 1
         self.seen[moved] = last[moved]
 
+    def entropy(self) -> np.ndarray:
+        """H(v) of the intervals seen so far at every node (0 with fewer than two)."""
+        n = self.n.astype(np.float64)
+        return np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
+
     def gains(self, intervals: np.ndarray) -> np.ndarray:
         """(n + 1) · ΔH(v) for one more interval `intervals[v]` at every node v."""
         b = np.asarray(intervals, dtype=np.int64) // self.bin_width
@@ -69,10 +79,15 @@ class VisitMemory:
         c = np.zeros(self.n.shape[0])
         c[inside] = self.counts[np.flatnonzero(inside), b[inside]]
         n = self.n.astype(np.float64)
-        h0 = np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
+        h0 = self.entropy()
         clogc1 = self.clogc - c * np.log(np.maximum(c, 1)) + (c + 1) * np.log(c + 1)
         h1 = np.where(n >= 1, np.log(n + 1) - clogc1 / (n + 1), 0.0)
         return (n + 1) * (h1 - h0)
+
+
+def uses_memory(feature_set: str) -> bool:
+    """Whether a feature set needs each robot's `VisitMemory` (history and spread)."""
+    return FEATURE_SETS[feature_set] >= 8
 
 
 def check_feature_set(name: str) -> str:
@@ -160,7 +175,7 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
     robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
     the robot id, the action buffer so far and, for the `history` set, the robot's
-    `VisitMemory`, already updated with this observation)."""
+    `VisitMemory`, already updated with this observation; `history` and `spread` need it)."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
     x = np.empty((B, M, F), dtype=np.float32)
@@ -212,6 +227,8 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
         if F > 7:
             arrival = np.asarray(idleness, dtype=np.int64) + np.rint(ctx.dist[l] * scale).astype(np.int64)
             x[b, :, 7] = decision[6].gains(arrival) / HISTORY_SCALE
+        if F > 8:
+            x[b, :, 8] = decision[6].entropy() / HISTORY_SCALE
     return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
 
 

@@ -94,11 +94,9 @@ class GatMatPolicy(Policy):
         self.ctx = map_context(patrol_map, num_robots)
         self.adj = GraphTensors.from_context(self.ctx).adj.numpy()
         self.temperature = self.p.temperature or model_temperature(self.meta)
-        self.memory = None
-        if self.feature_set == "history":
-            from patrol_policy.features import VisitMemory
+        from patrol_policy.features import VisitMemory, uses_memory
 
-            self.memory = VisitMemory(patrol_map.num_patrol)
+        self.memory = VisitMemory(patrol_map.num_patrol) if uses_memory(self.feature_set) else None
 
     def probabilities(self, obs, buffer) -> np.ndarray:
         """Action distribution over the neighbour slots of the robot's node (float64)."""

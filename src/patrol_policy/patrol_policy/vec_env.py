@@ -36,7 +36,8 @@ from patrol_sim.engine import Engine
 from patrol_sim.maps import PatrolMap
 from patrol_sim.metrics import Metrics
 
-from patrol_policy.features import DecisionInputs, VisitMemory, decision_inputs, map_context
+from patrol_policy.features import (DecisionInputs, VisitMemory, decision_inputs, map_context,
+                                    uses_memory)
 
 
 def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: int,
@@ -110,7 +111,7 @@ class VecPatrolEnv:
         bins = [dict() for _ in range(E)]  # (node, interval bin) -> visits, for hg_bonus
         node_h = np.zeros((E, self.map.num_patrol))  # H(v) so far, for hg_weight
         memory = ([[VisitMemory(self.map.num_patrol) for _ in range(N)] for _ in range(E)]
-                  if self.feature_set == "history" else None)  # one per robot, as the plugin
+                  if uses_memory(self.feature_set) else None)  # one per robot, as the plugin
         active = list(range(E))
         count = 0
         while active:

@@ -1,0 +1,87 @@
+"""Split evaluation runs on a bipartite map by the colour of their start nodes.
+
+On a bipartite action graph whose edges all take the same time (grid), a robot changes colour at
+every arrival. When all robots start on one colour, every node is only visited at even (or only
+at odd) multiples of the edge time, so every revisit interval is an even multiple and H_G is
+much lower for any policy (README, "Why grid is hard"). How many of a batch's seeds start that
+way therefore moves a batch's mean H_G: 13 of the 50 reproduce seeds on grid, 7 of the 40
+held-out seeds 1000–1039, against about 22 % expected.
+
+    python docs/learned/colour_split.py --map grid --robots 3 results/reproduce/grid_runs.jsonl
+
+prints, per policy label, mean AGI and H_G over the one-colour runs, the mixed runs, and the
+mean re-weighted to the expected share of one-colour starts (uniform distinct start nodes, as
+`patrol_sim.engine.draw_start_nodes` draws them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from math import comb
+
+import networkx as nx
+import numpy as np
+
+from patrol_sim.maps import load_map
+
+
+def colour_sides(m) -> list[set[int]]:
+    g = nx.Graph()
+    g.add_nodes_from(range(m.num_patrol))
+    g.add_edges_from((u, v) for u, nbrs in enumerate(m.neighbours) for v in nbrs)
+    if not nx.is_bipartite(g):
+        raise SystemExit(f"map {m.name}: the action graph is not bipartite, nothing to split")
+    colour = nx.bipartite.color(g)
+    return [{v for v, c in colour.items() if c == side} for side in (0, 1)]
+
+
+def one_colour_share(sides, robots: int) -> float:
+    total = sum(len(s) for s in sides)
+    return sum(comb(len(s), robots) for s in sides) / comb(total, robots)
+
+
+def label(run: dict) -> str:
+    params = ",".join(f"{k}={v}" for k, v in sorted(run.get("params", {}).items())
+                      if k in ("model", "temperature"))
+    return f"{run['policy']}:{params}" if params else run["policy"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--map", required=True)
+    ap.add_argument("--robots", type=int, required=True)
+    ap.add_argument("runs", nargs="+", help="runs.jsonl files (patrol eval / reproduce / frontier)")
+    args = ap.parse_args()
+    m = load_map(args.map)
+    sides = colour_sides(m)
+    share = one_colour_share(sides, args.robots)
+    groups: dict[str, dict[bool, list]] = defaultdict(lambda: {True: [], False: []})
+    for path in args.runs:
+        with open(path) as f:
+            for line in f:
+                run = json.loads(line)
+                if run["map"] != m.name or run["robots"] != args.robots:
+                    continue
+                one = any(set(run["start_nodes"]) <= s for s in sides)
+                groups[label(run)][one].append((run["agi"], run["entropy"]))
+    print(f"map {m.name}, {args.robots} robots: expected share of one-colour starts {share:.3f}")
+    print(f"{'policy':45s} {'one-colour AGI / H_G':>26s} {'mixed AGI / H_G':>24s} "
+          f"{'re-weighted AGI / H_G':>24s}")
+    for name, g in groups.items():
+        one, mixed = np.array(g[True]).reshape(-1, 2), np.array(g[False]).reshape(-1, 2)
+        cells = []
+        for part in (one, mixed):
+            cells.append(f"{len(part):3d} runs {part[:, 0].mean():6.2f} / {part[:, 1].mean():5.2f}"
+                         if len(part) else f"{'-':>22s}")
+        if len(one) and len(mixed):
+            w = share * one.mean(axis=0) + (1 - share) * mixed.mean(axis=0)
+            cells.append(f"{w[0]:6.2f} / {w[1]:5.2f}")
+        else:
+            cells.append("-")
+        print(f"{name:45s} {cells[0]:>26s} {cells[1]:>24s} {cells[2]:>24s}")
+
+
+if __name__ == "__main__":
+    main()
