@@ -58,6 +58,7 @@ def _nonnegative_float(text: str) -> float:
 
 # -- patrol train ---------------------------------------------------------------------------
 def train_command(sub, name):
+    from patrol_policy.features import FEATURE_SETS
     from patrol_policy.ppo import PPOConfig
 
     d = PPOConfig()
@@ -71,8 +72,7 @@ def train_command(sub, name):
     p.add_argument("--seed", type=any_int, default=d.seed)
     p.add_argument("--envs", type=positive_int, default=d.num_envs,
                    help=f"episodes run at once per update (default {d.num_envs})")
-    p.add_argument("--features", choices=("paper", "extended", "history", "spread"),
-                   default=d.feature_set,
+    p.add_argument("--features", choices=tuple(FEATURE_SETS), default=d.feature_set,
                    help=f"node feature set (default {d.feature_set})")
     p.add_argument("--gat-blocks", type=positive_int, default=d.gat_blocks)
     p.add_argument("--lr", type=_positive_float, default=d.lr)

@@ -174,8 +174,8 @@ def buffer_length(robots: int) -> int:
 def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
     robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
-    the robot id, the action buffer so far and, for the `history` set, the robot's
-    `VisitMemory`, already updated with this observation; `history` and `spread` need it)."""
+    the robot id, the action buffer so far and, for the `history` and `spread` sets, the
+    robot's `VisitMemory`, already updated with this observation)."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
     x = np.empty((B, M, F), dtype=np.float32)
