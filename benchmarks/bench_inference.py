@@ -61,7 +61,7 @@ def main():
 
     def torch_decide(obs, buffer, r):
         p = gat[r]
-        if p.memory is not None:  # the `history` features: the robot's visit memory
+        if p.memory is not None:  # `history` / `spread` features: the robot's visit memory
             p.memory.update(obs.last_visit)
         inp = decision_inputs(p.ctx, p.feature_set, 3,
                               [observation_decision(obs, r, buffer, p.memory)])

@@ -122,7 +122,8 @@ def _run_train(args):
                     num_envs=args.envs, steps=args.steps, feature_set=args.features,
                     gat_blocks=args.gat_blocks, lr=args.lr, gae_lambda=args.gae_lambda,
                     ent_coef=args.ent_coef, target_entropy=args.target_entropy,
-                    ent_lr=args.ent_lr, hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, update_epochs=args.epochs, minibatches=args.minibatches,
+                    ent_lr=args.ent_lr, hg_bonus=args.hg_bonus, hg_weight=args.hg_weight,
+                    update_epochs=args.epochs, minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
