@@ -126,3 +126,40 @@ def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular, feature_
             res = run_one(irregular, 4, spec, seed, 500, order=order)
             assert res.metrics.agi == ro.episodes[k].agi
             assert res.metrics.entropy == ro.episodes[k].entropy
+
+
+def test_rollouts_of_part_episodes_join_up_to_the_whole_one(grid):
+    """`run_until` in pieces of 100 steps makes the decisions of one `run` of the whole episodes
+    (same inputs, actions, rewards); only a robot's decision whose successor falls in the next
+    piece loses it (nxt = -1), so each boundary cuts one transition per robot and episode."""
+    net = make_net("history", seed=3)
+    graph = GraphTensors.from_context(map_context(grid, 3))
+
+    def act(inp):
+        with torch.no_grad():
+            logits, value = net(InputTensors.from_numpy(inp), graph)
+        return logits.argmax(-1).numpy(), np.zeros(len(inp.own)), value.numpy()
+
+    env = VecPatrolEnv(grid, 3, 400, "history", gamma=0.99, reward_scale=1.0, hg_weight=0.5)
+    whole = env.run([5, 6], act)
+    batch = env.start([5, 6])
+    pieces = []
+    for k in range(1, 5):
+        assert not batch.done
+        pieces.append(env.run_until(batch, 100 * k, act))
+    assert batch.done
+    assert [len(p.episodes) for p in pieces] == [0, 0, 0, 2]
+    assert pieces[-1].episodes[0].agi == whole.episodes[0].agi
+    assert pieces[-1].episodes[1].entropy == whole.episodes[1].entropy
+    # within a piece, decisions come in the order of the whole rollout
+    assert np.array_equal(np.concatenate([p.inputs.x for p in pieces]), whole.inputs.x)
+    assert np.array_equal(np.concatenate([p.action for p in pieces]), whole.action)
+    offset = 0
+    for p in pieces:
+        valid = p.nxt >= 0
+        assert (~valid).sum() == 2 * 3  # one cut transition per robot and episode
+        i = np.flatnonzero(valid)
+        assert np.array_equal(p.nxt[i] + offset, whole.nxt[i + offset])
+        assert np.allclose(p.seg_return[i], whole.seg_return[i + offset], rtol=1e-12, atol=0)
+        assert np.array_equal(p.seg_steps[i], whole.seg_steps[i + offset])
+        offset += len(p)

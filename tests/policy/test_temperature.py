@@ -147,3 +147,37 @@ def test_hg_weight_reward_adds_up_to_the_episodes_h_g():
     assert extra.sum() == pytest.approx(0.5 * 600 * h_g, rel=1e-9)
     assert extra.min() < 0 < extra.max()
     np.testing.assert_allclose(two.seg_return - plain.seg_return, 2 * extra, rtol=1e-9, atol=1e-9)
+
+
+def test_steady_hg_credit_weighs_each_increment_by_the_time_of_its_visit():
+    """γ = 1: a robot's segment ends with its arrival, the one visit it earns H_G reward for, so
+    the steady reward of a segment is the telescoped one times t_arrival / T, t_arrival its
+    decision time plus its steps (walked along each robot's chain of decisions)."""
+    from patrol_sim.maps import load_map
+    from patrol_policy.vec_env import VecPatrolEnv
+
+    irregular = load_map("irregular")
+
+    def first_slot(inp):
+        n = inp.own.shape[0]
+        return np.zeros(n, dtype=np.int64), np.zeros(n, np.float32), np.zeros(n, np.float32)
+
+    def run(weight, credit):
+        env = VecPatrolEnv(irregular, 4, 600, "extended", 1.0, 0.5, hg_weight=weight,
+                           hg_credit=credit)
+        return env.run([5, 6], first_slot)
+
+    plain, tele, steady = run(0.0, "steady"), run(1.0, "telescoped"), run(1.0, "steady")
+    np.testing.assert_array_equal(plain.action, steady.action)
+    t_decision = np.full(len(plain), -1)
+    for i in range(len(plain)):  # the first decision of each robot is at t = 0
+        if t_decision[i] < 0:
+            t_decision[i] = 0
+        if plain.nxt[i] >= 0:
+            t_decision[plain.nxt[i]] = t_decision[i] + plain.seg_steps[i]
+    valid = plain.nxt >= 0
+    t_arrival = (t_decision + plain.seg_steps)[valid]
+    extra_tele = (tele.seg_return - plain.seg_return)[valid]
+    extra_steady = (steady.seg_return - plain.seg_return)[valid]
+    assert np.abs(extra_tele).max() > 0 and t_arrival.min() < 100 < t_arrival.max()
+    np.testing.assert_allclose(extra_steady, extra_tele * t_arrival / 600, rtol=1e-9, atol=1e-12)

@@ -88,6 +88,30 @@ def test_stop_after_is_the_start_of_the_planned_training(tmp_path):
         assert (va - vb).abs().max().item() < 1e-5, ka
 
 
+def test_part_episode_rollouts_update_within_episodes_and_resume_between_them(tmp_path):
+    """rollout_steps: three updates per batch of 240-step episodes, AGI logged where episodes
+    end, the lr annealed over all updates; a stop falls between episodes, so resuming it
+    equals the unbroken training."""
+    cfg = dict(map="grid", robots=3, seed=5, episodes=4, num_envs=2, steps=240,
+               rollout_steps=80, threads=1)
+    full = tmp_path / "full.pt"
+    Trainer(PPOConfig(**cfg)).train(full, progress=False)
+    rows = list(csv.DictReader(open(full.with_suffix(".csv"))))
+    assert [int(r["episodes"]) for r in rows] == [0, 0, 2, 2, 2, 4]
+    ended = [r["agi"] != "nan" for r in rows]
+    assert ended == [False, False, True, False, False, True]
+    assert float(rows[-1]["lr"]) == pytest.approx(5e-4 * (1 - 5 / 6))
+    part = tmp_path / "part.pt"
+    tr = Trainer(PPOConfig(**cfg, stop_after=1))
+    tr.train(part, progress=False)
+    assert tr.update_index == 3 and tr.episodes_done == 2  # not inside the first episodes
+    Trainer(PPOConfig(**cfg), resume=str(part)).train(part, progress=False)
+    a, _ = load_model(part)
+    b, _ = load_model(full)
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert (va - vb).abs().max().item() < 1e-5, ka
+
+
 def _patrol(*args):
     return subprocess.run([PATROL, *args], capture_output=True,
                           text=True)
@@ -112,6 +136,8 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--stop-after", "-1"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-weight", "-0.5"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--features", "idleness"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--rollout-steps", "20"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-credit", "final"],
     ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],

@@ -60,6 +60,7 @@ def _nonnegative_float(text: str) -> float:
 def train_command(sub, name):
     from patrol_policy.features import FEATURE_SETS
     from patrol_policy.ppo import PPOConfig
+    from patrol_policy.vec_env import HG_CREDITS
 
     d = PPOConfig()
     p = sub.add_parser(name, help="train a gat_mat model with PPO")
@@ -69,6 +70,9 @@ def train_command(sub, name):
                    help=f"training episodes in total (default {d.episodes})")
     p.add_argument("--steps", type=positive_int, default=d.steps,
                    help=f"steps per training episode (default {d.steps})")
+    p.add_argument("--rollout-steps", type=nonnegative_int, default=d.rollout_steps,
+                   help="update every this many steps of the episodes, which run on across "
+                        "updates (default 0 = one update per batch of whole episodes)")
     p.add_argument("--seed", type=any_int, default=d.seed)
     p.add_argument("--envs", type=positive_int, default=d.num_envs,
                    help=f"episodes run at once per update (default {d.num_envs})")
@@ -91,6 +95,10 @@ def train_command(sub, name):
     p.add_argument("--hg-weight", type=_nonnegative_float, default=d.hg_weight,
                    help="reward each visit's change of H_G, λ AGI per nat, so an episode's "
                         "return is λ·H_G − AGI (default 0 = the paper's -IGI reward only)")
+    p.add_argument("--hg-credit", choices=HG_CREDITS, default=d.hg_credit,
+                   help="weigh each visit's change of H_G by the horizon T (telescoped: the "
+                        "rewards add up to λ·H_G) or by the visit's time t (steady: one scale "
+                        "for early and late visits) (default %(default)s)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
     p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
@@ -119,10 +127,11 @@ def _run_train(args):
     if out.exists() and out.is_dir():
         raise CLIError(f"--out '{args.out}' is a directory")
     cfg = PPOConfig(map=args.map, robots=args.robots, seed=args.seed, episodes=args.episodes,
-                    num_envs=args.envs, steps=args.steps, feature_set=args.features,
-                    gat_blocks=args.gat_blocks, lr=args.lr, gae_lambda=args.gae_lambda,
-                    ent_coef=args.ent_coef, target_entropy=args.target_entropy,
-                    ent_lr=args.ent_lr, hg_bonus=args.hg_bonus, hg_weight=args.hg_weight,
+                    num_envs=args.envs, steps=args.steps, rollout_steps=args.rollout_steps,
+                    feature_set=args.features, gat_blocks=args.gat_blocks, lr=args.lr,
+                    gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
+                    target_entropy=args.target_entropy, ent_lr=args.ent_lr,
+                    hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
                     update_epochs=args.epochs, minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
     if not args.resume:

@@ -1,6 +1,9 @@
 """PPO for the gat_mat policy (paper §III-B), in one place, CleanRL style.
 
-- Rollouts: `num_envs` episodes of `steps` steps at once (`vec_env.VecPatrolEnv`).
+- Rollouts: `num_envs` episodes of `steps` steps at once (`vec_env.VecPatrolEnv`); with
+  `rollout_steps` > 0 an update follows every `rollout_steps` steps of those episodes, so long
+  episodes (the evaluation's T = 5000, whose visit memories hold ~5× more intervals than a
+  1000-step episode's) get as many updates per step as short ones.
 - Actor loss: PPO clip with the sequential per-robot importance ratios: every decision of a
   round is its own sample with ratio π_θ(a_n | o^n, a_{<n}) / π_old(a_n | o^n, a_{<n}), the
   robot conditioned on the buffer before it, exactly as it decided.
@@ -40,7 +43,7 @@ from patrol_sim.maps import check_team, load_map
 from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from patrol_policy.features import check_feature_set, map_context
 from patrol_policy.network import GatMatNet, GraphTensors, InputTensors, NetConfig
-from patrol_policy.vec_env import Rollout, VecPatrolEnv
+from patrol_policy.vec_env import HG_CREDITS, EpisodeBatch, Rollout, VecPatrolEnv
 
 LOG_COLUMNS = (
     "update", "episodes", "wall_s", "lr",
@@ -62,6 +65,7 @@ class PPOConfig:
     episodes: int = 2000  # training episodes in total
     num_envs: int = 16  # episodes collected per update (engines run at once)
     steps: int = 1000  # episode length T during training
+    rollout_steps: int = 0  # steps of the episodes per update; 0 = whole episodes
     order: str = "id"
     # network
     feature_set: str = "extended"
@@ -83,6 +87,7 @@ class PPOConfig:
     ent_lr: float = 1.0  # step of log(ent_coef) per update and nat of entropy error
     hg_bonus: float = 0.0  # interval-surprise bonus per visit (vec_env.py); 0 = the paper's reward
     hg_weight: float = 0.0  # λ of the H_G reward (vec_env.py): AGI per nat of H_G; 0 = paper's
+    hg_credit: str = "telescoped"  # its increments weighed by T (sum = λ·H_G) or "steady": by t
     ent_coef_min: float = 0.005  # bounds of the adapted coefficient: the floor keeps it from
     ent_coef_max: float = 0.5  # sinking so low early (entropy above target) that it lags later
     vf_coef: float = 0.5
@@ -104,6 +109,8 @@ class PPOConfig:
                      "d_model", "heads", "gat_blocks", "d_ff", "robots"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if self.rollout_steps < 0:
+            raise ValueError(f"rollout_steps must not be negative (got {self.rollout_steps})")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1] (got {self.gamma})")
         if not 0.0 <= self.gae_lambda <= 1.0:
@@ -115,6 +122,9 @@ class PPOConfig:
         if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus, self.hg_weight) < 0:
             raise ValueError("ent_coef, target_entropy, ent_lr, hg_bonus and hg_weight must not "
                              "be negative")
+        if self.hg_credit not in HG_CREDITS:
+            raise ValueError(f"hg_credit must be one of {', '.join(HG_CREDITS)} "
+                             f"(got {self.hg_credit!r})")
         if not 0 < self.ent_coef_min <= self.ent_coef_max:
             raise ValueError("need 0 < ent_coef_min <= ent_coef_max")
         if self.target_entropy > 0 and not 0 < self.ent_coef <= self.ent_coef_max:
@@ -172,7 +182,14 @@ class Trainer:
         self.time_scale = ctx.time_scale
         self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
         self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
-                                self.reward_scale, cfg.order, cfg.hg_bonus, cfg.hg_weight)
+                                self.reward_scale, cfg.order, cfg.hg_bonus, cfg.hg_weight,
+                                cfg.hg_credit)
+        longest = max(e.length for e in self.map.action_edges.values())
+        if 0 < cfg.rollout_steps < 4 * longest:  # shorter ones would hold few full transitions
+            raise ValueError(f"rollout_steps must be 0 or at least 4 × the longest edge of "
+                             f"{self.map.name} ({4 * longest} steps), got {cfg.rollout_steps}")
+        self.batch: EpisodeBatch | None = None  # episodes in progress (rollout_steps > 0)
+        self.chunk = 0  # rollouts taken from them so far
         self.graph = GraphTensors.from_context(ctx)
         torch.manual_seed(cfg.seed)
         self.net = GatMatNet(cfg.net_config())
@@ -238,7 +255,25 @@ class Trainer:
         base = 1_000_000 + 100_003 * self.cfg.seed + self.episodes_done
         seeds = [base + k for k in range(self.cfg.num_envs)]
         self.net.eval()
-        return self.env.run(seeds, self.act)
+        if not self.chunked:
+            return self.env.run(seeds, self.act)
+        if not self.in_progress:
+            self.batch, self.chunk = self.env.start(seeds), 0
+        self.chunk += 1
+        return self.env.run_until(self.batch, self.chunk * self.cfg.rollout_steps, self.act)
+
+    @property
+    def chunked(self) -> bool:
+        return 0 < self.cfg.rollout_steps < self.cfg.steps
+
+    @property
+    def in_progress(self) -> bool:
+        """Episodes are half run: the trainer stops and saves only between episodes, so a
+        resumed training equals an unbroken one."""
+        return self.batch is not None and not self.batch.done
+
+    def updates_per_batch(self) -> int:
+        return math.ceil(self.cfg.steps / self.cfg.rollout_steps) if self.chunked else 1
 
     # -- learning ------------------------------------------------------------------------------
     @torch.no_grad()
@@ -315,15 +350,17 @@ class Trainer:
         out_path = Path(out_path)
         csv_path = out_path.with_suffix(".csv")
         tb = _tensorboard(out_path.with_suffix(".tb"))
-        total_updates = math.ceil(cfg.episodes / cfg.num_envs)
+        total_updates = math.ceil(cfg.episodes / cfg.num_envs) * self.updates_per_batch()
         bar = tqdm(total=cfg.episodes, initial=min(self.episodes_done, cfg.episodes), unit="ep",
                    desc="train", disable=not progress, file=sys.stderr, dynamic_ncols=True)
         try:
-            while self.episodes_done < cfg.episodes:
-                if cfg.max_minutes > 0 and self.wall_s >= 60.0 * cfg.max_minutes:
-                    break  # the wall-time budget: the checkpoint records the episodes done
-                if 0 < cfg.stop_after <= self.episodes_done:
-                    break
+            last_save = self.update_index
+            while self.episodes_done < cfg.episodes or self.in_progress:
+                if not self.in_progress:
+                    if cfg.max_minutes > 0 and self.wall_s >= 60.0 * cfg.max_minutes:
+                        break  # the wall-time budget: the checkpoint records the episodes done
+                    if 0 < cfg.stop_after <= self.episodes_done:
+                        break
                 start = time.perf_counter()
                 if cfg.anneal_lr:
                     frac = 1.0 - self.update_index / max(total_updates, 1)
@@ -336,10 +373,12 @@ class Trainer:
                 self.update_index += 1
                 self.episodes_done += len(ro.episodes)
                 self.wall_s += t_upd - start
+                finished = ro.episodes  # none in a rollout from the middle of the episodes
                 row = {"update": self.update_index, "episodes": self.episodes_done,
                        "wall_s": round(self.wall_s, 2), "lr": self.opt.param_groups[0]["lr"],
-                       "agi": float(np.mean([m.agi for m in ro.episodes])),
-                       "entropy_hg": float(np.mean([m.entropy for m in ro.episodes])),
+                       "agi": float(np.mean([m.agi for m in finished])) if finished else math.nan,
+                       "entropy_hg": (float(np.mean([m.entropy for m in finished]))
+                                      if finished else math.nan),
                        **stats, "decisions": len(ro), "rollout_s": round(t_roll - start, 3),
                        "update_s": round(t_upd - t_roll, 3)}
                 self.history.append(row)
@@ -349,12 +388,14 @@ class Trainer:
                         if k not in ("update", "episodes"):
                             tb.add_scalar(k, v, self.episodes_done)
                 bar.update(len(ro.episodes))
-                bar.set_postfix_str(f"AGI {row['agi']:.1f} H_G {row['entropy_hg']:.1f} "
-                                    f"ent {row['policy_entropy']:.3f}")
+                if finished:
+                    bar.set_postfix_str(f"AGI {row['agi']:.1f} H_G {row['entropy_hg']:.1f} "
+                                        f"ent {row['policy_entropy']:.3f}")
                 if log is not None:
                     log(row)
-                if self.update_index % save_every == 0:
+                if self.update_index - last_save >= save_every and not self.in_progress:
                     self.save(out_path)
+                    last_save = self.update_index
         finally:
             bar.close()
             if tb is not None:
@@ -362,7 +403,8 @@ class Trainer:
         self.save(out_path)
         plot_learning_curve(self.history, out_path.with_suffix(".png"),
                             f"{self.map.name}, N = {cfg.robots}")
-        return self.history[-1] if self.history else {}
+        finished = [r for r in self.history if math.isfinite(r["agi"])]
+        return finished[-1] if finished else {}
 
 
 def _append_csv(path: Path, row: dict) -> None:
@@ -390,12 +432,12 @@ def plot_learning_curve(history: list[dict], path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ep = [r["episodes"] for r in history]
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     for ax, key, label in zip(axes, ("agi", "entropy_hg", "policy_entropy"),
                               ("AGI (training episodes)", "H_G (training episodes)",
                                "policy entropy (nats)")):
-        ax.plot(ep, [r[key] for r in history], linewidth=1)
+        rows = [r for r in history if math.isfinite(r[key])]  # AGI only where episodes ended
+        ax.plot([r["episodes"] for r in rows], [r[key] for r in rows], linewidth=1)
         ax.set_xlabel("episodes")
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3)

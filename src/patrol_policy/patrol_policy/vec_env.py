@@ -24,6 +24,15 @@ H(v) by ΔH (`IdlenessTracker.node_entropy`, the metrics module's own term) earn
 that made it λ · reward_scale · steps · ΔH. Those increments add up to the episode's H_G
 exactly, so the undiscounted return of an episode is reward_scale · steps · (λ · H_G − AGI)
 (up to the open intervals at the end): λ is the AGI a nat of H_G is worth.
+
+`hg_credit` = "steady" weighs each increment by the time t of the visit instead of the horizon
+T: λ · reward_scale · t · ΔH. Why: ΔH = (s − H)/n, s the visit's increment of n·H (its
+surprisal), n the node's intervals so far, so the telescoped reward T · ΔH credits an early
+visit T/n times its surprisal, hundreds of times a late one's, although every visit moves the
+final H(v) by (s_final − H_final)/n_T alike. t · ΔH = (t/n) · (s − H) is that marginal effect
+with t/n ≈ T/n_T (the node's mean interval so far) and the surprisal under the histogram so
+far: the same weight for early and late visits, so the critic sees rewards of one scale all
+episode long, whatever its length. The increments no longer add up to H_G.
 """
 
 from __future__ import annotations
@@ -60,6 +69,9 @@ def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: i
     return a * s0 + s1 - gamma ** (delta - 1) * reset
 
 
+HG_CREDITS = ("telescoped", "steady")  # how the H_G reward credits a visit (module docstring)
+
+
 @dataclass
 class Rollout:
     """Decisions of a batch of episodes, in collection order."""
@@ -77,10 +89,29 @@ class Rollout:
         return int(self.action.shape[0])
 
 
+@dataclass
+class EpisodeBatch:
+    """The state of episodes run on by `VecPatrolEnv.run_until`: engines, each robot's reward
+    accumulated since its last decision, the H_G-reward bookkeeping and the visit memories."""
+
+    engines: list[Engine]
+    acc_g: np.ndarray  # (E, N) discounted reward since each robot's last decision
+    acc_steps: np.ndarray  # (E, N) steps since then
+    bins: list[dict]  # (node, interval bin) -> visits, for hg_bonus
+    node_h: np.ndarray  # (E, M) H(v) so far, for hg_weight
+    memory: list[list[VisitMemory]] | None
+
+    @property
+    def done(self) -> bool:
+        return all(eng.done for eng in self.engines)
+
+
 class VecPatrolEnv:
     def __init__(self, patrol_map: PatrolMap, robots: int, steps: int, feature_set: str,
                  gamma: float, reward_scale: float, order: str = "id", hg_bonus: float = 0.0,
-                 hg_weight: float = 0.0):
+                 hg_weight: float = 0.0, hg_credit: str = "telescoped"):
+        if hg_credit not in HG_CREDITS:
+            raise ValueError(f"hg_credit must be one of {', '.join(HG_CREDITS)} (got {hg_credit!r})")
         self.map = patrol_map
         self.robots = robots
         self.steps = steps
@@ -90,17 +121,32 @@ class VecPatrolEnv:
         self.order = order
         self.hg_bonus = float(hg_bonus)
         self.hg_weight = float(hg_weight)
+        self.hg_credit = hg_credit
         self.ctx = map_context(patrol_map, robots)
 
     def run(self, seeds, act) -> Rollout:
         """One episode per seed, all at once. `act(DecisionInputs) -> (slot, logp, value)`
         arrays of the batch size."""
-        N, gamma = self.robots, self.gamma
+        return self.run_until(self.start(seeds), self.steps, act)
+
+    def start(self, seeds) -> "EpisodeBatch":
+        """Episodes in progress, one per seed, at t = 0 (for rollouts shorter than them)."""
+        E, N, M = len(seeds), self.robots, self.map.num_patrol
         engines = [Engine(self.map, N, seed=int(s), steps=self.steps, order=self.order)
                    for s in seeds]
+        memory = ([[VisitMemory(M) for _ in range(N)] for _ in range(E)]
+                  if uses_memory(self.feature_set) else None)  # one per robot, as the plugin
+        return EpisodeBatch(engines, np.zeros((E, N)), np.zeros((E, N), dtype=np.int64),
+                            [dict() for _ in range(E)], np.zeros((E, M)), memory)
+
+    def run_until(self, batch: "EpisodeBatch", t_stop: int, act) -> Rollout:
+        """Run the batch's unfinished episodes on until each reaches t >= t_stop (the end of a
+        decision round) or its end. The decisions of this call form the rollout; a robot's
+        decision whose successor falls after t_stop has no next decision in it (nxt = -1),
+        so it bootstraps its predecessor and is left out of the loss, as at an episode's end."""
+        N, gamma = self.robots, self.gamma
+        engines, acc_g, acc_steps, memory = batch.engines, batch.acc_g, batch.acc_steps, batch.memory
         E = len(engines)
-        acc_g = np.zeros((E, N))
-        acc_steps = np.zeros((E, N), dtype=np.int64)
         last = np.full((E, N), -1, dtype=np.int64)
         parts: list[DecisionInputs] = []
         actions, logps, values = [], [], []
@@ -108,11 +154,7 @@ class VecPatrolEnv:
         seg_return: list[float] = []
         seg_steps: list[int] = []
         metrics: list[Metrics | None] = [None] * E
-        bins = [dict() for _ in range(E)]  # (node, interval bin) -> visits, for hg_bonus
-        node_h = np.zeros((E, self.map.num_patrol))  # H(v) so far, for hg_weight
-        memory = ([[VisitMemory(self.map.num_patrol) for _ in range(N)] for _ in range(E)]
-                  if uses_memory(self.feature_set) else None)  # one per robot, as the plugin
-        active = list(range(E))
+        active = [e for e in range(E) if not engines[e].done and engines[e].t < t_stop]
         count = 0
         while active:
             obs = {e: engines[e].observation() for e in active}
@@ -120,11 +162,11 @@ class VecPatrolEnv:
             buffers = {e: engines[e].travelling_buffer() for e in active}
             k = 0
             while True:
-                batch = [e for e in active if k < len(order[e])]
-                if not batch:
+                batch_k = [e for e in active if k < len(order[e])]
+                if not batch_k:
                     break
                 decisions = []
-                for e in batch:
+                for e in batch_k:
                     o, r = obs[e], order[e][k]
                     mem = None
                     if memory is not None:
@@ -134,7 +176,7 @@ class VecPatrolEnv:
                                       r, buffers[e], mem))
                 inp = decision_inputs(self.ctx, self.feature_set, N, decisions)
                 slot, logp, value = act(inp)
-                for i, e in enumerate(batch):
+                for i, e in enumerate(batch_k):
                     r = order[e][k]
                     target = int(self.ctx.nbr_idx[inp.own[i], slot[i]])
                     engines[e].assign(r, target)
@@ -169,13 +211,14 @@ class VecPatrolEnv:
                     acc_g[e] += (gamma ** acc_steps[e]) * g
                     acc_steps[e] += delta
                 if self.hg_bonus > 0 and delta > 0:
-                    self._surprise_bonus(eng, arrived, idle0, delta, bins[e], acc_g[e],
+                    self._surprise_bonus(eng, arrived, idle0, delta, batch.bins[e], acc_g[e],
                                          acc_steps[e])
                 if self.hg_weight > 0 and delta > 0:
-                    self._entropy_gain(eng, arrived, node_h[e], acc_g[e], acc_steps[e])
+                    self._entropy_gain(eng, arrived, batch.node_h[e], acc_g[e], acc_steps[e])
                 if arrived and not eng.done:
-                    still.append(e)
-                else:
+                    if eng.t < t_stop:
+                        still.append(e)
+                else:  # advance() returns no robot only at T
                     metrics[e] = eng.metrics()
             active = still
         return self._rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics)
@@ -204,7 +247,8 @@ class VecPatrolEnv:
             acc_g[r] += self.gamma ** (acc_steps[r] - 1) * self.hg_bonus * (1.0 - self.gamma) * surprise
 
     def _entropy_gain(self, eng, arrived, node_h, acc_g, acc_steps) -> None:
-        scale = self.hg_weight * self.reward_scale * self.steps
+        horizon = self.steps if self.hg_credit == "telescoped" else eng.t
+        scale = self.hg_weight * self.reward_scale * horizon
         for v, robots in self._visits(eng, arrived).items():
             h = eng.tracker.node_entropy(v)
             gain = (h - node_h[v]) * scale / len(robots)  # robots arriving together share it
