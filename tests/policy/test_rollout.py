@@ -163,3 +163,30 @@ def test_rollouts_of_part_episodes_join_up_to_the_whole_one(grid):
         assert np.allclose(p.seg_return[i], whole.seg_return[i + offset], rtol=1e-12, atol=0)
         assert np.array_equal(p.seg_steps[i], whole.seg_steps[i + offset])
         offset += len(p)
+
+
+def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, grid):
+    """docs/learned/batched_eval.py at a near-greedy temperature: the runs `patrol eval`
+    makes from the same seeds (start nodes and metrics), written as colour_split.py reads them."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    net = make_net("history", seed=4)
+    path = tmp_path / "m.pt"
+    save_checkpoint(path, net, {"map": "grid", "robots": 3})
+    script = Path(__file__).resolve().parents[2] / "docs" / "learned" / "batched_eval.py"
+    out = tmp_path / "runs.jsonl"
+    proc = subprocess.run([sys.executable, str(script), "--map", "grid", "--robots", "3",
+                           "--model", str(path), "--temperature", "0.0001", "--seed", "20",
+                           "--runs", "3", "--steps", "400", "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    runs = [json.loads(line) for line in out.read_text().splitlines()]
+    spec = resolve_policies([f"gat_mat:model={path},temperature=0.0001"])[0]
+    assert [r["seed"] for r in runs] == [20, 21, 22]
+    for r in runs:
+        res = run_one(grid, 3, spec, r["seed"], 400)
+        assert r["start_nodes"] == list(res.start_nodes)
+        assert r["agi"] == res.metrics.agi and r["entropy"] == res.metrics.entropy

@@ -1,0 +1,84 @@
+"""Screen a gat_mat model on many seeds fast: all runs at once through the trainer's batched rollout.
+
+`patrol eval` runs one episode after another (a few seconds each at T = 5000); this script runs
+them together through `VecPatrolEnv`, one forward pass per buffer position for every run (about
+16 s for 40 grid runs). The runs are the ones `patrol eval --seed S --runs R` makes (the same
+start nodes from the same seeds, the same engine, features and visit memories; the trainer's
+rollout and `patrol eval` make identical decisions, `tests/policy/test_rollout.py`), but the
+moves are sampled from another random stream, so single runs differ and means agree within
+their noise. Used to choose among trainings; the numbers the README reports as results come
+from `patrol eval` / `patrol reproduce`.
+
+    python docs/learned/batched_eval.py --map grid --robots 3 --model grid.pt \
+        --temperature 0.1,0.5 --seed 1000 --runs 200 --out runs.jsonl
+    python docs/learned/colour_split.py --map grid --robots 3 runs.jsonl
+
+writes one JSON line per run (map, robots, policy, params, seed, start_nodes, agi, entropy),
+the fields `colour_split.py` reads, and prints the mean AGI and H_G per temperature.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+
+import numpy as np
+import torch
+
+from patrol_sim.maps import load_map
+
+from patrol_policy.checkpoint import load_model
+from patrol_policy.features import map_context
+from patrol_policy.network import GraphTensors, InputTensors
+from patrol_policy.vec_env import VecPatrolEnv
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--map", required=True)
+    ap.add_argument("--robots", type=int, required=True)
+    ap.add_argument("--model", required=True)
+    ap.add_argument("--temperature", default="0.1", help="comma-separated, e.g. 0.1,0.5")
+    ap.add_argument("--seed", type=int, default=1000, help="run k uses seed + k")
+    ap.add_argument("--runs", type=int, default=40)
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--out", required=True, help="runs.jsonl to write")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    m = load_map(args.map)
+    net, _ = load_model(args.model)
+    graph = GraphTensors.from_context(map_context(m, args.robots))
+    seeds = list(range(args.seed, args.seed + args.runs))
+    lines = []
+    for temperature in (float(t) for t in args.temperature.split(",")):
+        gen = torch.Generator().manual_seed(args.seed)
+
+        @torch.no_grad()
+        def act(inp):
+            logits, value = net(InputTensors.from_numpy(inp), graph)
+            probs = torch.softmax(logits / temperature, -1)
+            slot = torch.multinomial(probs, 1, generator=gen).squeeze(-1)
+            return slot.numpy(), np.zeros(len(inp.own)), value.numpy()
+
+        # gamma and reward scale only shape the training rewards, which are not used here
+        env = VecPatrolEnv(m, args.robots, args.steps, net.cfg.feature_set, 0.99, 1.0)
+        batch = env.start(seeds)
+        starts = [[int(v) for v in eng.robot_node] for eng in batch.engines]
+        episodes = env.run_until(batch, args.steps, act).episodes
+        for seed, start, ep in zip(seeds, starts, episodes):
+            lines.append(json.dumps({
+                "map": m.name, "robots": args.robots, "policy": "gat_mat",
+                "params": {"model": args.model, "temperature": temperature}, "seed": seed,
+                "steps": args.steps, "start_nodes": start, "agi": ep.agi, "entropy": ep.entropy}))
+        print(f"T {temperature}: {len(episodes)} runs, AGI {statistics.fmean(e.agi for e in episodes):.2f}"
+              f", H_G {statistics.fmean(e.entropy for e in episodes):.2f}", flush=True)
+    tmp = f"{args.out}.tmp"
+    with open(tmp, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    os.replace(tmp, args.out)  # complete or not at all
+
+
+if __name__ == "__main__":
+    main()
