@@ -43,7 +43,7 @@ from patrol_sim.maps import check_team, load_map
 from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from patrol_policy.features import check_feature_set, map_context
 from patrol_policy.network import GatMatNet, GraphTensors, InputTensors, NetConfig
-from patrol_policy.vec_env import HG_CREDITS, EpisodeBatch, Rollout, VecPatrolEnv
+from patrol_policy.vec_env import EpisodeBatch, Rollout, VecPatrolEnv
 
 LOG_COLUMNS = (
     "update", "episodes", "wall_s", "lr",
@@ -88,6 +88,7 @@ class PPOConfig:
     hg_bonus: float = 0.0  # interval-surprise bonus per visit (vec_env.py); 0 = the paper's reward
     hg_weight: float = 0.0  # λ of the H_G reward (vec_env.py): AGI per nat of H_G; 0 = paper's
     hg_credit: str = "telescoped"  # its increments weighed by T (sum = λ·H_G) or "steady": by t
+    # (checked by VecPatrolEnv, which uses it)
     ent_coef_min: float = 0.005  # bounds of the adapted coefficient: the floor keeps it from
     ent_coef_max: float = 0.5  # sinking so low early (entropy above target) that it lags later
     vf_coef: float = 0.5
@@ -122,9 +123,6 @@ class PPOConfig:
         if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus, self.hg_weight) < 0:
             raise ValueError("ent_coef, target_entropy, ent_lr, hg_bonus and hg_weight must not "
                              "be negative")
-        if self.hg_credit not in HG_CREDITS:
-            raise ValueError(f"hg_credit must be one of {', '.join(HG_CREDITS)} "
-                             f"(got {self.hg_credit!r})")
         if not 0 < self.ent_coef_min <= self.ent_coef_max:
             raise ValueError("need 0 < ent_coef_min <= ent_coef_max")
         if self.target_entropy > 0 and not 0 < self.ent_coef <= self.ent_coef_max:
