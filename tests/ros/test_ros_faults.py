@@ -165,7 +165,13 @@ def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer
     team = stack.team(3, policy="cbls")
     coord = stack.node("coordinator")
     metrics = stack.node("metrics", output=str(out))
-    peer.spin(1.5)
+    # the run is over in a few seconds: wait until discovery has matched the injector with every
+    # node it must reach (3 policy nodes, coordinator and metrics on the map topic, each policy
+    # node on its request topic), or its volleys may land nowhere on a slow machine
+    requests = [inj.pubs[names.decision_request_topic(r)] for r in range(3)]
+    peer.spin_until(lambda: inj.pubs[names.MAP].get_subscription_count() >= 5
+                    and all(p.get_subscription_count() >= 1 for p in requests), 60,
+                    "the nodes to match the injector's publishers")
     inj.generic()
     sim = stack.node("sim", map="grid", robots=3, steps=1500, seed=2)
     peer.spin_until(out.exists, 90, "the results file")
