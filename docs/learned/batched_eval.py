@@ -13,8 +13,9 @@ from `patrol eval` / `patrol reproduce`.
         --temperature 0.1,0.5 --seed 1000 --runs 200 --out runs.jsonl
     python docs/learned/colour_split.py --map grid --robots 3 runs.jsonl
 
-writes one JSON line per run (map, robots, policy, params, seed, start_nodes, agi, entropy),
-the fields `colour_split.py` reads, and prints the mean AGI and H_G per temperature.
+writes one JSON line per run (map, robots, policy, params, seed, start_nodes, agi, entropy,
+intervals), the fields `colour_split.py` and `interval_shape.py` read, and prints the mean AGI
+and H_G per temperature.
 """
 
 from __future__ import annotations
@@ -67,11 +68,12 @@ def main() -> None:
         batch = env.start(seeds)
         starts = [[int(v) for v in eng.robot_node] for eng in batch.engines]
         episodes = env.run_until(batch, args.steps, act).episodes
-        for seed, start, ep in zip(seeds, starts, episodes):
+        for seed, start, ep, eng in zip(seeds, starts, episodes, batch.engines):
             lines.append(json.dumps({
                 "map": m.name, "robots": args.robots, "policy": "gat_mat",
                 "params": {"model": args.model, "temperature": temperature}, "seed": seed,
-                "steps": args.steps, "start_nodes": start, "agi": ep.agi, "entropy": ep.entropy}))
+                "steps": args.steps, "start_nodes": start, "agi": ep.agi, "entropy": ep.entropy,
+                "intervals": [list(iv) for iv in eng.tracker.intervals]}))
         print(f"T {temperature}: {len(episodes)} runs, AGI {statistics.fmean(e.agi for e in episodes):.2f}"
               f", H_G {statistics.fmean(e.entropy for e in episodes):.2f}", flush=True)
     tmp = f"{args.out}.tmp"

@@ -39,6 +39,13 @@ from patrol_sim.maps import load_map
 
 def max_entropy(mean: float, second: float, support: np.ndarray) -> float:
     """Largest entropy (nats) of a distribution on `support` with the given first two moments."""
+    p = max_entropy_distribution(mean, second, support)
+    nz = p[p > 0]
+    return float(-(nz * np.log(nz)).sum())
+
+
+def max_entropy_distribution(mean: float, second: float, support: np.ndarray) -> np.ndarray:
+    """p on `support` with the given first two moments and the largest entropy, p ∝ exp(a·x + b·x²)."""
     x = support / mean  # scaled so that Newton's steps are well conditioned
     target = np.array([1.0, second / mean ** 2])
     theta = np.zeros(2)
@@ -56,8 +63,7 @@ def max_entropy(mean: float, second: float, support: np.ndarray) -> float:
         theta -= step if np.abs(step).max() < 5 else 5 * step / np.abs(step).max()
     else:
         raise ValueError(f"no distribution on the support has mean {mean} and E[Δ²] {second}")
-    nz = p[p > 0]
-    return float(-(nz * np.log(nz)).sum())
+    return p
 
 
 def node_entropy_limit(agi: float, interval_mean: float, visits: float, steps: int,

@@ -54,19 +54,24 @@ def test_gains_are_the_change_of_h_as_the_metrics_module_computes_it(visits, pro
         assert mem.entropy()[v] == pytest.approx(node_entropy(intervals[v]), abs=1e-9)
 
 
+def _decision_at_60(grid, visits):
+    """Robot 0 of 3 (at node 0) deciding at t = 60 after the (t, node) visits, its memory
+    updated after each of them."""
+    mem = VisitMemory(grid.num_patrol)
+    last = np.zeros(grid.num_patrol, dtype=np.int64)
+    for t, v in visits:
+        last[v] = t
+        mem.update(last)
+    return (60 - last, [0, 5, 10], [-1, -1, -1], [0, 0, 0], 0, [], mem)
+
+
 def test_spread_feature_is_the_robots_view_of_each_nodes_entropy(grid):
     """Column 8 of `spread` is H(v) / HISTORY_SCALE of the robot's own memory; the first eight
     columns are the `history` set's."""
     from patrol_policy.features import HISTORY_SCALE, decision_inputs, map_context
 
     ctx = map_context(grid, 3)
-    mem = VisitMemory(grid.num_patrol)
-    last = np.zeros(grid.num_patrol, dtype=np.int64)
-    for t, v in [(9, 0), (18, 0), (45, 0), (9, 1), (27, 1), (36, 1), (54, 1)]:
-        last[v] = t
-        mem.update(last)
-    idleness = 60 - last
-    decision = (idleness, [0, 5, 10], [-1, -1, -1], [0, 0, 0], 0, [], mem)
+    decision = _decision_at_60(grid, [(9, 0), (18, 0), (45, 0), (9, 1), (27, 1), (36, 1), (54, 1)])
     spread = decision_inputs(ctx, "spread", 3, [decision]).x[0]
     history = decision_inputs(ctx, "history", 3, [decision]).x[0]
     np.testing.assert_array_equal(spread[:, :8], history)
@@ -75,3 +80,29 @@ def test_spread_feature_is_the_robots_view_of_each_nodes_entropy(grid):
     assert spread[0, 8] == pytest.approx(h0 / HISTORY_SCALE)
     assert spread[1, 8] == pytest.approx(math.log(2) / HISTORY_SCALE)
     assert np.all(spread[2:, 8] == 0.0)
+
+
+def test_lookahead_features_are_the_gains_of_later_arrivals(grid):
+    """Columns 8-10 of `lookahead` are the history gain for an arrival 10, 20 and 30 steps after
+    the soonest one (worked by hand for node 1); the first eight columns are `history`'s."""
+    from patrol_policy.features import HISTORY_SCALE, decision_inputs, map_context
+
+    ctx = map_context(grid, 3)
+    decision = _decision_at_60(grid, [(9, 1), (27, 1), (36, 1), (54, 1)])
+    look = decision_inputs(ctx, "lookahead", 3, [decision]).x[0]
+    history = decision_inputs(ctx, "history", 3, [decision]).x[0]
+    np.testing.assert_array_equal(look[:, :8], history)
+
+    def entropy(counts):
+        n = sum(counts)
+        return -sum(c / n * math.log(c / n) for c in counts)
+
+    # node 1: intervals 9, 18, 9, 18 -> bins {0: 2, 1: 2}, H = ln 2, n = 4
+    arrival = 6 + int(grid.distances[0][1])  # idleness 60 - 54, then the robot's travel from 0
+    for k, offset in enumerate((0, 10, 20, 30)):
+        b = (arrival + offset) // 10
+        counts = [2, 3] if b == 1 else [3, 2] if b == 0 else [2, 2, 1]
+        expected = 5 * (entropy(counts) - math.log(2)) / HISTORY_SCALE
+        assert look[1, 7 + k] == pytest.approx(expected), offset
+    # a node never visited has n = 0: one interval is no entropy yet, whatever its bin
+    assert np.all(look[2:, 8:] == 0.0)

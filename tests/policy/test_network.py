@@ -10,7 +10,7 @@ from patrol_policy.network import GATBlock, GraphTensors, InputTensors, action_p
 from conftest import make_net, random_decisions
 
 
-@pytest.mark.parametrize("feature_set", ["paper", "extended", "history", "spread"])
+@pytest.mark.parametrize("feature_set", ["paper", "extended", "history", "spread", "lookahead"])
 @pytest.mark.parametrize("mapname,robots", [("grid", 3), ("irregular", 4), ("strip", 2)])
 def test_masking_never_gives_mass_to_a_non_neighbour(feature_set, mapname, robots, request):
     from patrol_sim.maps import load_map
@@ -144,3 +144,26 @@ def test_temperature_sharpens_and_flattens(grid_batch):
 
     e = [entropy(action_probs(logits, t)) for t in (0.25, 1.0, 4.0)]
     assert e[0] < e[1] < e[2]
+
+
+def test_critic_time_moves_the_value_only(grid_batch):
+    """With `critic_time` the value head reads t / T: the value changes with it, the action
+    distribution does not, and a critic that needs the time refuses inputs without one."""
+    _, inp, graph = grid_batch
+    net = make_net("extended", seed=5, critic_time=True)
+    early = InputTensors.from_numpy(inp)
+    early.time = torch.zeros(len(inp.own))
+    late = early.index(slice(None))
+    late.time = torch.ones(len(inp.own))
+    with torch.no_grad():
+        logits_early, value_early = net(early, graph)
+        logits_late, value_late = net(late, graph)
+    assert torch.equal(logits_early, logits_late)
+    assert (value_early - value_late).abs().max().item() > 1e-4
+    early.time = None
+    with pytest.raises(ValueError, match="critic_time"):
+        net(early, graph)
+    # the default critic ignores the time, so models trained without it behave as before
+    plain = make_net("extended", seed=5)
+    with torch.no_grad():
+        assert torch.equal(plain(late, graph)[1], plain(early, graph)[1])

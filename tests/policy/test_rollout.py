@@ -102,7 +102,7 @@ def test_targets_td0_and_gae():
     assert y[0] == pytest.approx(-1 + 0.5 * (-2 + 0.25 * 2.0))
 
 
-@pytest.mark.parametrize("feature_set", ["extended", "history", "spread"])
+@pytest.mark.parametrize("feature_set", ["extended", "history", "spread", "lookahead"])
 def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular, feature_set):
     """The trainer's batched rollout and `patrol eval`'s gat_mat (near-greedy temperature) make
     the same decisions under the engine's round semantics (asynchronous map, random order);
@@ -167,7 +167,8 @@ def test_rollouts_of_part_episodes_join_up_to_the_whole_one(grid):
 
 def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, grid):
     """docs/learned/batched_eval.py at a near-greedy temperature: the runs `patrol eval`
-    makes from the same seeds (start nodes and metrics), written as colour_split.py reads them."""
+    makes from the same seeds (start nodes, metrics and intervals), written as colour_split.py
+    and interval_shape.py read them."""
     import json
     import subprocess
     import sys
@@ -190,3 +191,4 @@ def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, grid):
         res = run_one(grid, 3, spec, r["seed"], 400)
         assert r["start_nodes"] == list(res.start_nodes)
         assert r["agi"] == res.metrics.agi and r["entropy"] == res.metrics.entropy
+        assert r["intervals"] == res.intervals

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 PATROL = str(Path(sys.executable).parent / "patrol")  # the console script
@@ -13,7 +14,7 @@ PATROL = str(Path(sys.executable).parent / "patrol")  # the console script
 from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.maps import load_map
 
-from patrol_policy.checkpoint import load_model, save_checkpoint
+from patrol_policy.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
 from patrol_policy.ppo import PPOConfig, Trainer
 
 
@@ -120,11 +121,16 @@ def _patrol(*args):
 def test_train_command_writes_model_log_and_curve(tmp_path):
     out = tmp_path / "cli.pt"
     proc = _patrol("train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
-                   "--steps", "40", "--seed", "3", "--out", str(out), "--no-progress")
+                   "--steps", "40", "--seed", "3", "--gamma", "0.995", "--d-model", "16", "--out", str(out),
+                   "--no-progress")
     assert proc.returncode == 0, proc.stderr
     assert out.is_file() and out.with_suffix(".csv").is_file() and out.with_suffix(".png").is_file()
     _, meta = load_model(out)
     assert meta["command"].startswith("patrol train") or "train" in meta["command"]
+    config = read_checkpoint(out)["train"]["config"]
+    assert config["gamma"] == 0.995 and config["d_model"] == 16
+    net, _ = load_model(out)
+    assert net.cfg.d_model == 16 and net.embed.out_features == 16
 
 
 @pytest.mark.parametrize("args", [
@@ -138,6 +144,8 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--features", "idleness"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--rollout-steps", "20"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-credit", "final"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--gamma", "0"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--d-model", "30"],
     ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],
@@ -168,3 +176,26 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
         assert (rep / f"{name}_agi.png").is_file() and (rep / f"{name}_entropy.png").is_file()
     for policy in ("gat_mat", "cbls", "greedy", "random"):
         assert f"| {policy} |" in md
+
+
+def test_critic_time_trains_resumes_and_must_match_on_resume(tmp_path):
+    """A `critic_time` training stores the flag with the model, resumes from it, and refuses to
+    resume a checkpoint trained without it; the time it feeds the critic is t / steps of each
+    decision (0 at the first round)."""
+    out = tmp_path / "ct.pt"
+    cfg = PPOConfig(map="grid", robots=3, seed=2, episodes=2, num_envs=2, steps=60, threads=1,
+                    critic_time=True)
+    tr = Trainer(cfg)
+    ro = tr.env.run([0, 1], tr.act)
+    assert ro.inputs.time.min() == 0.0 and 0.0 < ro.inputs.time.max() < 1.0
+    steps = ro.inputs.time * 60  # decision times are whole steps
+    assert np.allclose(steps, np.rint(steps), atol=1e-4)
+    tr.train(out, progress=False)
+    net, _ = load_model(out)
+    assert net.cfg.critic_time
+    more = PPOConfig(map="grid", robots=3, seed=2, episodes=4, num_envs=2, steps=60, threads=1,
+                     critic_time=True)
+    assert Trainer(more, resume=str(out)).episodes_done == 2
+    plain = PPOConfig(map="grid", robots=3, seed=2, episodes=4, num_envs=2, steps=60, threads=1)
+    with pytest.raises(CheckpointError, match="critic_time"):
+        Trainer(plain, resume=str(out))

@@ -36,6 +36,16 @@ def _unit_float(text: str) -> float:
     return v
 
 
+def _discount(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
+    return v
+
+
 def _positive_float(text: str) -> float:
     try:
         v = float(text)
@@ -79,7 +89,14 @@ def train_command(sub, name):
     p.add_argument("--features", choices=tuple(FEATURE_SETS), default=d.feature_set,
                    help=f"node feature set (default {d.feature_set})")
     p.add_argument("--gat-blocks", type=positive_int, default=d.gat_blocks)
+    p.add_argument("--critic-time", action="store_true",
+                   help="the critic also reads the decision's time t / --steps (the actor never does)")
+    p.add_argument("--d-model", type=positive_int, default=d.d_model,
+                   help=f"width d_h of the network, a multiple of its {d.heads} heads "
+                        f"(default {d.d_model})")
     p.add_argument("--lr", type=_positive_float, default=d.lr)
+    p.add_argument("--gamma", type=_discount, default=d.gamma,
+                   help=f"discount per step (default {d.gamma})")
     p.add_argument("--gae-lambda", type=_unit_float, default=d.gae_lambda,
                    help=f"GAE λ per decision; 0 = TD(0) (default {d.gae_lambda})")
     p.add_argument("--ent-coef", type=_nonnegative_float, default=d.ent_coef,
@@ -128,7 +145,8 @@ def _run_train(args):
         raise CLIError(f"--out '{args.out}' is a directory")
     cfg = PPOConfig(map=args.map, robots=args.robots, seed=args.seed, episodes=args.episodes,
                     num_envs=args.envs, steps=args.steps, rollout_steps=args.rollout_steps,
-                    feature_set=args.features, gat_blocks=args.gat_blocks, lr=args.lr,
+                    feature_set=args.features, gat_blocks=args.gat_blocks, d_model=args.d_model,
+                    critic_time=args.critic_time, lr=args.lr, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,

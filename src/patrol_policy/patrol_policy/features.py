@@ -26,6 +26,14 @@ are so far. Low values everywhere mean a team whose visits can only fall on a co
 times (on grid: every robot started on one colour, so every interval is a multiple of 18), where
 entropy has to come from wider spreads than with mixed starts.
 
+The `lookahead` feature set adds to `history`, per node m, the same gain for an arrival one, two
+and three entropy bins later (Δ + 10, + 20, + 30 steps): the shape of m's interval histogram
+just beyond the soonest arrival. Why: a visit's own gain says whether that interval's bin is
+rare, not whether waiting a little would fill a rarer one, and H_G is computed from the
+intervals a run actually had (about 66 per node at T = 5000), so a team that fills each node's
+bins evenly on purpose scores higher than one whose intervals fall like independent draws
+from the same distribution.
+
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.
 """
@@ -37,10 +45,11 @@ import numpy as np
 
 from patrol_sim.maps import PatrolMap
 
-FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8, "spread": 9}
+FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8, "spread": 9, "lookahead": 11}
 ETA_CAP = 3.0
 HISTORY_BIN = 10  # the default entropy bin (DESIGN.md §5)
 HISTORY_SCALE = 4.0
+LOOKAHEAD_OFFSETS = (10, 20, 30)  # steps after the soonest arrival (`lookahead`)
 
 
 class VisitMemory:
@@ -86,7 +95,7 @@ class VisitMemory:
 
 
 def uses_memory(feature_set: str) -> bool:
-    """Whether a feature set needs each robot's `VisitMemory` (history and spread)."""
+    """Whether a feature set needs each robot's `VisitMemory` (history, spread, lookahead)."""
     return FEATURE_SETS[feature_set] >= 8
 
 
@@ -164,6 +173,8 @@ class DecisionInputs:
     buf_target: np.ndarray  # (B, L) int64 target of buffer entry, 0 where padded
     buf_feat: np.ndarray  # (B, L, 2) float32 (remaining / scale, travelling flag)
     buf_len: np.ndarray  # (B,) int64 number of valid buffer entries
+    time: np.ndarray | None = None  # (B,) float32 t / episode steps: only a critic with
+    # `critic_time` reads it, and only the trainer sets it (a policy never needs the critic)
 
 
 def buffer_length(robots: int) -> int:
@@ -174,7 +185,7 @@ def buffer_length(robots: int) -> int:
 def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
     robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
-    the robot id, the action buffer so far and, for the `history` and `spread` sets, the
+    the robot id, the action buffer so far and, for the `history`, `spread` and `lookahead` sets, the
     robot's `VisitMemory`, already updated with this observation)."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
@@ -227,8 +238,11 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
         if F > 7:
             arrival = np.asarray(idleness, dtype=np.int64) + np.rint(ctx.dist[l] * scale).astype(np.int64)
             x[b, :, 7] = decision[6].gains(arrival) / HISTORY_SCALE
-        if F > 8:
+        if feature_set == "spread":
             x[b, :, 8] = decision[6].entropy() / HISTORY_SCALE
+        elif feature_set == "lookahead":
+            for k, offset in enumerate(LOOKAHEAD_OFFSETS):
+                x[b, :, 8 + k] = decision[6].gains(arrival + offset) / HISTORY_SCALE
     return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
 
 

@@ -8,7 +8,9 @@ Paper §III-A, from its text:
   followed by a ReLU feed-forward layer and a second feed-forward layer; each of the three
   sub-layers has a skip connection and layer normalisation. Per-node operations only, so after
   one block node i depends on itself and its neighbours alone.
-- critic: V(o^n) = MLP(mean_m h_m, h_l), l the robot's node.
+- critic: V(o^n) = MLP(mean_m h_m, h_l), l the robot's node; with `critic_time` also the time
+  t / T of the decision (the trainer's episodes are finite and the H_G reward's scale falls as
+  the intervals pile up, neither of which the node features show; the actor never sees t).
 - decoder: the buffer's actions are embedded (encoder embedding of the target node, remaining
   travel time, travelling flag) behind a learned start token; MHA block 1 over them; MHA
   block 2 lets every node embedding attend to them -> h'_1..h'_M; context h^c =
@@ -40,6 +42,7 @@ class NetConfig:
     gat_blocks: int = 1
     d_ff: int = 64
     tanh_clip: float = 10.0  # C
+    critic_time: bool = False  # the value head also reads t / T
 
     @property
     def in_features(self) -> int:
@@ -76,15 +79,17 @@ class InputTensors:
     buf_target: torch.Tensor
     buf_feat: torch.Tensor
     buf_len: torch.Tensor
+    time: torch.Tensor | None = None
 
     @classmethod
     def from_numpy(cls, d: DecisionInputs) -> "InputTensors":
         return cls(torch.from_numpy(d.x), torch.from_numpy(d.own), torch.from_numpy(d.buf_target),
-                   torch.from_numpy(d.buf_feat), torch.from_numpy(d.buf_len))
+                   torch.from_numpy(d.buf_feat), torch.from_numpy(d.buf_len),
+                   None if d.time is None else torch.from_numpy(d.time))
 
     def index(self, idx) -> "InputTensors":
         return InputTensors(self.x[idx], self.own[idx], self.buf_target[idx], self.buf_feat[idx],
-                            self.buf_len[idx])
+                            self.buf_len[idx], None if self.time is None else self.time[idx])
 
 
 class GATBlock(nn.Module):
@@ -158,7 +163,8 @@ class GatMatNet(nn.Module):
             raise ValueError(f"d_model {d} is not a multiple of heads {cfg.heads}")
         self.embed = nn.Linear(cfg.in_features, d)
         self.blocks = nn.ModuleList(GATBlock(d, cfg.heads, cfg.d_ff) for _ in range(cfg.gat_blocks))
-        self.value_head = nn.Sequential(nn.Linear(2 * d, d), nn.ReLU(), nn.Linear(d, 1))
+        self.value_head = nn.Sequential(nn.Linear(2 * d + int(cfg.critic_time), d), nn.ReLU(),
+                                        nn.Linear(d, 1))
         # decoder
         self.start = nn.Parameter(torch.zeros(d))
         self.action_embed = nn.Linear(d + 2, d)
@@ -182,8 +188,13 @@ class GatMatNet(nn.Module):
     def _own(h: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
         return h[torch.arange(h.shape[0]), own]
 
-    def value(self, h: torch.Tensor, own: torch.Tensor) -> torch.Tensor:
-        return self.value_head(torch.cat([h.mean(1), self._own(h, own)], -1)).squeeze(-1)
+    def value(self, h: torch.Tensor, own: torch.Tensor, time: torch.Tensor | None = None) -> torch.Tensor:
+        parts = [h.mean(1), self._own(h, own)]
+        if self.cfg.critic_time:
+            if time is None:
+                raise ValueError("this critic reads the decision time (critic_time): inputs have none")
+            parts.append(time.to(h.dtype)[:, None])
+        return self.value_head(torch.cat(parts, -1)).squeeze(-1)
 
     # -- decoder (actor) -----------------------------------------------------------------------
     def logits(self, h: torch.Tensor, inp: InputTensors, graph: GraphTensors) -> torch.Tensor:
@@ -210,7 +221,7 @@ class GatMatNet(nn.Module):
 
     def forward(self, inp: InputTensors, graph: GraphTensors):
         h = self.encode(inp.x, graph)
-        return self.logits(h, inp, graph), self.value(h, inp.own)
+        return self.logits(h, inp, graph), self.value(h, inp.own, inp.time)
 
 
 def action_probs(logits: torch.Tensor, temperature: float = 1.0) -> torch.Tensor:

@@ -72,6 +72,7 @@ class PPOConfig:
     d_model: int = 32
     heads: int = 4
     gat_blocks: int = 1
+    critic_time: bool = False  # the critic also reads t / steps (network.py)
     d_ff: int = 64
     tanh_clip: float = 10.0
     # algorithm
@@ -102,7 +103,7 @@ class PPOConfig:
 
     def net_config(self) -> NetConfig:
         return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
-                         self.tanh_clip)
+                         self.tanh_clip, self.critic_time)
 
     def check(self) -> "PPOConfig":
         check_feature_set(self.feature_set)
@@ -110,6 +111,8 @@ class PPOConfig:
                      "d_model", "heads", "gat_blocks", "d_ff", "robots"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
+        if self.d_model % self.heads:
+            raise ValueError(f"d_model {self.d_model} is not a multiple of heads {self.heads}")
         if self.rollout_steps < 0:
             raise ValueError(f"rollout_steps must not be negative (got {self.rollout_steps})")
         if not 0.0 < self.gamma <= 1.0:
@@ -211,7 +214,8 @@ class Trainer:
         if not isinstance(st, dict):
             raise CheckpointError(f"model file '{path}' has no trainer state to resume from")
         old = PPOConfig.from_dict(st["config"])
-        for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff"):
+        for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
+                    "critic_time"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
@@ -281,7 +285,7 @@ class Trainer:
         for s in range(0, n, 4096):
             sub = inp.index(slice(s, s + 4096))
             h = self.target.encode(sub.x, self.graph)
-            out.append(self.target.value(h, sub.own))
+            out.append(self.target.value(h, sub.own, sub.time))
         return torch.cat(out).numpy().astype(np.float64)
 
     def update(self, ro: Rollout) -> dict:

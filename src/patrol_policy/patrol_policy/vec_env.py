@@ -175,6 +175,7 @@ class VecPatrolEnv:
                     decisions.append((o.idleness, o.robot_node, o.robot_target, o.robot_remaining,
                                       r, buffers[e], mem))
                 inp = decision_inputs(self.ctx, self.feature_set, N, decisions)
+                inp.time = np.array([engines[e].t for e in batch_k], dtype=np.float32) / self.steps
                 slot, logp, value = act(inp)
                 for i, e in enumerate(batch_k):
                     r = order[e][k]
@@ -261,7 +262,7 @@ class VecPatrolEnv:
         inputs = DecisionInputs(
             np.concatenate([p.x for p in parts]), np.concatenate([p.own for p in parts]),
             np.concatenate([p.buf_target for p in parts]), np.concatenate([p.buf_feat for p in parts]),
-            np.concatenate([p.buf_len for p in parts]))
+            np.concatenate([p.buf_len for p in parts]), np.concatenate([p.time for p in parts]))
         return Rollout(inputs, np.concatenate(actions).astype(np.int64),
                        np.concatenate(logps).astype(np.float32),
                        np.concatenate(values).astype(np.float32), np.asarray(nxt, dtype=np.int64),
