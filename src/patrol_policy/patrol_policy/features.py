@@ -82,11 +82,13 @@ class VisitMemory:
         return np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
 
     def gains(self, intervals: np.ndarray) -> np.ndarray:
-        """(n + 1) · ΔH(v) for one more interval `intervals[v]` at every node v."""
+        """(n + 1) · ΔH(v) for one more interval `intervals[..., v]` at every node v (any
+        leading axes: several candidate intervals per node at once)."""
         b = np.asarray(intervals, dtype=np.int64) // self.bin_width
-        inside = b < self.counts.shape[1]  # a bin beyond the table is still empty
-        c = np.zeros(self.n.shape[0])
-        c[inside] = self.counts[np.flatnonzero(inside), b[inside]]
+        width = self.counts.shape[1]
+        nodes = np.arange(self.n.shape[0])
+        # a bin beyond the table is still empty
+        c = np.where(b < width, self.counts[nodes, np.minimum(b, width - 1)], 0).astype(np.float64)
         n = self.n.astype(np.float64)
         h0 = self.entropy()
         clogc1 = self.clogc - c * np.log(np.maximum(c, 1)) + (c + 1) * np.log(c + 1)
@@ -241,8 +243,8 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
         if feature_set == "spread":
             x[b, :, 8] = decision[6].entropy() / HISTORY_SCALE
         elif feature_set == "lookahead":
-            for k, offset in enumerate(LOOKAHEAD_OFFSETS):
-                x[b, :, 8 + k] = decision[6].gains(arrival + offset) / HISTORY_SCALE
+            later = arrival[None, :] + np.asarray(LOOKAHEAD_OFFSETS)[:, None]
+            x[b, :, 8:] = decision[6].gains(later).T / HISTORY_SCALE
     return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
 
 
