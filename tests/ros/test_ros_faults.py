@@ -165,18 +165,20 @@ def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer
     team = stack.team(3, policy="cbls")
     coord = stack.node("coordinator")
     metrics = stack.node("metrics", output=str(out))
-    # the run is over in a few seconds: wait until discovery has matched the injector with every
-    # node it must reach (3 policy nodes, coordinator and metrics on the map topic, each policy
-    # node on its request topic), or its volleys may land nowhere on a slow machine
+    # wait until discovery has matched the injector with every node it must reach (3 policy
+    # nodes, coordinator and metrics on the map topic, each policy node on its request topic),
+    # or its volleys may land nowhere on a slow machine. The injector's round subscription can
+    # only match the sim once the sim is up, and the run starts at once: 5000 steps (a run of
+    # several seconds) leave discovery that time (at 1500 the injector once saw no round at all)
     requests = [inj.pubs[names.decision_request_topic(r)] for r in range(3)]
     peer.spin_until(lambda: inj.pubs[names.MAP].get_subscription_count() >= 5
                     and all(p.get_subscription_count() >= 1 for p in requests), 60,
                     "the nodes to match the injector's publishers")
     inj.generic()
-    sim = stack.node("sim", map="grid", robots=3, steps=1500, seed=2)
+    sim = stack.node("sim", map="grid", robots=3, steps=5000, seed=2)
     peer.spin_until(out.exists, 90, "the results file")
     assert inj.volleys >= 5, f"only {inj.volleys} volleys were fired ({inj.rounds_seen} rounds seen)"
-    assert_same_run(read_results(out), offline("grid", 3, "cbls", 2, 1500))
+    assert_same_run(read_results(out), offline("grid", 3, "cbls", 2, 5000))
     for proc, topics in [(sim, [names.READY, names.JOINT_ACTION]),
                          (coord, [names.MAP, names.READY, names.ROUND, names.DECISIONS]),
                          (metrics, [names.MAP, names.READY, names.IDLENESS, names.SIM_STATUS]),

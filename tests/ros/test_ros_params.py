@@ -44,7 +44,12 @@ def test_bad_parameters_exit_2_with_one_line(stack):
     late = stack.node("policy", robot_id=5, __ns="/robot_5")
     stack.node("sim", map="grid", robots=3, wait_for_metrics=False)
     for proc, expect in procs + [(late, "'robot_id': 5 is out of range for a team of 3 robots")]:
-        rc = proc.wait(timeout=90)
+        try:
+            rc = proc.wait(timeout=90)
+        except subprocess.TimeoutExpired:  # say where it is stuck (the nodes dump their stacks)
+            proc.signal(signal.SIGUSR1)
+            time.sleep(1.0)
+            pytest.fail(f"{proc.argv}: still running after 90 s; its output:\n{proc.output()}")
         text = proc.output()
         errors = _error_lines(text)
         assert rc == 2, f"{proc.argv}: rc {rc}\n{text}"

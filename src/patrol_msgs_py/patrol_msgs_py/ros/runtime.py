@@ -6,6 +6,7 @@ Exit statuses: 0 after a clean stop, 2 for a bad parameter (one log line), 1 for
 
 from __future__ import annotations
 
+import faulthandler
 import math
 import os
 import re
@@ -191,6 +192,9 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
     or until the node sets `exit_code`, then call its `stop(reason)` and shut down."""
     argv = sys.argv if argv is None else argv
     signals = _Signals()  # kept until the process exits: a late second Ctrl-C must not raise
+    # `kill -USR1 <pid>` prints every thread's Python stack to stderr: where a node that does
+    # not end is stuck (a call into rclpy / DDS shows as its Python call site)
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     try:
