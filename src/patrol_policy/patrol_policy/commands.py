@@ -26,44 +26,24 @@ def _float_list(text: str) -> list[float]:
     return vals
 
 
-def _unit_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {v}")
-    return v
+def _checked_float(ok, expected: str):
+    """An argparse type: a number for which `ok(v)` holds, else "must be <expected>"."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"must be {expected}, got {v}")
+        return v
+    return parse
 
 
-def _discount(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not 0.0 < v <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be in (0, 1], got {v}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v > 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {v}")
-    return v
-
-
-def _nonnegative_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a non-negative number, got {v}")
-    return v
+_unit_float = _checked_float(lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
+_discount = _checked_float(lambda v: 0.0 < v <= 1.0, "in (0, 1]")
+_positive_float = _checked_float(lambda v: v > 0 and v != float("inf"), "a positive number")
+_nonnegative_float = _checked_float(lambda v: v >= 0 and v != float("inf"),
+                                    "a non-negative number")
 
 
 # -- patrol train ---------------------------------------------------------------------------
