@@ -48,6 +48,28 @@ def label(run: dict) -> str:
     return f"{run['policy']}:{params}" if params else run["policy"]
 
 
+def runs_by_start(paths, need_intervals: bool = False):
+    """Every run of the runs.jsonl files with its start group: "one colour" when all robots
+    start on one colour of a bipartite map, "mixed" when not, "all" on other maps."""
+    sides_of: dict[str, list | None] = {}
+    for path in paths:
+        with open(path) as f:
+            for line in f:
+                run = json.loads(line)
+                if need_intervals and "intervals" not in run:
+                    raise SystemExit(f"error: {path}: a run has no 'intervals' field")
+                name = run["map"]
+                if name not in sides_of:
+                    try:
+                        sides_of[name] = colour_sides(load_map(name))
+                    except SystemExit:  # not bipartite: no colour split
+                        sides_of[name] = None
+                sides = sides_of[name]
+                start = set(run["start_nodes"])
+                yield run, ("one colour" if sides and any(start <= s for s in sides) else
+                            "mixed" if sides else "all")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--map", required=True)

@@ -26,16 +26,14 @@ t = 0) is left out: it is not on the lattice of the later ones.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from collections import defaultdict
 
 import numpy as np
 
-from patrol_sim.maps import load_map
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, node_entropy
 
-from colour_split import colour_sides, label
+from colour_split import label, runs_by_start
 from entropy_limit import max_entropy_distribution
 
 
@@ -66,27 +64,11 @@ def main() -> None:
     ap.add_argument("--bin", type=int, default=DEFAULT_ENTROPY_BIN, help="entropy bin width")
     args = ap.parse_args()
     rows: dict[tuple[str, str], list] = defaultdict(list)
-    sides_of: dict[str, list | None] = {}
-    for path in args.runs:
-        with open(path) as f:
-            for line in f:
-                run = json.loads(line)
-                if "intervals" not in run:
-                    raise SystemExit(f"error: {path}: a run has no 'intervals' field")
-                name = run["map"]
-                if name not in sides_of:
-                    try:
-                        sides_of[name] = colour_sides(load_map(name))
-                    except SystemExit:  # not bipartite: no colour split
-                        sides_of[name] = None
-                sides = sides_of[name]
-                start = set(run["start_nodes"])
-                group = ("one colour" if sides and any(start <= s for s in sides) else
-                         "mixed" if sides else "all")
-                for iv in run["intervals"]:
-                    numbers = node_numbers(iv, args.bin)
-                    if numbers is not None:
-                        rows[(f"{name} {label(run)}", group)].append(numbers)
+    for run, group in runs_by_start(args.runs, need_intervals=True):
+        for iv in run["intervals"]:
+            numbers = node_numbers(iv, args.bin)
+            if numbers is not None:
+                rows[(f"{run['map']} {label(run)}", group)].append(numbers)
     print(f"{'map policy':50s} {'starts':>10s} {'nodes':>6s} {'H':>6s} {'Miller-Madow':>13s} "
           f"{'H* (same moments)':>18s}")
     for (name, group), r in sorted(rows.items()):

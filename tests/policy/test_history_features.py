@@ -1,5 +1,5 @@
-"""The `history` and `spread` features: what visiting a node next would do to its H(v), and H(v)
-itself (features.py)."""
+"""The `history`, `spread`, `lookahead` and `visits` features: what visiting a node next would do
+to its H(v), H(v) itself, later arrivals, visits behind the mean (features.py)."""
 
 import math
 
@@ -106,3 +106,26 @@ def test_lookahead_features_are_the_gains_of_later_arrivals(grid):
         assert look[1, 7 + k] == pytest.approx(expected), offset
     # a node never visited has n = 0: one interval is no entropy yet, whatever its bin
     assert np.all(look[2:, 8:] == 0.0)
+
+
+def test_visits_feature_is_how_far_each_node_lags_behind_the_mean(grid):
+    """Column 8 of `visits` is (mean n − n(v)) / VISIT_DEFICIT_SCALE, clipped at the cap; the
+    first eight columns are `history`'s."""
+    from patrol_policy.features import (VISIT_DEFICIT_CAP, VISIT_DEFICIT_SCALE, decision_inputs,
+                                        map_context)
+
+    ctx = map_context(grid, 3)
+    # node 0: 3 intervals, node 1: 4, the other 23 nodes none: mean n = 7 / 25
+    decision = _decision_at_60(grid, [(9, 0), (18, 0), (45, 0), (9, 1), (27, 1), (36, 1), (54, 1)])
+    visits = decision_inputs(ctx, "visits", 3, [decision]).x[0]
+    history = decision_inputs(ctx, "history", 3, [decision]).x[0]
+    np.testing.assert_array_equal(visits[:, :8], history)
+    mean = 7 / 25
+    assert visits[0, 8] == pytest.approx((mean - 3) / VISIT_DEFICIT_SCALE)
+    assert visits[1, 8] == pytest.approx((mean - 4) / VISIT_DEFICIT_SCALE)
+    assert np.all(visits[2:, 8] == pytest.approx(mean / VISIT_DEFICIT_SCALE))
+    # a node far behind is capped
+    decision = _decision_at_60(grid, [(t, 1) for t in range(1, 60)])
+    visits = decision_inputs(ctx, "visits", 3, [decision]).x[0]
+    assert visits[1, 8] == pytest.approx(-VISIT_DEFICIT_CAP)
+    assert visits[0, 8] == pytest.approx((59 / 25) / VISIT_DEFICIT_SCALE)

@@ -10,7 +10,7 @@ from patrol_policy.network import GATBlock, GraphTensors, InputTensors, action_p
 from conftest import make_net, random_decisions
 
 
-@pytest.mark.parametrize("feature_set", ["paper", "extended", "history", "spread", "lookahead"])
+@pytest.mark.parametrize("feature_set", ["paper", "extended", "history", "spread", "lookahead", "visits"])
 @pytest.mark.parametrize("mapname,robots", [("grid", 3), ("irregular", 4), ("strip", 2)])
 def test_masking_never_gives_mass_to_a_non_neighbour(feature_set, mapname, robots, request):
     from patrol_sim.maps import load_map

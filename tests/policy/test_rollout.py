@@ -102,7 +102,7 @@ def test_targets_td0_and_gae():
     assert y[0] == pytest.approx(-1 + 0.5 * (-2 + 0.25 * 2.0))
 
 
-@pytest.mark.parametrize("feature_set", ["extended", "history", "spread", "lookahead"])
+@pytest.mark.parametrize("feature_set", ["extended", "history", "spread", "lookahead", "visits"])
 def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular, feature_set):
     """The trainer's batched rollout and `patrol eval`'s gat_mat (near-greedy temperature) make
     the same decisions under the engine's round semantics (asynchronous map, random order);

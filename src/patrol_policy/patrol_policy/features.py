@@ -34,6 +34,15 @@ intervals a run actually had (about 66 per node at T = 5000), so a team that fil
 bins evenly on purpose scores higher than one whose intervals fall like independent draws
 from the same distribution.
 
+The `visits` feature set adds to `history`, per node m, how far m's visits lag behind the
+team's average: (mean over nodes of n − n(m)) / VISIT_DEFICIT_SCALE, clipped to ±VISIT_DEFICIT_CAP,
+n = the intervals the robot has seen per node. Why: AGI is the mean over nodes of
+(μ(v) + σ(v)² / μ(v)) / 2 for mean interval μ and spread σ, and for a fixed number of visits
+the first term is smallest when every node gets the same share. The `history` models visit
+grid's degree-2 nodes every ~85 steps and its degree-4 ones every ~67 (about 0.5 AGI points
+more than equal rates at the same spreads, which H_G would buy back at ~2 nats per point),
+and idleness alone does not show that a node keeps coming last.
+
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.
 """
@@ -45,11 +54,13 @@ import numpy as np
 
 from patrol_sim.maps import PatrolMap
 
-FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8, "spread": 9, "lookahead": 11}
+FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8, "spread": 9, "lookahead": 11, "visits": 9}
 ETA_CAP = 3.0
 HISTORY_BIN = 10  # the default entropy bin (DESIGN.md §5)
 HISTORY_SCALE = 4.0
 LOOKAHEAD_OFFSETS = (10, 20, 30)  # steps after the soonest arrival (`lookahead`)
+VISIT_DEFICIT_SCALE = 2.0  # visits behind the mean per unit of the `visits` column
+VISIT_DEFICIT_CAP = 3.0
 
 
 class VisitMemory:
@@ -81,6 +92,10 @@ class VisitMemory:
         n = self.n.astype(np.float64)
         return np.where(n >= 2, np.log(np.maximum(n, 1)) - self.clogc / np.maximum(n, 1), 0.0)
 
+    def visit_deficit(self) -> np.ndarray:
+        """How many intervals each node has had fewer than the mean over nodes."""
+        return self.n.mean() - self.n
+
     def gains(self, intervals: np.ndarray) -> np.ndarray:
         """(n + 1) · ΔH(v) for one more interval `intervals[..., v]` at every node v (any
         leading axes: several candidate intervals per node at once)."""
@@ -97,7 +112,8 @@ class VisitMemory:
 
 
 def uses_memory(feature_set: str) -> bool:
-    """Whether a feature set needs each robot's `VisitMemory` (history, spread, lookahead)."""
+    """Whether a feature set needs each robot's `VisitMemory` (history, spread, lookahead,
+    visits)."""
     return FEATURE_SETS[feature_set] >= 8
 
 
@@ -187,7 +203,7 @@ def buffer_length(robots: int) -> int:
 def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
     robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
-    the robot id, the action buffer so far and, for the `history`, `spread` and `lookahead` sets, the
+    the robot id, the action buffer so far and, for the `history`, `spread`, `lookahead` and `visits` sets, the
     robot's `VisitMemory`, already updated with this observation)."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
@@ -242,6 +258,9 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
             x[b, :, 7] = decision[6].gains(arrival) / HISTORY_SCALE
         if feature_set == "spread":
             x[b, :, 8] = decision[6].entropy() / HISTORY_SCALE
+        elif feature_set == "visits":
+            x[b, :, 8] = np.clip(decision[6].visit_deficit() / VISIT_DEFICIT_SCALE,
+                                 -VISIT_DEFICIT_CAP, VISIT_DEFICIT_CAP)
         elif feature_set == "lookahead":
             later = arrival[None, :] + np.asarray(LOOKAHEAD_OFFSETS)[:, None]
             x[b, :, 8:] = decision[6].gains(later).T / HISTORY_SCALE
