@@ -70,7 +70,8 @@ def main() -> None:
           f"{'spread':>6s} {'equal shares':>12s}  mean interval by node degree")
     for key in sorted(terms):
         agi, rate, spread, equal = np.array(terms[key]).mean(axis=0)
-        degree_cells = "  ".join(f"{d}: {np.mean(m):5.1f}" for d, m in sorted(per_degree[key].items()))
+        degree_cells = "  ".join(f"{d}: {np.mean(mus):5.1f}"
+                                 for d, mus in sorted(per_degree[key].items()))
         print(f"{key[0]:50s} {key[1]:>10s} {len(terms[key]):5d} {agi:6.2f} {rate:6.2f} "
               f"{spread:6.2f} {equal:12.2f}  {degree_cells}")
 

@@ -35,13 +35,14 @@ bins evenly on purpose scores higher than one whose intervals fall like independ
 from the same distribution.
 
 The `visits` feature set adds to `history`, per node m, how far m's visits lag behind the
-team's average: (mean over nodes of n − n(m)) / VISIT_DEFICIT_SCALE, clipped to ±VISIT_DEFICIT_CAP,
-n = the intervals the robot has seen per node. Why: AGI is the mean over nodes of
+team's average: (mean over nodes of n − n(m)) / VISIT_DEFICIT_SCALE, clipped to
+±VISIT_DEFICIT_CAP, n = the intervals the robot has seen per node. Why: AGI is the mean over nodes of
 (μ(v) + σ(v)² / μ(v)) / 2 for mean interval μ and spread σ, and for a fixed number of visits
 the first term is smallest when every node gets the same share. The `history` models visit
 grid's degree-2 nodes every ~85 steps and its degree-4 ones every ~67 (about 0.5 AGI points
 more than equal rates at the same spreads, which H_G would buy back at ~2 nats per point),
-and idleness alone does not show that a node keeps coming last.
+and idleness alone does not show that a node keeps coming last. (Tried on grid: the models
+evened the rates but spent the gain on spread without more H_G; README, "What was tried".)
 
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.
@@ -203,8 +204,8 @@ def buffer_length(robots: int) -> int:
 def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
     robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
-    the robot id, the action buffer so far and, for the `history`, `spread`, `lookahead` and `visits` sets, the
-    robot's `VisitMemory`, already updated with this observation)."""
+    the robot id, the action buffer so far and, for the `history`, `spread`, `lookahead` and
+    `visits` sets, the robot's `VisitMemory`, already updated with this observation)."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
     x = np.empty((B, M, F), dtype=np.float32)
