@@ -1,5 +1,10 @@
 """Shared fixtures for the gat_mat tests: maps, small untrained networks, a decision batch."""
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -62,3 +67,17 @@ def grid_batch(grid):
     ctx = map_context(grid, 3)
     return ctx, decision_inputs(ctx, "extended", 3, random_decisions(grid, 3, 64, seed=1)), \
         GraphTensors.from_context(ctx)
+
+
+DOCS_LEARNED = Path(__file__).resolve().parents[2] / "docs" / "learned"
+
+
+@pytest.fixture
+def run_docs_script(tmp_path):
+    """Run a docs/learned script on a runs.jsonl made of the given runs -> CompletedProcess."""
+    def run(script, runs):
+        path = tmp_path / "runs.jsonl"
+        path.write_text("".join(json.dumps(r) + "\n" for r in runs))
+        return subprocess.run([sys.executable, str(DOCS_LEARNED / script), str(path)],
+                              capture_output=True, text=True)
+    return run
