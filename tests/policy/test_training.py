@@ -1,9 +1,11 @@
 """A short real training and the `patrol train / reproduce / frontier` commands."""
 
 import csv
+import json
 import statistics
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +17,7 @@ from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.maps import load_map
 
 from patrol_policy.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
+from patrol_policy.plugin import bundled_model_path
 from patrol_policy.ppo import PPOConfig, Trainer
 
 
@@ -65,6 +68,22 @@ def test_resume_continues_where_it_stopped(tmp_path):
     b, _ = load_model(straight)
     for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
         assert ka == kb and (va - vb).abs().max().item() < 1e-5, ka
+
+
+def test_resume_into_a_new_file_writes_the_whole_log(tmp_path):
+    """The log beside a resumed model holds every update, also when `--out` is a new file and
+    when no episodes are left (as when only a temperature is stored)."""
+    cfg = PPOConfig(map="grid", robots=3, seed=2, episodes=4, num_envs=2, steps=60, threads=1)
+    first = tmp_path / "first.pt"
+    Trainer(cfg).train(first, progress=False)
+    same = tmp_path / "same.pt"
+    Trainer(cfg, resume=str(first)).train(same, progress=False)
+    assert [int(r["update"]) for r in csv.DictReader(open(same.with_suffix(".csv")))] == [1, 2]
+    more = tmp_path / "more.pt"
+    Trainer(replace(cfg, episodes=6), resume=str(first)).train(more, progress=False)
+    rows = list(csv.DictReader(open(more.with_suffix(".csv"))))
+    assert [int(r["update"]) for r in rows] == [1, 2, 3]
+    assert rows[:2] == list(csv.DictReader(open(first.with_suffix(".csv"))))
 
 
 def test_stop_after_is_the_start_of_the_planned_training(tmp_path):
@@ -176,6 +195,14 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
         assert (rep / f"{name}_agi.png").is_file() and (rep / f"{name}_entropy.png").is_file()
     for policy in ("gat_mat", "cbls", "greedy", "random"):
         assert f"| {policy} |" in md
+    # each map's section names the model and temperature gat_mat ran with: the calibrated one
+    summary = json.loads((rep / "summary.json").read_text())
+    for name, robots in (("strip", 2), ("grid", 3), ("irregular", 4)):
+        path = bundled_model_path(name, robots)
+        temperature = read_checkpoint(path)["meta"]["temperature"]
+        assert summary[name]["gat_mat"] == {"model": str(path), "temperature": temperature}
+        section = md.split(f"## {name}")[1].split("##")[0]
+        assert f"gat_mat: model `{path.name}`, temperature {temperature:g}" in section
 
 
 def test_critic_time_trains_resumes_and_must_match_on_resume(tmp_path):

@@ -209,8 +209,10 @@ def _run_reproduce(args):
     gat = "gat_mat" if args.temperature is None else f"gat_mat:temperature={args.temperature:g}"
     specs = resolve_policies([gat, *REPRODUCE_POLICIES[1:]])
     maps = [(load_map(n), r) for n, r in PAPER_MAPS]
-    for m, r in maps:  # fail before the work: every bundled model must load
-        specs[0].build(m, r, 0)
+    gat_used = {}  # fail before the work: every bundled model must load
+    for m, r in maps:
+        policy = specs[0].build(m, r, 0)[0]  # robot 0: every robot loads the same model
+        gat_used[m.name] = {"model": str(policy.model_path), "temperature": policy.temperature}
     total = args.runs * len(specs) * len(maps)
     summaries, md = {}, [f"# gat_mat vs classic strategies ({args.runs} runs, T = {args.steps}, "
                          f"random start nodes, seeds {args.seed}..{args.seed + args.runs - 1})\n"]
@@ -224,6 +226,7 @@ def _run_reproduce(args):
             summary = summarize(results, inputs)
             ideal = ideal_cyclic_agi(m, robots, args.steps)
             summary["ideal_cyclic_agi"] = ideal
+            summary["gat_mat"] = gat_used[m.name]
             summaries[m.name] = summary
             print(f"\nmap {m.name}, {robots} robots, T = {args.steps}, {args.runs} runs "
                   f"(ideal cyclic AGI {ideal:.2f})", file=sys.stderr if not args.no_progress else sys.stdout)
@@ -237,7 +240,9 @@ def _run_reproduce(args):
                            staged.path_for(f"{m.name}_entropy.png"))
             staged.write_text(f"{m.name}_runs.jsonl", "".join(
                 json.dumps(x.record()) + "\n" for v in results.values() for x in v))
-            md.append(f"\n## {m.name}, N = {robots} (ideal cyclic AGI {ideal:.2f})\n\n")
+            md.append(f"\n## {m.name}, N = {robots} (ideal cyclic AGI {ideal:.2f})\n\n"
+                      f"gat_mat: model `{Path(gat_used[m.name]['model']).name}`, temperature "
+                      f"{gat_used[m.name]['temperature']:g}\n\n")
             md.append(_markdown(("policy", "AGI", "H_G", "worst idleness"), _table_rows(summary)))
         staged.write_text("results.md", "".join(md))
         staged.write_text("summary.json", json.dumps(summaries, indent=2) + "\n")

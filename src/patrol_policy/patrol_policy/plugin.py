@@ -88,8 +88,8 @@ class GatMatPolicy(Policy):
         from patrol_policy.features import map_context
         from patrol_policy.network import GraphTensors
 
-        path = resolve_model_path(self.p.model, patrol_map.name, num_robots)
-        (self.net, self.fast), self.meta = load_cached(path)
+        self.model_path = resolve_model_path(self.p.model, patrol_map.name, num_robots)
+        (self.net, self.fast), self.meta = load_cached(self.model_path)
         self.feature_set = self.net.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
         self.adj = GraphTensors.from_context(self.ctx).adj.numpy()

@@ -355,6 +355,9 @@ class Trainer:
         total_updates = math.ceil(cfg.episodes / cfg.num_envs) * self.updates_per_batch()
         bar = tqdm(total=cfg.episodes, initial=min(self.episodes_done, cfg.episodes), unit="ep",
                    desc="train", disable=not progress, file=sys.stderr, dynamic_ncols=True)
+        if self.history and not csv_path.exists():
+            for row in self.history:  # resumed into a new file: its log starts with the old updates
+                _append_csv(csv_path, row)
         try:
             last_save = self.update_index
             while self.episodes_done < cfg.episodes or self.in_progress:
