@@ -80,14 +80,9 @@ def main() -> None:
     sides = colour_sides(m)
     share = one_colour_share(sides, args.robots)
     groups: dict[str, dict[bool, list]] = defaultdict(lambda: {True: [], False: []})
-    for path in args.runs:
-        with open(path) as f:
-            for line in f:
-                run = json.loads(line)
-                if run["map"] != m.name or run["robots"] != args.robots:
-                    continue
-                one = any(set(run["start_nodes"]) <= s for s in sides)
-                groups[label(run)][one].append((run["agi"], run["entropy"]))
+    for run, group in runs_by_start(args.runs):
+        if run["map"] == m.name and run["robots"] == args.robots:
+            groups[label(run)][group == "one colour"].append((run["agi"], run["entropy"]))
     print(f"map {m.name}, {args.robots} robots: expected share of one-colour starts {share:.3f}")
     print(f"{'policy':45s} {'one-colour AGI / H_G':>26s} {'mixed AGI / H_G':>24s} "
           f"{'re-weighted AGI / H_G':>24s}")
