@@ -75,9 +75,9 @@ DOCS_LEARNED = Path(__file__).resolve().parents[2] / "docs" / "learned"
 @pytest.fixture
 def run_docs_script(tmp_path):
     """Run a docs/learned script on a runs.jsonl made of the given runs -> CompletedProcess."""
-    def run(script, runs):
+    def run(script, runs, *args):
         path = tmp_path / "runs.jsonl"
         path.write_text("".join(json.dumps(r) + "\n" for r in runs))
-        return subprocess.run([sys.executable, str(DOCS_LEARNED / script), str(path)],
+        return subprocess.run([sys.executable, str(DOCS_LEARNED / script), *args, str(path)],
                               capture_output=True, text=True)
     return run
