@@ -21,8 +21,9 @@ from patrol_policy.plugin import bundled_model_path
 from conftest import make_net, random_decisions
 
 
-def test_round_trip_gives_the_same_network(tmp_path, grid):
-    net = make_net("paper", seed=4, gat_blocks=2)
+@pytest.mark.parametrize("global_blocks", [0, 1])
+def test_round_trip_gives_the_same_network(tmp_path, grid, global_blocks):
+    net = make_net("paper", seed=4, gat_blocks=2, global_blocks=global_blocks)
     with torch.no_grad():
         for p in net.parameters():
             p.add_(torch.randn_like(p) * 0.1)

@@ -13,14 +13,14 @@ from patrol_policy.network import GraphTensors, InputTensors
 from conftest import make_net, random_decisions
 
 
-@pytest.mark.parametrize("mapname,robots,feature_set,blocks", [
-    ("grid", 3, "extended", 1), ("irregular", 4, "paper", 2), ("strip", 2, "extended", 1),
-    ("irregular", 4, "history", 1)])
-def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks):
+@pytest.mark.parametrize("mapname,robots,feature_set,blocks,global_blocks", [
+    ("grid", 3, "extended", 1, 0), ("irregular", 4, "paper", 2, 0), ("strip", 2, "extended", 1, 0),
+    ("irregular", 4, "history", 1, 0), ("grid", 3, "history", 2, 1), ("strip", 2, "paper", 1, 2)])
+def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global_blocks):
     m = load_map(mapname)
     ctx = map_context(m, robots)
     graph = GraphTensors.from_context(ctx)
-    net = make_net(feature_set, seed=9, gat_blocks=blocks)
+    net = make_net(feature_set, seed=9, gat_blocks=blocks, global_blocks=global_blocks)
     # perturb every parameter so that no zero-initialised one hides a mistake
     with torch.no_grad():
         for p in net.parameters():

@@ -50,9 +50,33 @@ def test_one_gat_block_is_local(grid):
             assert changed == (j in near), (i, j)
 
 
-def test_batch_independence(grid_batch):
+def test_a_global_block_sees_every_node(grid):
+    """The optional all-node block is what the GAT blocks are not: after it (on top of one GAT
+    block) every node's embedding depends on every node, however far, and nothing else changes
+    the network's inputs or outputs (same shapes, finite values)."""
+    ctx = map_context(grid, 3)
+    graph = GraphTensors.from_context(ctx)
+    net = make_net("extended", seed=1, global_blocks=1)
+    torch.manual_seed(2)
+    x = torch.randn(1, grid.num_patrol, 7)
+    with torch.no_grad():
+        base = net.encode(x, graph)[0]
+        for j in (0, 12, 24):
+            x2 = x.clone()
+            x2[0, j] += 3.0
+            moved = (net.encode(x2, graph)[0] - base).abs().amax(-1)
+            assert (moved > 1e-6).all(), j  # node 0 moves with node 24, 8 hops away
+    local = make_net("extended", seed=1)
+    with torch.no_grad():
+        x2 = x.clone()
+        x2[0, 24] += 3.0
+        assert torch.allclose(local.encode(x2, graph)[0, 0], local.encode(x, graph)[0, 0])
+
+
+@pytest.mark.parametrize("global_blocks", [0, 1])
+def test_batch_independence(grid_batch, global_blocks):
     ctx, inp, graph = grid_batch
-    net = make_net()
+    net = make_net(global_blocks=global_blocks)
     t = InputTensors.from_numpy(inp)
     with torch.no_grad():
         logits, value = net(t, graph)
@@ -73,9 +97,10 @@ def test_batch_independence(grid_batch):
     assert not torch.allclose(l2[1:], logits[1:])
 
 
-def test_encoder_is_permutation_equivariant(grid_batch):
+@pytest.mark.parametrize("gat_blocks,global_blocks", [(2, 0), (1, 1)])
+def test_encoder_is_permutation_equivariant(grid_batch, gat_blocks, global_blocks):
     ctx, inp, graph = grid_batch
-    net = make_net(gat_blocks=2)
+    net = make_net(gat_blocks=gat_blocks, global_blocks=global_blocks)
     M = ctx.num_patrol
     perm = np.random.default_rng(0).permutation(M)  # new node k is old node perm[k]
     inv = np.argsort(perm)

@@ -140,7 +140,7 @@ def _patrol(*args):
 def test_train_command_writes_model_log_and_curve(tmp_path):
     out = tmp_path / "cli.pt"
     proc = _patrol("train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
-                   "--steps", "40", "--seed", "3", "--gamma", "0.995", "--d-model", "16", "--out", str(out),
+                   "--steps", "40", "--seed", "3", "--gamma", "0.995", "--d-model", "16", "--global-blocks", "1", "--out", str(out),
                    "--no-progress")
     assert proc.returncode == 0, proc.stderr
     assert out.is_file() and out.with_suffix(".csv").is_file() and out.with_suffix(".png").is_file()
@@ -150,6 +150,7 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     assert config["gamma"] == 0.995 and config["d_model"] == 16
     net, _ = load_model(out)
     assert net.cfg.d_model == 16 and net.embed.out_features == 16
+    assert config["global_blocks"] == 1 and len(net.global_blocks) == 1
 
 
 @pytest.mark.parametrize("args", [
@@ -165,6 +166,7 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-credit", "final"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--gamma", "0"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--d-model", "30"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--global-blocks", "-1"],
     ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],
@@ -226,3 +228,7 @@ def test_critic_time_trains_resumes_and_must_match_on_resume(tmp_path):
     plain = PPOConfig(map="grid", robots=3, seed=2, episodes=4, num_envs=2, steps=60, threads=1)
     with pytest.raises(CheckpointError, match="critic_time"):
         Trainer(plain, resume=str(out))
+    wider = PPOConfig(map="grid", robots=3, seed=2, episodes=4, num_envs=2, steps=60, threads=1,
+                      critic_time=True, global_blocks=1)
+    with pytest.raises(CheckpointError, match="global_blocks"):
+        Trainer(wider, resume=str(out))

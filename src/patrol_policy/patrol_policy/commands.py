@@ -69,6 +69,9 @@ def train_command(sub, name):
     p.add_argument("--features", choices=tuple(FEATURE_SETS), default=d.feature_set,
                    help=f"node feature set (default {d.feature_set})")
     p.add_argument("--gat-blocks", type=positive_int, default=d.gat_blocks)
+    p.add_argument("--global-blocks", type=nonnegative_int, default=d.global_blocks,
+                   help="self-attention blocks over all nodes after the GAT blocks (default "
+                        f"{d.global_blocks}; not in the paper)")
     p.add_argument("--critic-time", action="store_true",
                    help="the critic also reads the decision's time t / --steps (the actor never does)")
     p.add_argument("--d-model", type=positive_int, default=d.d_model,
@@ -126,7 +129,7 @@ def _run_train(args):
     cfg = PPOConfig(map=args.map, robots=args.robots, seed=args.seed, episodes=args.episodes,
                     num_envs=args.envs, steps=args.steps, rollout_steps=args.rollout_steps,
                     feature_set=args.features, gat_blocks=args.gat_blocks, d_model=args.d_model,
-                    critic_time=args.critic_time, lr=args.lr, gamma=args.gamma,
+                    critic_time=args.critic_time, global_blocks=args.global_blocks, lr=args.lr, gamma=args.gamma,
                     gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,

@@ -68,6 +68,11 @@ class NumpyGatMat:
             h = _layer_norm(h + g, p["ln_att"])
             h = _layer_norm(h + _linear(np.maximum(_linear(h, p["ff1"]), 0), p["proj1"]), p["ln_ff1"])
             h = _layer_norm(h + _linear(h, p["ff2"]), p["ln_ff2"])
+        every = np.ones(M, dtype=bool)
+        for b in range(self.cfg.global_blocks):
+            p = self.p["global_blocks"][str(b)]
+            h = _layer_norm(h + self._mha(p["att"], h, h, every, K), p["ln_att"])
+            h = _layer_norm(h + _linear(np.maximum(_linear(h, p["ff1"]), 0), p["proj1"]), p["ln_ff"])
         return h
 
     def logits(self, h, own, buf_target, buf_feat, buf_len, nbr_idx, nbr_mask) -> np.ndarray:

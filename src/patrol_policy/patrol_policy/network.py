@@ -8,6 +8,11 @@ Paper §III-A, from its text:
   followed by a ReLU feed-forward layer and a second feed-forward layer; each of the three
   sub-layers has a skip connection and layer normalisation. Per-node operations only, so after
   one block node i depends on itself and its neighbours alone.
+- optional (`global_blocks` > 0, not in the paper): after the GAT blocks, transformer encoder
+  blocks whose attention spans every patrol node (MHA + ReLU feed-forward, skip connections and
+  layer normalisation). A GAT block widens a node's view by one hop; grid is 8 hops across, so
+  three GAT blocks still leave a neighbour's embedding blind to idle nodes far away, which is
+  what a robot heading there needs to know.
 - critic: V(o^n) = MLP(mean_m h_m, h_l), l the robot's node; with `critic_time` also the time
   t / T of the decision (the trainer's episodes are finite and the H_G reward's scale falls as
   the intervals pile up, neither of which the node features show; the actor never sees t).
@@ -43,6 +48,7 @@ class NetConfig:
     d_ff: int = 64
     tanh_clip: float = 10.0  # C
     critic_time: bool = False  # the value head also reads t / T
+    global_blocks: int = 0  # self-attention blocks over all nodes after the GAT blocks
 
     @property
     def in_features(self) -> int:
@@ -154,6 +160,23 @@ class MHA(nn.Module):
         return self.o(out.transpose(1, 2).reshape(B, Lq, d))
 
 
+class GlobalBlock(nn.Module):
+    """Self-attention over every node, then a ReLU feed-forward layer; skip + layer norm on both."""
+
+    def __init__(self, d: int, heads: int, d_ff: int):
+        super().__init__()
+        self.att = MHA(d, heads)
+        self.ln_att = nn.LayerNorm(d)
+        self.ff1 = nn.Linear(d, d_ff)
+        self.proj1 = nn.Linear(d_ff, d)
+        self.ln_ff = nn.LayerNorm(d)
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        every = torch.ones(h.shape[0], h.shape[1], dtype=torch.bool)
+        h = self.ln_att(h + self.att(h, h, every))
+        return self.ln_ff(h + self.proj1(F.relu(self.ff1(h))))
+
+
 class GatMatNet(nn.Module):
     def __init__(self, cfg: NetConfig):
         super().__init__()
@@ -163,6 +186,8 @@ class GatMatNet(nn.Module):
             raise ValueError(f"d_model {d} is not a multiple of heads {cfg.heads}")
         self.embed = nn.Linear(cfg.in_features, d)
         self.blocks = nn.ModuleList(GATBlock(d, cfg.heads, cfg.d_ff) for _ in range(cfg.gat_blocks))
+        self.global_blocks = nn.ModuleList(GlobalBlock(d, cfg.heads, cfg.d_ff)
+                                           for _ in range(cfg.global_blocks))
         self.value_head = nn.Sequential(nn.Linear(2 * d + int(cfg.critic_time), d), nn.ReLU(),
                                         nn.Linear(d, 1))
         # decoder
@@ -182,6 +207,8 @@ class GatMatNet(nn.Module):
         h = self.embed(x)
         for block in self.blocks:
             h = block(h, graph)
+        for block in self.global_blocks:
+            h = block(h)
         return h
 
     @staticmethod

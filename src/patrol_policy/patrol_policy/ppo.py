@@ -73,6 +73,7 @@ class PPOConfig:
     heads: int = 4
     gat_blocks: int = 1
     critic_time: bool = False  # the critic also reads t / steps (network.py)
+    global_blocks: int = 0  # all-node attention blocks after the GAT ones (network.py)
     d_ff: int = 64
     tanh_clip: float = 10.0
     # algorithm
@@ -103,7 +104,7 @@ class PPOConfig:
 
     def net_config(self) -> NetConfig:
         return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
-                         self.tanh_clip, self.critic_time)
+                         self.tanh_clip, self.critic_time, self.global_blocks)
 
     def check(self) -> "PPOConfig":
         check_feature_set(self.feature_set)
@@ -113,6 +114,8 @@ class PPOConfig:
                 raise ValueError(f"{name} must be at least 1 (got {getattr(self, name)})")
         if self.d_model % self.heads:
             raise ValueError(f"d_model {self.d_model} is not a multiple of heads {self.heads}")
+        if self.global_blocks < 0:
+            raise ValueError(f"global_blocks must not be negative (got {self.global_blocks})")
         if self.rollout_steps < 0:
             raise ValueError(f"rollout_steps must not be negative (got {self.rollout_steps})")
         if not 0.0 < self.gamma <= 1.0:
@@ -215,7 +218,7 @@ class Trainer:
             raise CheckpointError(f"model file '{path}' has no trainer state to resume from")
         old = PPOConfig.from_dict(st["config"])
         for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
-                    "critic_time"):
+                    "critic_time", "global_blocks"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
