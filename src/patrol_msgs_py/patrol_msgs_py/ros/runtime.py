@@ -12,6 +12,7 @@ import os
 import re
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -159,6 +160,52 @@ class _Signals:
             signal.signal(sig, old)
 
 
+STOP_GRACE_S = 5.0  # how long a node may take to end once it began to stop (`patrol launch`
+# SIGKILLs its nodes 10 s after its SIGINT)
+
+
+class _StopWatchdog:
+    """Ends the process STOP_GRACE_S after the node began to stop (its first SIGINT / SIGTERM, or
+    its main loop ending) if it is still there. Why: the DDS teardown after a node's work
+    (executor shutdown, destroy_node, rclpy shutdown) can block when several participants leave
+    at once; it was seen once in a full test run, a policy node SIGKILLed by `patrol launch` 10 s
+    after a Ctrl-C. Results files are written in the node's `stop`, before that teardown, so a
+    node stuck only in the teardown exits with the status it had; one stuck before its `stop`
+    ended exits with status 1 and prints every thread's stack."""
+
+    def __init__(self, name: str, grace_s: float = STOP_GRACE_S):
+        self.name, self.grace_s = name, grace_s
+        self.code: int | None = None  # the exit status, once the node's `stop` has run
+        read_fd, self._write_fd = os.pipe()
+        os.set_blocking(self._write_fd, False)
+        try:
+            # the C-level signal handler writes here at once, even while the main thread is
+            # inside rclpy and the Python-level handler cannot run yet
+            signal.set_wakeup_fd(self._write_fd, warn_on_full_buffer=False)
+        except ValueError:  # not the main thread: only `begin` starts the clock
+            pass
+        threading.Thread(target=self._watch, args=(read_fd,), name="stop-watchdog",
+                         daemon=True).start()
+
+    def begin(self) -> None:
+        try:
+            os.write(self._write_fd, b"\0")
+        except OSError:  # the pipe is full: the clock runs already
+            pass
+
+    def _watch(self, read_fd: int) -> None:
+        os.read(read_fd, 1)
+        time.sleep(self.grace_s)
+        code = EXIT_CRASH if self.code is None else self.code
+        where = "in the DDS teardown" if self.code is not None else "before its stop ended"
+        sys.stderr.write(f"[{self.name}] still running {self.grace_s:g} s after it began to stop "
+                         f"(stuck {where}): exiting with status {code}\n")
+        if self.code is None:
+            faulthandler.dump_traceback(all_threads=True)
+        sys.stderr.flush()
+        os._exit(code)
+
+
 EXECUTOR_ENV = "PATROL_EXECUTOR"
 
 
@@ -192,6 +239,7 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
     or until the node sets `exit_code`, then call its `stop(reason)` and shut down."""
     argv = sys.argv if argv is None else argv
     signals = _Signals()  # kept until the process exits: a late second Ctrl-C must not raise
+    watchdog = _StopWatchdog(name)
     # `kill -USR1 <pid>` prints every thread's Python stack to stderr: where a node that does
     # not end is stuck (a call into rclpy / DDS shows as its Python call site)
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -202,6 +250,8 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
             node = make_node()
         except ConfigError as exc:
             rclpy.logging.get_logger(name).error(str(exc))
+            watchdog.code = EXIT_CONFIG
+            watchdog.begin()
             return EXIT_CONFIG
         executor = make_executor()
         executor.add_node(node)
@@ -214,11 +264,13 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
                     break
         except ExternalShutdownException:
             pass
+        watchdog.begin()
         reason = "signal" if signals.received else "exit"
         code = getattr(node, "exit_code", None) or EXIT_OK
         stop = getattr(node, "stop", None)
         if stop is not None:
             stop(reason)
+        watchdog.code = code
         return code
     finally:
         for step in (lambda: executor.shutdown(), lambda: node.destroy_node()):
