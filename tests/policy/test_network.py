@@ -52,8 +52,8 @@ def test_one_gat_block_is_local(grid):
 
 def test_a_global_block_sees_every_node(grid):
     """The optional all-node block is what the GAT blocks are not: after it (on top of one GAT
-    block) every node's embedding depends on every node, however far, and nothing else changes
-    the network's inputs or outputs (same shapes, finite values)."""
+    block) every node's embedding depends on every node, however far; without it, a node 8 hops
+    away changes nothing."""
     ctx = map_context(grid, 3)
     graph = GraphTensors.from_context(ctx)
     net = make_net("extended", seed=1, global_blocks=1)

@@ -140,7 +140,8 @@ def _patrol(*args):
 def test_train_command_writes_model_log_and_curve(tmp_path):
     out = tmp_path / "cli.pt"
     proc = _patrol("train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
-                   "--steps", "40", "--seed", "3", "--gamma", "0.995", "--d-model", "16", "--global-blocks", "1", "--out", str(out),
+                   "--steps", "40", "--seed", "3", "--gamma", "0.995", "--d-model", "16",
+                   "--global-blocks", "1", "--out", str(out),
                    "--no-progress")
     assert proc.returncode == 0, proc.stderr
     assert out.is_file() and out.with_suffix(".csv").is_file() and out.with_suffix(".png").is_file()

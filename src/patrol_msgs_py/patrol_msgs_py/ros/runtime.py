@@ -165,10 +165,10 @@ STOP_GRACE_S = 5.0  # how long a node may take to end once it began to stop (`pa
 
 
 class _StopWatchdog:
-    """Ends the process STOP_GRACE_S after the node began to stop (its first SIGINT / SIGTERM, or
-    its main loop ending) if it is still there. Why: the DDS teardown after a node's work
-    (executor shutdown, destroy_node, rclpy shutdown) can block when several participants leave
-    at once; it was seen once in a full test run, a policy node SIGKILLed by `patrol launch` 10 s
+    """Ends the process STOP_GRACE_S after the node began to stop (its first SIGINT / SIGTERM,
+    its main loop ending, or a crash) if it is still there. Why: the DDS teardown after a node's
+    work (executor shutdown, destroy_node, rclpy shutdown) can block when several participants
+    leave at once; it was seen once in a full test run, a policy node SIGKILLed by `patrol launch` 10 s
     after a Ctrl-C. Results files are written in the node's `stop`, before that teardown, so a
     node stuck only in the teardown exits with the status it had; one stuck before its `stop`
     ended exits with status 1 and prints every thread's stack."""
@@ -251,7 +251,6 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
         except ConfigError as exc:
             rclpy.logging.get_logger(name).error(str(exc))
             watchdog.code = EXIT_CONFIG
-            watchdog.begin()
             return EXIT_CONFIG
         executor = make_executor()
         executor.add_node(node)
@@ -273,6 +272,7 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
         watchdog.code = code
         return code
     finally:
+        watchdog.begin()  # on every way out, a crash included (it then exits with status 1)
         for step in (lambda: executor.shutdown(), lambda: node.destroy_node()):
             try:
                 if executor is not None and node is not None:
