@@ -28,6 +28,12 @@ def _linear(x, p):
     return y + p["bias"] if "bias" in p else y
 
 
+def _relu_ff_block(h, p, norm: str):
+    """LayerNorm(h + proj1(ReLU(ff1(h)))): the ReLU feed-forward sub-layer of a GAT block and of
+    an all-node block."""
+    return _layer_norm(h + _linear(np.maximum(_linear(h, p["ff1"]), 0), p["proj1"]), p[norm])
+
+
 def _softmax(x, axis=-1):
     z = x - np.max(x, axis=axis, keepdims=True)
     e = np.exp(z)
@@ -66,13 +72,13 @@ class NumpyGatMat:
             e = np.where(adj[None], e, -np.inf)
             g = (_softmax(e) @ wh).mean(0)
             h = _layer_norm(h + g, p["ln_att"])
-            h = _layer_norm(h + _linear(np.maximum(_linear(h, p["ff1"]), 0), p["proj1"]), p["ln_ff1"])
+            h = _relu_ff_block(h, p, "ln_ff1")
             h = _layer_norm(h + _linear(h, p["ff2"]), p["ln_ff2"])
         every = np.ones(M, dtype=bool)
         for b in range(self.cfg.global_blocks):
             p = self.p["global_blocks"][str(b)]
             h = _layer_norm(h + self._mha(p["att"], h, h, every, K), p["ln_att"])
-            h = _layer_norm(h + _linear(np.maximum(_linear(h, p["ff1"]), 0), p["proj1"]), p["ln_ff"])
+            h = _relu_ff_block(h, p, "ln_ff")
         return h
 
     def logits(self, h, own, buf_target, buf_feat, buf_len, nbr_idx, nbr_mask) -> np.ndarray:

@@ -168,8 +168,8 @@ class _StopWatchdog:
     """Ends the process STOP_GRACE_S after the node began to stop (its first SIGINT / SIGTERM,
     its main loop ending, or a crash) if it is still there. Why: the DDS teardown after a node's
     work (executor shutdown, destroy_node, rclpy shutdown) can block when several participants
-    leave at once; it was seen once in a full test run, a policy node SIGKILLed by `patrol launch` 10 s
-    after a Ctrl-C. Results files are written in the node's `stop`, before that teardown, so a
+    leave at once; it was seen once in a full test run, a policy node SIGKILLed by `patrol
+    launch` 10 s after a Ctrl-C. Results files are written in the node's `stop`, before that teardown, so a
     node stuck only in the teardown exits with the status it had; one stuck before its `stop`
     ended exits with status 1 and prints every thread's stack."""
 
