@@ -250,7 +250,9 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
         if n.returncode not in (0, None) and n.label not in failed:
             failed.append(n.label)
             print(f"patrol launch: {n.label} exited with status {n.returncode}", file=sys.stderr)
-            for line in list(n.tail)[-8:]:
+            # one we SIGKILLed printed its threads' stacks first (rp.stop): show all we kept
+            shown = len(n.tail) if n.returncode == -signal.SIGKILL else 8
+            for line in list(n.tail)[-shown:]:
                 print(f"  | {line}", file=sys.stderr)
     record = None
     if _file_id(results) != before:

@@ -82,6 +82,9 @@ def read_output(node: NodeProcess, on_line=None) -> threading.Thread:
     return th
 
 
+STACK_DUMP_WAIT_S = 0.5
+
+
 def stop(nodes: list[NodeProcess], deadline_s: float = 10.0) -> None:
     """SIGINT every running node, wait until `deadline_s`, then SIGKILL the rest."""
     for n in nodes:
@@ -98,6 +101,10 @@ def stop(nodes: list[NodeProcess], deadline_s: float = 10.0) -> None:
         try:
             n.proc.wait(timeout=max(0.0, end - time.monotonic()))
         except subprocess.TimeoutExpired:
+            # every node prints its threads' stacks on SIGUSR1 (faulthandler, so even while a
+            # call into rclpy holds the GIL): where it hung goes into its output before it dies
+            n.proc.send_signal(signal.SIGUSR1)
+            time.sleep(STACK_DUMP_WAIT_S)
             n.proc.kill()
             n.proc.wait()
 

@@ -22,6 +22,8 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
+from patrol_msgs_py.ros.exit_timer import ExitTimer
+
 EXIT_OK, EXIT_CRASH, EXIT_CONFIG = 0, 1, 2
 
 
@@ -162,20 +164,31 @@ class _Signals:
 
 STOP_GRACE_S = 5.0  # how long a node may take to end once it began to stop (`patrol launch`
 # SIGKILLs its nodes 10 s after its SIGINT)
+BACKSTOP_S = 1.0    # then how long the timers that need no GIL wait for the watchdog thread
 
 
 class _StopWatchdog:
     """Ends the process STOP_GRACE_S after the node began to stop (its first SIGINT / SIGTERM,
     its main loop ending, or a crash) if it is still there. Why: the DDS teardown after a node's
     work (executor shutdown, destroy_node, rclpy shutdown) can block when several participants
-    leave at once; it was seen once in a full test run, a policy node SIGKILLed by `patrol
-    launch` 10 s after a Ctrl-C. Results files are written in the node's `stop`, before that teardown, so a
-    node stuck only in the teardown exits with the status it had; one stuck before its `stop`
-    ended exits with status 1 and prints every thread's stack."""
+    leave at once; CI saw a policy node and, another time, the metrics node SIGKILLed by
+    `patrol launch` 10 s after a Ctrl-C, both after their work was done. Results files are
+    written in the node's `stop`, before that teardown, so a node stuck only in the teardown
+    exits with the status it had; one stuck before its `stop` ended exits with status 1 and
+    prints every thread's stack.
+
+    A thread does that, with a log line saying so. A call into C that blocks while holding the
+    GIL (the second CI case: that thread never ran) stops every Python thread, so BACKSTOP_S
+    later two timers that need no Python end the process instead: faulthandler's (every
+    thread's stack, status 1) until the node's `stop` has returned, then an ExitTimer with the
+    node's status."""
 
     def __init__(self, name: str, grace_s: float = STOP_GRACE_S):
         self.name, self.grace_s = name, grace_s
         self.code: int | None = None  # the exit status, once the node's `stop` has run
+        self._began_at: float | None = None
+        self._lock = threading.Lock()
+        self._exit_timer: ExitTimer | None = None
         read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._write_fd, False)
         try:
@@ -188,14 +201,36 @@ class _StopWatchdog:
                          daemon=True).start()
 
     def begin(self) -> None:
+        self._start_clock()
         try:
             os.write(self._write_fd, b"\0")
         except OSError:  # the pipe is full: the clock runs already
             pass
 
+    def stopped(self, code: int) -> None:
+        """The node's own `stop` is done: from now on the process may end with `code`."""
+        with self._lock:
+            self.code = code
+            if self._began_at is None:
+                self._began_at = time.monotonic()
+            faulthandler.cancel_dump_traceback_later()
+            self._exit_timer = ExitTimer.start(self._left() + BACKSTOP_S, code)
+
+    def _left(self) -> float:
+        return max(0.0, self._began_at + self.grace_s - time.monotonic())
+
+    def _start_clock(self) -> None:
+        with self._lock:
+            if self._began_at is not None:
+                return
+            self._began_at = time.monotonic()
+            if self.code is None:
+                faulthandler.dump_traceback_later(self.grace_s + BACKSTOP_S, exit=True)
+
     def _watch(self, read_fd: int) -> None:
         os.read(read_fd, 1)
-        time.sleep(self.grace_s)
+        self._start_clock()
+        time.sleep(self._left())
         code = EXIT_CRASH if self.code is None else self.code
         where = "in the DDS teardown" if self.code is not None else "before its stop ended"
         sys.stderr.write(f"[{self.name}] still running {self.grace_s:g} s after it began to stop "
@@ -250,7 +285,7 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
             node = make_node()
         except ConfigError as exc:
             rclpy.logging.get_logger(name).error(str(exc))
-            watchdog.code = EXIT_CONFIG
+            watchdog.stopped(EXIT_CONFIG)
             return EXIT_CONFIG
         executor = make_executor()
         executor.add_node(node)
@@ -269,7 +304,7 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
         stop = getattr(node, "stop", None)
         if stop is not None:
             stop(reason)
-        watchdog.code = code
+        watchdog.stopped(code)
         return code
     finally:
         watchdog.begin()  # on every way out, a crash included (it then exits with status 1)
