@@ -160,3 +160,33 @@ def test_the_launcher_gets_a_stack_from_a_node_it_has_to_kill(tmp_path):
     assert 1.0 <= time.monotonic() - start < 5
     reader.join(timeout=5)
     assert any("in hang_here" in line for line in node.tail), list(node.tail)
+
+
+LAUNCHER_CLOSE = textwrap.dedent("""
+    import ctypes
+    from patrol_policy.launcher import _close_monitor
+
+    class TeardownHangs:  # the launcher's monitor, stuck in its DDS teardown holding the GIL
+        def close(self):
+            libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)
+            libc.pthread_mutex_lock(mutex)
+            libc.pthread_mutex_lock(mutex)
+
+    print("final metrics: the report")  # stdout is a pipe here: block-buffered
+    _close_monitor(TeardownHangs(), 130)
+""")
+
+
+@pytest.mark.timeout(60)
+def test_the_launcher_ends_with_its_status_and_report_if_its_own_teardown_hangs(tmp_path):
+    import subprocess
+
+    script = tmp_path / "launcher_close.py"
+    script.write_text(LAUNCHER_CLOSE)
+    start = time.monotonic()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    done = subprocess.run([sys.executable, script], capture_output=True, text=True, timeout=40,
+                          env=env)
+    assert done.returncode == 130, done.stderr
+    assert "final metrics: the report" in done.stdout  # flushed before the timer's _exit
+    assert STOP_GRACE_S - 0.5 < time.monotonic() - start < STOP_GRACE_S + 10

@@ -238,14 +238,42 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
             while _file_id(results) == before and time.monotonic() < deadline:
                 monitor.spin(0.05)
             monitor.spin_for(4.0)  # latched end status; DDS may need a re-announcement (<= 3 s) to match us
+    except BaseException:
+        if monitor is not None:
+            monitor.close()
+        raise
     finally:
         bar.close()
         sim_first = sorted(nodes, key=lambda n: {"sim": 0, "coordinator": 1, "policy": 2, "metrics": 3}[n.role])
         rp.stop(sim_first, deadline_s=10.0)
         stats = monitor.end_stats if monitor is not None else None
-        if monitor is not None:
-            monitor.close()
         signals.ignore_rest()
+    code = 1
+    try:
+        code = _finish(args, nodes, failed, results, before, stats, outcome)
+        return code
+    finally:
+        if monitor is not None:
+            _close_monitor(monitor, code)
+
+
+def _close_monitor(monitor, code: int) -> None:
+    """Last, once the report is out: our own DDS teardown can block like a node's (see
+    patrol_msgs_py.ros.runtime._StopWatchdog), so it gets STOP_GRACE_S, then the process ends
+    with `code` (an ExitTimer: that works even if the teardown holds the GIL)."""
+    from patrol_msgs_py.ros.exit_timer import ExitTimer
+    from patrol_msgs_py.ros.runtime import STOP_GRACE_S
+
+    sys.stdout.flush()  # an ExitTimer's _exit would drop what is still buffered
+    sys.stderr.flush()
+    timer = ExitTimer.start(STOP_GRACE_S, code)
+    monitor.close()
+    if timer is not None:
+        timer.cancel()
+
+
+def _finish(args, nodes, failed, results: Path, before, stats, outcome) -> int:
+    """Report the nodes that failed and the results. -> the exit status."""
     for n in nodes:
         if n.returncode not in (0, None) and n.label not in failed:
             failed.append(n.label)
