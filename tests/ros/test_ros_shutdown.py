@@ -4,7 +4,8 @@ Real rclpy processes started through `patrol_msgs_py.ros.runtime.main_entry`, ea
 method made to block for ten minutes: `destroy_node` (the teardown after the node's work) or
 the node's own `stop` (its work), either in `time.sleep` (other Python threads run) or in a C
 call that holds the GIL (no Python thread runs; CI saw a node stuck so). Without the watchdog
-every one would run until SIGKILL.
+every one would run until SIGKILL. Then the ExitTimer on its own, and `patrol launch`'s side:
+the stacks it asks for before it SIGKILLs a node, and the cut-off of its own teardown.
 """
 
 from __future__ import annotations
