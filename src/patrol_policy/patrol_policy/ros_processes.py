@@ -2,7 +2,7 @@
 
 Children get PATROL_SUPERVISOR_PID, so they stop cleanly by themselves if the launcher is
 killed (see patrol_msgs_py.ros.runtime); `stop` sends SIGINT, waits, and SIGKILLs whatever is
-left after the deadline.
+left after the deadline, once it has printed where it hung.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ STACK_DUMP_WAIT_S = 0.5
 
 
 def stop(nodes: list[NodeProcess], deadline_s: float = 10.0) -> None:
-    """SIGINT every running node, wait until `deadline_s`, then SIGKILL the rest."""
+    """SIGINT every running node, wait until `deadline_s`, then SIGKILL the rest (each after a
+    SIGUSR1 that makes it print its stacks)."""
     for n in nodes:
         if n.proc is not None and n.proc.poll() is None:
             n.stopping = True
