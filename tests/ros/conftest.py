@@ -118,7 +118,7 @@ def peer(domain_id):
             while time.monotonic() < end:
                 self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
 
-        def spin_until(self, predicate, timeout: float, what: str):
+        def spin_until(self, predicate, timeout: float, what: str, stack=None):
             import time
 
             end = time.monotonic() + timeout
@@ -126,7 +126,8 @@ def peer(domain_id):
                 if predicate():
                     return
                 self.executor.spin_once(timeout_sec=0.05)
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}"
+                                 + (f"\n{stack.logs()}" if stack is not None else ""))
 
         def close(self):
             self.node.destroy_node()

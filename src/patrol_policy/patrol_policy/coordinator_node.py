@@ -64,7 +64,7 @@ class CoordinatorNode(Node):
         self.drop = DropLog(self.get_logger())
         self.pub_ready = self.create_publisher(String, names.READY, qos.LATCHED)
         self.pub_joint = self.create_publisher(String, names.JOINT_ACTION, qos.PROTOCOL)
-        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED)
+        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED_READER)
         self.create_subscription(String, names.READY, self._on_ready, qos.LATCHED_READER)
         self.sub_round = self.create_subscription(String, names.ROUND, self._on_round, qos.PROTOCOL)
         self.sub_decisions = self.create_subscription(String, names.DECISIONS, self._on_decision,

@@ -83,7 +83,7 @@ class PolicyNode(Node):
         self.pub_decision = self.create_publisher(String, names.DECISIONS, qos.PROTOCOL)
         self.pub_ready = self.create_publisher(String, names.READY, qos.LATCHED)
         self.req_topic = names.decision_request_topic(self.robot_id)
-        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED)
+        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED_READER)
         self.create_subscription(String, self.req_topic, self._on_request, qos.PROTOCOL)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f"robot {self.robot_id}: policy {self._label()}; waiting for the "

@@ -59,7 +59,7 @@ class MetricsNode(Node):
         self.drop = DropLog(self.get_logger())
         self.pub_metrics = self.create_publisher(DiagnosticArray, names.METRICS, qos.LATEST)
         self.pub_ready = self.create_publisher(String, names.READY, qos.LATCHED)
-        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED)
+        self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED_READER)
         self.create_subscription(String, names.READY, self._on_ready, qos.LATCHED_READER)
         self.sub_idleness = self.create_subscription(Float32MultiArray, names.IDLENESS,
                                                      self._on_idleness, qos.STEP_STREAM)

@@ -6,7 +6,10 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 # Static data (the run description with the map; each node's ready announcement): reliable and
 # transient local, so a node that starts late still gets it. Writers keep their last message;
-# readers keep many because /patrol/ready has one writer per node on one keyless topic.
+# readers keep many, because a keyless topic's reader history is shared by all its writers:
+# /patrol/ready has one per node, and on /patrol/map one other writer (a stray tool, a previous
+# simulator) whose latched message arrived next could push the run description out of a
+# one-slot history before the node took it (a fault-injection test saw a node left waiting).
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -41,7 +44,7 @@ LATEST = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
 
 # topic -> (writer QoS, reader QoS), for documentation and tools.
 PROFILES = {
-    "/patrol/map": (LATCHED, LATCHED),
+    "/patrol/map": (LATCHED, LATCHED_READER),
     "/patrol/ready": (LATCHED, LATCHED_READER),
     "/patrol/idleness": (STEP_STREAM, STEP_STREAM),
     "/patrol/round": (PROTOCOL, PROTOCOL),
