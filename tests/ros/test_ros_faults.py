@@ -231,7 +231,9 @@ def test_killed_policy_node_gets_fallback_and_comes_back(stack, tmp_path, peer):
     assert rec["steps"] == 3000
     log = coord.output()
     assert "robot 1 did not answer within 0.3 s" in log and "fallback greedy" in log
-    assert "robot 1 is back" in log
+    # the coordinator learns it is back from its ready announcement or from an answer, whichever
+    # comes first (under load its answer to a request can beat its announcement)
+    assert "robot 1 is back" in log or "robot 1 answers again" in log, log
     assert any(r == 1 and t > killed_at + 0.5 for t, r, _ in answers), "robot 1 never answered again"
     from patrol_sim.metrics import metrics_from_intervals
 
