@@ -56,7 +56,7 @@ class Injector:
             t = names.decision_request_topic(r)
             self.pubs[t] = node.create_publisher(String, t, qos.PROTOCOL)
         self.pub_idle = node.create_publisher(Float32MultiArray, names.IDLENESS, qos.STEP_STREAM)
-        self.sub_round = node.create_subscription(String, names.ROUND, self.on_round, qos.PROTOCOL)
+        node.create_subscription(String, names.ROUND, self.on_round, qos.PROTOCOL)
         node.create_subscription(Float32MultiArray, names.IDLENESS, self.on_idleness, qos.STEP_STREAM)
         self.last_step = -1
         self.volleys = 0
@@ -158,29 +158,32 @@ class Injector:
 def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer):
     from patrol_sim.maps import load_map
 
+    steps = 12000
     out = tmp_path / "run.json"
     inj = Injector(peer, load_map("grid"), 3)
     peer.spin(1.0)
+    own_idleness_readers = inj.pub_idle.get_subscription_count()  # the injector's own, if counted
     inj.generic()  # before the run: every node sees garbage first
     team = stack.team(3, policy="cbls")
     coord = stack.node("coordinator")
-    own_round_publishers = inj.sub_round.get_publisher_count()  # the injector's own, if counted
-    sim = stack.node("sim", map="grid", robots=3, steps=5000, seed=2)
-    # The sim starts the run (a second or two) as soon as the metrics node is there too, so before
-    # that, discovery must have matched the injector with every node it must reach: the sim's
-    # rounds it fires its volleys at (once they were missed altogether), the 3 policy nodes and
-    # the coordinator on the map topic, each policy node on its request topic. The metrics node
-    # gets the latched garbage whenever it matches, and the volleys of the whole run after that.
+    metrics = stack.node("metrics", output=str(out))
+    # Wait until discovery has matched the injector with every node it must reach (3 policy
+    # nodes, coordinator and metrics on the map topic, each policy node on its request topic,
+    # metrics on idleness), or its volleys may land nowhere on a slow machine. Its round
+    # subscription can only match the sim once the sim is up, and the run starts at once, so
+    # the run must outlast that: 12000 steps, a few seconds (5000, 1.5–2.5 s, were once all over
+    # before the injector saw a round; starting the sim first instead let the metrics node miss
+    # the injector for a whole run once).
     requests = [inj.pubs[names.decision_request_topic(r)] for r in range(3)]
-    peer.spin_until(lambda: inj.sub_round.get_publisher_count() > own_round_publishers
-                    and inj.pubs[names.MAP].get_subscription_count() >= 4
-                    and all(p.get_subscription_count() >= 1 for p in requests), 60,
+    peer.spin_until(lambda: inj.pubs[names.MAP].get_subscription_count() >= 5
+                    and all(p.get_subscription_count() >= 1 for p in requests)
+                    and inj.pub_idle.get_subscription_count() > own_idleness_readers, 60,
                     "the nodes to match the injector", stack)
     inj.generic()
-    metrics = stack.node("metrics", output=str(out))
+    sim = stack.node("sim", map="grid", robots=3, steps=steps, seed=2)
     peer.spin_until(out.exists, 90, "the results file", stack)
     assert inj.volleys >= 5, f"only {inj.volleys} volleys were fired ({inj.rounds_seen} rounds seen)"
-    assert_same_run(read_results(out), offline("grid", 3, "cbls", 2, 5000))
+    assert_same_run(read_results(out), offline("grid", 3, "cbls", 2, steps))
     for proc, topics in [(sim, [names.READY, names.JOINT_ACTION]),
                          (coord, [names.MAP, names.READY, names.ROUND, names.DECISIONS]),
                          (metrics, [names.MAP, names.READY, names.IDLENESS, names.SIM_STATUS]),
