@@ -188,7 +188,6 @@ class _StopWatchdog:
         self.code: int | None = None  # the exit status, once the node's `stop` has run
         self._began_at: float | None = None
         self._lock = threading.Lock()
-        self._exit_timer: ExitTimer | None = None
         read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._write_fd, False)
         try:
@@ -214,7 +213,7 @@ class _StopWatchdog:
             if self._began_at is None:
                 self._began_at = time.monotonic()
             faulthandler.cancel_dump_traceback_later()
-            self._exit_timer = ExitTimer.start(self._left() + BACKSTOP_S, code)
+            ExitTimer.start(self._left() + BACKSTOP_S, code)  # the kernel keeps it; never cancelled
 
     def _left(self) -> float:
         return max(0.0, self._began_at + self.grace_s - time.monotonic())
