@@ -22,8 +22,19 @@ from ros_support import wait_for
 
 from patrol_msgs_py.ros.runtime import BACKSTOP_S, EXIT_CRASH, EXIT_OK, STOP_GRACE_S
 
-NODE = textwrap.dedent("""
-    import ctypes, sys, time
+# Prepended to the scripts below: wait for a mutex that is never released, as a stuck DDS call
+# might. A PyDLL call keeps the GIL, and unlike sleep() a mutex wait is not cut short by signals.
+HOLD_THE_GIL = textwrap.dedent("""
+    import ctypes
+
+    def hold_the_gil_forever():
+        libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)
+        libc.pthread_mutex_lock(mutex)
+        libc.pthread_mutex_lock(mutex)
+""")
+
+NODE = HOLD_THE_GIL + textwrap.dedent("""
+    import sys, time
     from rclpy.node import Node
     from patrol_msgs_py.ros.runtime import main_entry
 
@@ -31,11 +42,7 @@ NODE = textwrap.dedent("""
 
     def block():
         if HOLD == "gil":
-            # wait for a mutex that is never released, as a DDS call might; a PyDLL call keeps
-            # the GIL, and unlike sleep() a mutex wait is not cut short by the signals
-            libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)
-            libc.pthread_mutex_lock(mutex)
-            libc.pthread_mutex_lock(mutex)
+            hold_the_gil_forever()
         else:
             time.sleep(600)
 
@@ -101,8 +108,8 @@ def test_a_node_stuck_holding_the_gil_ends_after_the_backstop(stack, tmp_path, m
         assert timeout in text and "in block" in text and "in stop" in text, text
 
 
-EXIT_TIMER = textwrap.dedent("""
-    import ctypes, sys, time
+EXIT_TIMER = HOLD_THE_GIL + textwrap.dedent("""
+    import sys, time
     from patrol_msgs_py.ros.exit_timer import ExitTimer
 
     cancelled = ExitTimer.start(0.2, 9)
@@ -111,9 +118,7 @@ EXIT_TIMER = textwrap.dedent("""
         time.sleep(0.8)
         sys.exit(0)
     assert ExitTimer.start(0.5, 7) is not None
-    libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)
-    libc.pthread_mutex_lock(mutex)
-    libc.pthread_mutex_lock(mutex)  # never returns, holding the GIL
+    hold_the_gil_forever()
 """)
 
 
@@ -163,15 +168,12 @@ def test_the_launcher_gets_a_stack_from_a_node_it_has_to_kill(tmp_path):
     assert any("in hang_here" in line for line in node.tail), list(node.tail)
 
 
-LAUNCHER_CLOSE = textwrap.dedent("""
-    import ctypes
+LAUNCHER_CLOSE = HOLD_THE_GIL + textwrap.dedent("""
     from patrol_policy.launcher import _close_monitor
 
     class TeardownHangs:  # the launcher's monitor, stuck in its DDS teardown holding the GIL
         def close(self):
-            libc, mutex = ctypes.PyDLL(None), ctypes.create_string_buffer(64)
-            libc.pthread_mutex_lock(mutex)
-            libc.pthread_mutex_lock(mutex)
+            hold_the_gil_forever()
 
     print("final metrics: the report")  # stdout is a pipe here: block-buffered
     _close_monitor(TeardownHangs(), 130)
