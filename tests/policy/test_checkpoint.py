@@ -18,7 +18,7 @@ from patrol_policy.features import decision_inputs, map_context
 from patrol_policy.network import GraphTensors, InputTensors
 from patrol_policy.plugin import bundled_model_path
 
-from conftest import make_net, random_decisions
+from policy_support import make_net, random_decisions
 
 
 @pytest.mark.parametrize("global_blocks", [0, 1])

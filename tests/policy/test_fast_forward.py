@@ -10,7 +10,7 @@ from patrol_policy.fast_forward import NumpyGatMat
 from patrol_policy.features import decision_inputs, map_context
 from patrol_policy.network import GraphTensors, InputTensors
 
-from conftest import make_net, random_decisions
+from policy_support import make_net, random_decisions
 
 
 @pytest.mark.parametrize("mapname,robots,feature_set,blocks,global_blocks", [

@@ -7,7 +7,7 @@ import torch
 from patrol_policy.features import decision_inputs, map_context
 from patrol_policy.network import GATBlock, GraphTensors, InputTensors, action_probs
 
-from conftest import make_net, random_decisions
+from policy_support import make_net, random_decisions
 
 
 @pytest.mark.parametrize("feature_set", ["paper", "extended", "history", "spread", "lookahead", "visits"])

@@ -16,7 +16,7 @@ from patrol_policy.network import GraphTensors, InputTensors
 from patrol_policy.ppo import PPOConfig, semi_mdp_targets
 from patrol_policy.vec_env import VecPatrolEnv, discounted_igi_sum
 
-from conftest import make_net
+from policy_support import make_net
 
 
 @settings(max_examples=30, deadline=None)

@@ -15,7 +15,7 @@ from patrol_sim.policy import PolicyError, make_policy
 from patrol_policy.checkpoint import load_model, save_checkpoint
 from patrol_policy.ppo import PPOConfig, adapt_ent_coef
 
-from conftest import make_net
+from policy_support import make_net
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 

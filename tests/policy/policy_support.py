@@ -1,0 +1,47 @@
+"""Helpers of the gat_mat tests: small untrained networks and random mid-run decisions.
+
+A module of its own (not conftest.py) so that test files can import it by a name no other test
+folder uses: `pytest tests/policy tests/ros` then collects both folders.
+"""
+
+import numpy as np
+import torch
+
+from patrol_sim.engine import Engine
+
+from patrol_policy.features import VisitMemory
+from patrol_policy.network import GatMatNet, NetConfig
+
+
+def make_net(feature_set="extended", seed=0, **kw):
+    torch.manual_seed(seed)
+    net = GatMatNet(NetConfig(feature_set=feature_set, **kw))
+    net.eval()
+    return net
+
+
+def random_decisions(m, robots, count, seed):
+    """Mid-run states of random walks, one deciding robot each, with the buffer that robot
+    would see and a `VisitMemory` that saw every round (for the `history` feature set)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        eng = Engine(m, robots, seed=int(rng.integers(1 << 30)), steps=0)
+        memory = VisitMemory(m.num_patrol)
+        for _ in range(int(rng.integers(0, 40))):
+            memory.update(eng.observation().last_visit)
+            for r in eng.deciding():
+                nb = m.neighbours[eng.robot_node[r]]
+                eng.assign(r, nb[int(rng.integers(len(nb)))])
+            eng.advance()
+        obs = eng.observation()
+        memory.update(obs.last_visit)
+        buffer = eng.travelling_buffer()
+        order = eng.order.arrange(eng.deciding())
+        j = int(rng.integers(len(order)))
+        for r in order[:j]:  # earlier deciding robots join the buffer first
+            nb = m.neighbours[eng.robot_node[r]]
+            buffer.append((r, nb[int(rng.integers(len(nb)))]))
+        out.append((obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining,
+                    order[j], buffer, memory))
+    return out
