@@ -25,7 +25,7 @@ def random_decisions(m, robots, count, seed):
     would see and a `VisitMemory` that saw every round (for the `history` feature set)."""
     rng = np.random.default_rng(seed)
     out = []
-    for k in range(count):
+    for _ in range(count):
         eng = Engine(m, robots, seed=int(rng.integers(1 << 30)), steps=0)
         memory = VisitMemory(m.num_patrol)
         for _ in range(int(rng.integers(0, 40))):
