@@ -29,10 +29,12 @@ import numpy as np
 import torch
 
 from patrol_sim.maps import load_map
+from patrol_sim.policy import PolicyError
 
 from patrol_policy.checkpoint import load_model
 from patrol_policy.features import map_context
 from patrol_policy.network import GraphTensors, InputTensors
+from patrol_policy.plugin import model_hg_weight
 from patrol_policy.vec_env import VecPatrolEnv
 
 
@@ -42,6 +44,9 @@ def main() -> None:
     ap.add_argument("--robots", type=int, required=True)
     ap.add_argument("--model", required=True)
     ap.add_argument("--temperature", default="0.1", help="comma-separated, e.g. 0.1,0.5")
+    ap.add_argument("--hg-weight", default="",
+                    help="weight-conditioned models: comma-separated λ values (default: the "
+                         "model's own, as gat_mat picks it)")
     ap.add_argument("--seed", type=int, default=1000, help="run k uses seed + k")
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--steps", type=int, default=5000)
@@ -49,11 +54,16 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     m = load_map(args.map)
-    net, _ = load_model(args.model)
+    net, meta = load_model(args.model)
     graph = GraphTensors.from_context(map_context(m, args.robots))
     seeds = list(range(args.seed, args.seed + args.runs))
+    try:
+        weights = [model_hg_weight(meta, net, float(w)) for w in args.hg_weight.split(",") if w] \
+            or [model_hg_weight(meta, net, 0.0)]
+    except (PolicyError, ValueError) as exc:
+        raise SystemExit(f"error: --hg-weight: {exc}") from None
     lines = []
-    for temperature in (float(t) for t in args.temperature.split(",")):
+    for temperature, weight in ((float(t), w) for t in args.temperature.split(",") for w in weights):
         gen = torch.Generator().manual_seed(args.seed)
 
         @torch.no_grad()
@@ -64,17 +74,20 @@ def main() -> None:
             return slot.numpy(), np.zeros(len(inp.own)), value.numpy()
 
         # gamma and reward scale only shape the training rewards, which are not used here
-        env = VecPatrolEnv(m, args.robots, args.steps, net.cfg.feature_set, 0.99, 1.0)
-        batch = env.start(seeds)
+        env = VecPatrolEnv(m, args.robots, args.steps, net.cfg.feature_set, 0.99, 1.0,
+                           weight_input=net.cfg.weight_input)
+        batch = env.start(seeds, None if weight is None else [weight] * len(seeds))
         starts = [[int(v) for v in eng.robot_node] for eng in batch.engines]
         episodes = env.run_until(batch, args.steps, act).episodes
         for seed, start, ep, eng in zip(seeds, starts, episodes, batch.engines):
             lines.append(json.dumps({
                 "map": m.name, "robots": args.robots, "policy": "gat_mat",
-                "params": {"model": args.model, "temperature": temperature}, "seed": seed,
+                "params": {"model": args.model, "temperature": temperature,
+                           **({} if weight is None else {"hg_weight": weight})}, "seed": seed,
                 "steps": args.steps, "start_nodes": start, "agi": ep.agi, "entropy": ep.entropy,
                 "intervals": [list(iv) for iv in eng.tracker.intervals]}))
-        print(f"T {temperature}: {len(episodes)} runs, AGI {statistics.fmean(e.agi for e in episodes):.2f}"
+        setting = f"T {temperature}" + ("" if weight is None else f", λ {weight}")
+        print(f"{setting}: {len(episodes)} runs, AGI {statistics.fmean(e.agi for e in episodes):.2f}"
               f", H_G {statistics.fmean(e.entropy for e in episodes):.2f}", flush=True)
     tmp = f"{args.out}.tmp"
     with open(tmp, "w") as f:

@@ -13,20 +13,23 @@ from patrol_policy.network import GraphTensors, InputTensors
 from policy_support import make_net, random_decisions
 
 
-@pytest.mark.parametrize("mapname,robots,feature_set,blocks,global_blocks", [
-    ("grid", 3, "extended", 1, 0), ("irregular", 4, "paper", 2, 0), ("strip", 2, "extended", 1, 0),
-    ("irregular", 4, "history", 1, 0), ("grid", 3, "history", 2, 1), ("strip", 2, "paper", 1, 2)])
-def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global_blocks):
+@pytest.mark.parametrize("mapname,robots,feature_set,blocks,global_blocks,weight", [
+    ("grid", 3, "extended", 1, 0, None), ("irregular", 4, "paper", 2, 0, None),
+    ("strip", 2, "extended", 1, 0, None), ("irregular", 4, "history", 1, 0, None),
+    ("grid", 3, "history", 2, 1, None), ("strip", 2, "paper", 1, 2, None),
+    ("grid", 3, "history", 3, 0, 0.55)])
+def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global_blocks, weight):
     m = load_map(mapname)
     ctx = map_context(m, robots)
     graph = GraphTensors.from_context(ctx)
-    net = make_net(feature_set, seed=9, gat_blocks=blocks, global_blocks=global_blocks)
+    net = make_net(feature_set, seed=9, gat_blocks=blocks, global_blocks=global_blocks,
+                   weight_input=weight is not None)
     # perturb every parameter so that no zero-initialised one hides a mistake
     with torch.no_grad():
         for p in net.parameters():
             p.add_(torch.randn_like(p) * 0.1)
     fast = NumpyGatMat(net)
-    inp = decision_inputs(ctx, feature_set, robots, random_decisions(m, robots, 60, seed=3))
+    inp = decision_inputs(ctx, feature_set, robots, random_decisions(m, robots, 60, seed=3), weight)
     with torch.no_grad():
         logits, _ = net(InputTensors.from_numpy(inp), graph)
     adj = graph.adj.numpy()

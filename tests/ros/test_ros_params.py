@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from ros_support import BIN, wait_for
+from ros_support import BIN, gat_mat_installed, wait_for
 
 BAD = [
     # (node kind, parameters, text the one error line must contain)
@@ -41,9 +41,13 @@ def _error_lines(text: str) -> list[str]:
 def test_bad_parameters_exit_2_with_one_line(stack):
     procs = [(stack.node(kind, **params), expect) for kind, params, expect in BAD]
     # robot_id out of range: only the run description (robots: 3) can tell
-    late = stack.node("policy", robot_id=5, __ns="/robot_5")
+    late = [(stack.node("policy", robot_id=5, __ns="/robot_5"),
+             "'robot_id': 5 is out of range for a team of 3 robots")]
+    if gat_mat_installed():  # the bundled grid model has no λ input: refused once it is loaded
+        late.append((stack.node("policy", robot_id=1, policy="gat_mat", __ns="/robot_1",
+                                **{"gat_mat.hg_weight": 0.3}), "this model has no λ input"))
     stack.node("sim", map="grid", robots=3, wait_for_metrics=False)
-    for proc, expect in procs + [(late, "'robot_id': 5 is out of range for a team of 3 robots")]:
+    for proc, expect in procs + late:
         try:
             rc = proc.wait(timeout=90)
         except subprocess.TimeoutExpired:  # say where it is stuck (the nodes dump their stacks)

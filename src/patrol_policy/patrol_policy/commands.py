@@ -99,6 +99,11 @@ def train_command(sub, name):
                    help="weigh each visit's change of H_G by the horizon T (telescoped: the "
                         "rewards add up to λ·H_G) or by the visit's time t (steady: one scale "
                         "for early and late visits) (default %(default)s)")
+    p.add_argument("--hg-weight-max", type=_nonnegative_float, default=d.hg_weight_max,
+                   metavar="LAMBDA",
+                   help="train one weight-conditioned model for every λ in [--hg-weight, "
+                        "LAMBDA]: each episode draws its λ and the network reads it, and "
+                        "gat_mat's hg_weight picks it at run time (default 0 = one λ)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
     p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
@@ -110,6 +115,9 @@ def train_command(sub, name):
     p.add_argument("--default-temperature", type=_positive_float, default=None,
                    help="temperature stored in the model; gat_mat uses it when no temperature "
                         "is given (calibrate it on held-out seeds, not the reproduce ones)")
+    p.add_argument("--default-hg-weight", type=_positive_float, default=None, metavar="LAMBDA",
+                   help="λ stored in a weight-conditioned model; gat_mat uses it when no "
+                        "hg_weight is given (default: the middle of the training range)")
     p.add_argument("--threads", type=positive_int, default=d.threads)
     p.add_argument("--resume", metavar="MODEL.pt", help="continue a training from its checkpoint")
     p.add_argument("--out", required=True, metavar="MODEL.pt",
@@ -133,8 +141,13 @@ def _run_train(args):
                     gamma=args.gamma, gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
-                    update_epochs=args.epochs, minibatches=args.minibatches,
+                    hg_weight_max=args.hg_weight_max, update_epochs=args.epochs, minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
+    if args.default_hg_weight is not None and not (
+            args.hg_weight <= args.default_hg_weight <= args.hg_weight_max):
+        raise CLIError(f"--default-hg-weight {args.default_hg_weight} is outside the training "
+                       f"range [--hg-weight, --hg-weight-max] = [{args.hg_weight}, "
+                       f"{args.hg_weight_max}]")
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
     trainer = Trainer(cfg, resume=args.resume)
@@ -149,11 +162,15 @@ def _run_train(args):
     meta = {"command": command}
     if args.default_temperature is not None:
         meta["temperature"] = args.default_temperature
-    if args.resume:  # keep the first command and a calibrated temperature across a resume
+    if args.default_hg_weight is not None:
+        meta["hg_weight"] = args.default_hg_weight
+    if args.resume:  # keep the first command and calibrated settings across a resume
         if old.get("command"):
             meta["command"] = f"{old['command']} ; {command}"
-        if args.default_temperature is None and old.get("temperature") is not None:
-            meta["temperature"] = old["temperature"]
+        for key, given in (("temperature", args.default_temperature),
+                           ("hg_weight", args.default_hg_weight)):
+            if given is None and old.get(key) is not None:
+                meta[key] = old[key]
     trainer.save(out, meta)
     print(f"trained {trainer.episodes_done} episodes in {time.perf_counter() - start:.0f} s "
           f"(training time in total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")

@@ -44,6 +44,14 @@ more than equal rates at the same spreads, which H_G would buy back at ~2 nats p
 and idleness alone does not show that a node keeps coming last. (Tried on grid: the models
 evened the rates but spent the gain on spread without more H_G; README, "What was tried".)
 
+A weight-conditioned model (`patrol train --hg-weight-max`) reads one more column after its
+feature set's: the λ of the H_G reward (vec_env.py), the same at every node. Each training
+episode draws its own λ from a range, so one model learns the whole family of trade-offs and
+the operating point (how much AGI a nat of H_G is worth) becomes a run-time choice, the
+plugin's `hg_weight`, next to the temperature. Why: a training lands wherever its seed puts it
+along the trade-off, and the temperature can move a model only towards more AGI (its lowest
+setting is already the most efficient), at fewer nats per AGI point than λ does.
+
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.
 """
@@ -201,14 +209,19 @@ def buffer_length(robots: int) -> int:
     return max(1, robots - 1)
 
 
-def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -> DecisionInputs:
+def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions,
+                    hg_weight=None) -> DecisionInputs:
     """Inputs for a list of decisions, each `(idleness, robot_node, robot_target,
     robot_remaining, robot, buffer[, memory])` as seen by `Policy.decide` (Observation fields,
     the robot id, the action buffer so far and, for the `history`, `spread`, `lookahead` and
-    `visits` sets, the robot's `VisitMemory`, already updated with this observation)."""
+    `visits` sets, the robot's `VisitMemory`, already updated with this observation).
+    `hg_weight` (a number or one per decision) is the λ column of a weight-conditioned model;
+    None for other models."""
     B, M, L = len(decisions), ctx.num_patrol, buffer_length(robots)
     F = FEATURE_SETS[feature_set]
-    x = np.empty((B, M, F), dtype=np.float32)
+    x = np.empty((B, M, F + (hg_weight is not None)), dtype=np.float32)
+    if hg_weight is not None:
+        x[:, :, F] = np.broadcast_to(np.asarray(hg_weight, dtype=np.float32), (B,))[:, None]
     own = np.empty(B, dtype=np.int64)
     buf_target = np.zeros((B, L), dtype=np.int64)
     buf_feat = np.zeros((B, L, 2), dtype=np.float32)
@@ -264,7 +277,7 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions) -
                                  -VISIT_DEFICIT_CAP, VISIT_DEFICIT_CAP)
         elif feature_set == "lookahead":
             later = arrival[None, :] + np.asarray(LOOKAHEAD_OFFSETS)[:, None]
-            x[b, :, 8:] = decision[6].gains(later).T / HISTORY_SCALE
+            x[b, :, 8:F] = decision[6].gains(later).T / HISTORY_SCALE
     return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
 
 

@@ -49,10 +49,11 @@ class NetConfig:
     tanh_clip: float = 10.0  # C
     critic_time: bool = False  # the value head also reads t / T
     global_blocks: int = 0  # self-attention blocks over all nodes after the GAT blocks
+    weight_input: bool = False  # one more node column: the H_G reward's λ (features.py)
 
     @property
     def in_features(self) -> int:
-        return FEATURE_SETS[self.feature_set]
+        return FEATURE_SETS[self.feature_set] + int(self.weight_input)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -6,6 +6,12 @@ divides the logits (lower = more efficient, higher = less predictable); 0 (the d
 the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
 --default-temperature` after calibration on held-out seeds), or 1 for a model without one. The action is drawn
 from the robot's own random stream, so a run is deterministic given the seed.
+
+`hg_weight` is for weight-conditioned models (`patrol train --hg-weight-max`): the λ of the H_G
+reward the model acts for, AGI per nat of H_G (higher = less predictable, lower = more
+efficient), within the range it was trained on; 0 (the default) means the model's stored
+`meta["hg_weight"]`, else the middle of that range. A model without the input refuses any other
+value.
 """
 
 from __future__ import annotations
@@ -74,6 +80,26 @@ def model_temperature(meta: dict) -> float:
     return t
 
 
+def model_hg_weight(meta: dict, net, requested: float) -> float | None:
+    """The λ a weight-conditioned model acts for (None for other models), checked against the
+    range it was trained on."""
+    if not net.cfg.weight_input:
+        if requested:
+            raise PolicyError("gat_mat: hg_weight is only for weight-conditioned models "
+                              "(patrol train --hg-weight-max); this model has no λ input")
+        return None
+    try:
+        lo, hi = (float(v) for v in meta["hg_weight_range"])
+        weight = float(requested or meta.get("hg_weight", (lo + hi) / 2))
+    except (KeyError, TypeError, ValueError):
+        raise PolicyError("gat_mat: the model's hg_weight_range / hg_weight metadata is "
+                          "missing or not numbers") from None
+    if not lo <= weight <= hi:
+        raise PolicyError(f"gat_mat: hg_weight {weight:g} is outside the model's training range "
+                          f"[{lo:g}, {hi:g}]")
+    return weight
+
+
 class GatMatPolicy(Policy):
     name = "gat_mat"
     params = {
@@ -81,6 +107,9 @@ class GatMatPolicy(Policy):
         "temperature": Param(float, 0.0, "divides the logits: < 1 more efficient, > 1 less "
                              "predictable; 0 = the model's calibrated one (1 if it has none)",
                              check=lambda v: v >= 0, check_doc="non-negative"),
+        "hg_weight": Param(float, 0.0, "λ of a weight-conditioned model (AGI per nat of H_G, "
+                           "within its training range); 0 = the model's default",
+                           check=lambda v: v >= 0, check_doc="non-negative"),
     }
 
     def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
@@ -94,6 +123,7 @@ class GatMatPolicy(Policy):
         self.ctx = map_context(patrol_map, num_robots)
         self.adj = GraphTensors.from_context(self.ctx).adj.numpy()
         self.temperature = self.p.temperature or model_temperature(self.meta)
+        self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
         from patrol_policy.features import VisitMemory, uses_memory
 
         self.memory = VisitMemory(patrol_map.num_patrol) if uses_memory(self.feature_set) else None
@@ -105,7 +135,8 @@ class GatMatPolicy(Policy):
         if self.memory is not None:  # idempotent: a second call for one observation adds nothing
             self.memory.update(obs.last_visit)
         inp = decision_inputs(self.ctx, self.feature_set, self.num_robots,
-                              [observation_decision(obs, self.robot_id, buffer, self.memory)])
+                              [observation_decision(obs, self.robot_id, buffer, self.memory)],
+                              self.hg_weight)
         # numpy mirror of the torch network for one decision (fast_forward.py): same numbers,
         # a fraction of torch's per-operator overhead
         h = self.fast.encode(inp.x[0], self.adj)

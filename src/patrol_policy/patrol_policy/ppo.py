@@ -19,6 +19,9 @@
   policy entropy), so the policy keeps about `target_entropy` nats per decision and learns to
   randomise among good moves instead of collapsing to a deterministic tour (unpredictability is
   half the goal).
+- Weight-conditioned training (`hg_weight_max` > `hg_weight`): every episode draws its λ
+  uniformly from [hg_weight, hg_weight_max] and the network reads it (features.py), so one
+  model covers the range and `gat_mat`'s `hg_weight` picks the operating point at run time.
 Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
 nothing and are left out of the loss.
 """
@@ -91,6 +94,8 @@ class PPOConfig:
     hg_weight: float = 0.0  # λ of the H_G reward (vec_env.py): AGI per nat of H_G; 0 = paper's
     hg_credit: str = "telescoped"  # its increments weighed by T (sum = λ·H_G) or "steady": by t
     # (checked by VecPatrolEnv, which uses it)
+    hg_weight_max: float = 0.0  # > hg_weight: each episode's λ ~ U[hg_weight, hg_weight_max],
+    # read by the network as an input (weight-conditioned); 0 = one λ, not an input
     ent_coef_min: float = 0.005  # bounds of the adapted coefficient: the floor keeps it from
     ent_coef_max: float = 0.5  # sinking so low early (entropy above target) that it lags later
     vf_coef: float = 0.5
@@ -102,9 +107,14 @@ class PPOConfig:
     # running to `episodes`: reruns a training that `max_minutes` stopped exactly; 0 = no stop
     threads: int = 1  # small tensors: more threads mostly add contention on a shared CPU
 
+    @property
+    def weight_conditioned(self) -> bool:
+        return self.hg_weight_max > 0
+
     def net_config(self) -> NetConfig:
         return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
-                         self.tanh_clip, self.critic_time, self.global_blocks)
+                         self.tanh_clip, self.critic_time, self.global_blocks,
+                         self.weight_conditioned)
 
     def check(self) -> "PPOConfig":
         check_feature_set(self.feature_set)
@@ -129,6 +139,9 @@ class PPOConfig:
         if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus, self.hg_weight) < 0:
             raise ValueError("ent_coef, target_entropy, ent_lr, hg_bonus and hg_weight must not "
                              "be negative")
+        if self.hg_weight_max and not self.hg_weight_max > self.hg_weight:
+            raise ValueError(f"hg_weight_max must be 0 or above hg_weight {self.hg_weight} (got "
+                             f"{self.hg_weight_max})")
         if not 0 < self.ent_coef_min <= self.ent_coef_max:
             raise ValueError("need 0 < ent_coef_min <= ent_coef_max")
         if self.target_entropy > 0 and not 0 < self.ent_coef <= self.ent_coef_max:
@@ -187,7 +200,7 @@ class Trainer:
         self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
         self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
                                 self.reward_scale, cfg.order, cfg.hg_bonus, cfg.hg_weight,
-                                cfg.hg_credit)
+                                cfg.hg_credit, cfg.weight_conditioned)
         longest = max(e.length for e in self.map.action_edges.values())
         if 0 < cfg.rollout_steps < 4 * longest:  # shorter ones would hold few full transitions
             raise ValueError(f"rollout_steps must be 0 or at least 4 × the longest edge of "
@@ -218,7 +231,7 @@ class Trainer:
             raise CheckpointError(f"model file '{path}' has no trainer state to resume from")
         old = PPOConfig.from_dict(st["config"])
         for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
-                    "critic_time", "global_blocks"):
+                    "critic_time", "global_blocks", "weight_conditioned"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
@@ -240,6 +253,8 @@ class Trainer:
                 "feature_set": self.cfg.feature_set, "episodes": self.episodes_done,
                 "steps": self.cfg.steps, "seed": self.cfg.seed, "wall_s": round(self.wall_s, 1),
                 "torch": str(torch.__version__), **(extra_meta or {})}
+        if self.cfg.weight_conditioned:
+            meta["hg_weight_range"] = [self.cfg.hg_weight, self.cfg.hg_weight_max]
         state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
                  "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
                  "update": self.update_index, "episodes": self.episodes_done,
@@ -259,11 +274,15 @@ class Trainer:
     def collect(self) -> Rollout:
         base = 1_000_000 + 100_003 * self.cfg.seed + self.episodes_done
         seeds = [base + k for k in range(self.cfg.num_envs)]
+        weights = None
+        if self.cfg.weight_conditioned:  # drawn from the episode count: a resume draws the same
+            weights = np.random.default_rng([self.cfg.seed, self.episodes_done]).uniform(
+                self.cfg.hg_weight, self.cfg.hg_weight_max, self.cfg.num_envs)
         self.net.eval()
         if not self.chunked:
-            return self.env.run(seeds, self.act)
+            return self.env.run(seeds, self.act, weights)
         if not self.in_progress:
-            self.batch, self.chunk = self.env.start(seeds), 0
+            self.batch, self.chunk = self.env.start(seeds, weights), 0
         self.chunk += 1
         return self.env.run_until(self.batch, self.chunk * self.cfg.rollout_steps, self.act)
 

@@ -33,6 +33,9 @@ final H(v) by (s_final − H_final)/n_T alike. t · ΔH = (t/n) · (s − H) is 
 with t/n ≈ T/n_T (the node's mean interval so far) and the surprisal under the histogram so
 far: the same weight for early and late visits, so the critic sees rewards of one scale all
 episode long, whatever its length. The increments no longer add up to H_G.
+
+λ may differ per episode (`start(seeds, hg_weights)`): a weight-conditioned network
+(`weight_input`) then reads its episode's λ as one more input column (features.py).
 """
 
 from __future__ import annotations
@@ -100,6 +103,7 @@ class EpisodeBatch:
     bins: list[dict]  # (node, interval bin) -> visits, for hg_bonus
     node_h: np.ndarray  # (E, M) H(v) so far, for hg_weight
     memory: list[list[VisitMemory]] | None
+    hg_weight: np.ndarray  # (E,) λ of each episode
 
     @property
     def done(self) -> bool:
@@ -109,7 +113,7 @@ class EpisodeBatch:
 class VecPatrolEnv:
     def __init__(self, patrol_map: PatrolMap, robots: int, steps: int, feature_set: str,
                  gamma: float, reward_scale: float, order: str = "id", hg_bonus: float = 0.0,
-                 hg_weight: float = 0.0, hg_credit: str = "telescoped"):
+                 hg_weight: float = 0.0, hg_credit: str = "telescoped", weight_input: bool = False):
         if hg_credit not in HG_CREDITS:
             raise ValueError(f"hg_credit must be one of {', '.join(HG_CREDITS)} (got {hg_credit!r})")
         self.map = patrol_map
@@ -122,22 +126,27 @@ class VecPatrolEnv:
         self.hg_bonus = float(hg_bonus)
         self.hg_weight = float(hg_weight)
         self.hg_credit = hg_credit
+        self.weight_input = weight_input  # the network reads each episode's λ
         self.ctx = map_context(patrol_map, robots)
 
-    def run(self, seeds, act) -> Rollout:
+    def run(self, seeds, act, hg_weights=None) -> Rollout:
         """One episode per seed, all at once. `act(DecisionInputs) -> (slot, logp, value)`
         arrays of the batch size."""
-        return self.run_until(self.start(seeds), self.steps, act)
+        return self.run_until(self.start(seeds, hg_weights), self.steps, act)
 
-    def start(self, seeds) -> "EpisodeBatch":
-        """Episodes in progress, one per seed, at t = 0 (for rollouts shorter than them)."""
+    def start(self, seeds, hg_weights=None) -> "EpisodeBatch":
+        """Episodes in progress, one per seed, at t = 0 (for rollouts shorter than them), with
+        λ = `hg_weights[e]` for episode e (default: the env's `hg_weight` for all)."""
         E, N, M = len(seeds), self.robots, self.map.num_patrol
+        weights = np.full(E, self.hg_weight) if hg_weights is None else np.asarray(hg_weights, float)
+        if weights.shape != (E,) or not np.all(np.isfinite(weights)) or np.any(weights < 0):
+            raise ValueError(f"hg_weights must be {E} non-negative numbers, one per seed")
         engines = [Engine(self.map, N, seed=int(s), steps=self.steps, order=self.order)
                    for s in seeds]
         memory = ([[VisitMemory(M) for _ in range(N)] for _ in range(E)]
                   if uses_memory(self.feature_set) else None)  # one per robot, as the plugin
         return EpisodeBatch(engines, np.zeros((E, N)), np.zeros((E, N), dtype=np.int64),
-                            [dict() for _ in range(E)], np.zeros((E, M)), memory)
+                            [dict() for _ in range(E)], np.zeros((E, M)), memory, weights)
 
     def run_until(self, batch: "EpisodeBatch", t_stop: int, act) -> Rollout:
         """Run the batch's unfinished episodes on until each reaches t >= t_stop (the end of a
@@ -174,7 +183,8 @@ class VecPatrolEnv:
                         mem.update(o.last_visit)
                     decisions.append((o.idleness, o.robot_node, o.robot_target, o.robot_remaining,
                                       r, buffers[e], mem))
-                inp = decision_inputs(self.ctx, self.feature_set, N, decisions)
+                inp = decision_inputs(self.ctx, self.feature_set, N, decisions,
+                                      batch.hg_weight[batch_k] if self.weight_input else None)
                 inp.time = np.array([engines[e].t for e in batch_k], dtype=np.float32) / self.steps
                 slot, logp, value = act(inp)
                 for i, e in enumerate(batch_k):
@@ -214,8 +224,9 @@ class VecPatrolEnv:
                 if self.hg_bonus > 0 and delta > 0:
                     self._surprise_bonus(eng, arrived, idle0, delta, batch.bins[e], acc_g[e],
                                          acc_steps[e])
-                if self.hg_weight > 0 and delta > 0:
-                    self._entropy_gain(eng, arrived, batch.node_h[e], acc_g[e], acc_steps[e])
+                if batch.hg_weight[e] > 0 and delta > 0:
+                    self._entropy_gain(eng, arrived, batch.node_h[e], acc_g[e], acc_steps[e],
+                                       batch.hg_weight[e])
                 if arrived and not eng.done:
                     if eng.t < t_stop:
                         still.append(e)
@@ -247,9 +258,9 @@ class VecPatrolEnv:
             # at the last step of this robot's segment (acc_steps already includes it)
             acc_g[r] += self.gamma ** (acc_steps[r] - 1) * self.hg_bonus * (1.0 - self.gamma) * surprise
 
-    def _entropy_gain(self, eng, arrived, node_h, acc_g, acc_steps) -> None:
+    def _entropy_gain(self, eng, arrived, node_h, acc_g, acc_steps, hg_weight) -> None:
         horizon = self.steps if self.hg_credit == "telescoped" else eng.t
-        scale = self.hg_weight * self.reward_scale * horizon
+        scale = hg_weight * self.reward_scale * horizon
         for v, robots in self._visits(eng, arrived).items():
             h = eng.tracker.node_entropy(v)
             gain = (h - node_h[v]) * scale / len(robots)  # robots arriving together share it
