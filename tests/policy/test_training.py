@@ -167,6 +167,7 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
      "--hg-weight-max", "0.2"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-weight", "0.2",
      "--hg-weight-max", "0.4", "--default-hg-weight", "0.5"],
+    ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--default-hg-weight", "0.5"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--rollout-steps", "20"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--hg-credit", "final"],
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--gamma", "0"],

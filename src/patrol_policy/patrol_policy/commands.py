@@ -141,8 +141,11 @@ def _run_train(args):
                     gamma=args.gamma, gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
-                    hg_weight_max=args.hg_weight_max, update_epochs=args.epochs, minibatches=args.minibatches,
+                    hg_weight_max=args.hg_weight_max, update_epochs=args.epochs,
+                    minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
+    if args.default_hg_weight is not None and not args.hg_weight_max:
+        raise CLIError("--default-hg-weight is for weight-conditioned trainings (--hg-weight-max)")
     if args.default_hg_weight is not None and not (
             args.hg_weight <= args.default_hg_weight <= args.hg_weight_max):
         raise CLIError(f"--default-hg-weight {args.default_hg_weight} is outside the training "

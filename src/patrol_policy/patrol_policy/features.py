@@ -50,7 +50,8 @@ episode draws its own λ from a range, so one model learns the whole family of t
 the operating point (how much AGI a nat of H_G is worth) becomes a run-time choice, the
 plugin's `hg_weight`, next to the temperature. Why: a training lands wherever its seed puts it
 along the trade-off, and the temperature can move a model only towards more AGI (its lowest
-setting is already the most efficient), at fewer nats per AGI point than λ does.
+setting is already the most efficient), at fewer nats per AGI point than λ does. (Tried on
+grid: the two models trained so far hardly used the column; README, "What was tried".)
 
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.

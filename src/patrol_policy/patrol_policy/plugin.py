@@ -8,8 +8,8 @@ the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
 from the robot's own random stream, so a run is deterministic given the seed.
 
 `hg_weight` is for weight-conditioned models (`patrol train --hg-weight-max`): the λ of the H_G
-reward the model acts for, AGI per nat of H_G (higher = less predictable, lower = more
-efficient), within the range it was trained on; 0 (the default) means the model's stored
+reward the model acts for (AGI per nat of H_G), within the range it was trained on; 0 (the
+default) means the model's stored
 `meta["hg_weight"]`, else the middle of that range. A model without the input refuses any other
 value.
 """
