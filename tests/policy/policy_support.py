@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from patrol_sim.engine import Engine
+from patrol_sim.policy import make_policy
 
 from patrol_policy.features import VisitMemory
 from patrol_policy.network import GatMatNet, NetConfig
@@ -45,3 +46,16 @@ def random_decisions(m, robots, count, seed):
         out.append((obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining,
                     order[j], buffer, memory))
     return out
+
+
+def plugin_probs(grid, path, seed=7, **params):
+    """A gat_mat plugin for the first deciding robot of a mid-run grid state (five rounds of
+    every robot taking its first neighbour) and its action distribution there."""
+    eng = Engine(grid, 3, seed=seed, steps=0)
+    for _ in range(5):
+        for r in eng.deciding():
+            eng.assign(r, grid.neighbours[eng.robot_node[r]][0])
+        eng.advance()
+    r = eng.order.arrange(eng.deciding())[0]
+    pol = make_policy("gat_mat", grid, r, 3, 0, {"model": path, **params})
+    return pol, pol.probabilities(eng.observation(), eng.travelling_buffer())

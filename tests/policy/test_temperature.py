@@ -8,14 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from patrol_sim.engine import Engine
 from patrol_sim.evaluation import resolve_policies
-from patrol_sim.policy import PolicyError, make_policy
+from patrol_sim.policy import PolicyError
 
 from patrol_policy.checkpoint import load_model, save_checkpoint
 from patrol_policy.ppo import PPOConfig, adapt_ent_coef
 
-from policy_support import make_net
+from policy_support import make_net, plugin_probs as _probs
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 
@@ -24,17 +23,6 @@ def _model(tmp_path, name, **meta):
     path = tmp_path / name
     save_checkpoint(path, make_net(seed=4), {"map": "grid", "robots": 3, **meta})
     return str(path)
-
-
-def _probs(grid, path, seed=7, **params):
-    eng = Engine(grid, 3, seed=seed, steps=0)
-    for _ in range(5):  # a mid-run state
-        for r in eng.deciding():
-            eng.assign(r, grid.neighbours[eng.robot_node[r]][0])
-        eng.advance()
-    r = eng.order.arrange(eng.deciding())[0]
-    pol = make_policy("gat_mat", grid, r, 3, 0, {"model": path, **params})
-    return pol, pol.probabilities(eng.observation(), eng.travelling_buffer())
 
 
 def test_model_temperature_is_the_default_and_an_explicit_one_wins(tmp_path, grid):

@@ -1,11 +1,12 @@
 """Weight-conditioned models: the H_G reward's λ as an input, drawn per training episode and
 chosen at run time with gat_mat's `hg_weight`."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
-from patrol_sim.engine import Engine
 from patrol_sim.maps import load_map
 from patrol_sim.policy import PolicyError, make_policy
 
@@ -14,7 +15,7 @@ from patrol_policy.features import FEATURE_SETS, decision_inputs, map_context
 from patrol_policy.ppo import PPOConfig, Trainer
 from patrol_policy.vec_env import VecPatrolEnv
 
-from policy_support import make_net, random_decisions
+from policy_support import make_net, plugin_probs as _probs, random_decisions
 
 
 def _first_slot(inp):
@@ -82,9 +83,9 @@ def test_training_draws_lambda_per_episode_stores_the_range_and_guards_resume(tm
     net, meta = load_model(out)
     assert net.cfg.weight_input and meta["hg_weight_range"] == [0.2, 0.4]
     assert net.embed.in_features == F + 1
-    more = PPOConfig(**{**cfg.__dict__, "episodes": 12})
+    more = replace(cfg, episodes=12)
     assert Trainer(more, resume=str(out)).episodes_done == 8
-    plain = PPOConfig(**{**cfg.__dict__, "episodes": 12, "hg_weight_max": 0.0})
+    plain = replace(cfg, episodes=12, hg_weight_max=0.0)
     with pytest.raises(CheckpointError, match="weight_conditioned"):
         Trainer(plain, resume=str(out))
     for lo, hi in ((0.3, 0.2), (0.3, 0.3), (0.0, -1.0)):
@@ -100,17 +101,6 @@ def _conditioned_model(tmp_path, name, **meta):
     path = tmp_path / name
     save_checkpoint(path, net, {"map": "grid", "robots": 3, **meta})
     return str(path)
-
-
-def _probs(grid, path, **params):
-    eng = Engine(grid, 3, seed=7, steps=0)
-    for _ in range(6):  # a mid-run state
-        for r in eng.deciding():
-            eng.assign(r, grid.neighbours[eng.robot_node[r]][-1])
-        eng.advance()
-    r = eng.order.arrange(eng.deciding())[0]
-    pol = make_policy("gat_mat", grid, r, 3, 0, {"model": path, **params})
-    return pol, pol.probabilities(eng.observation(), eng.travelling_buffer())
 
 
 def test_the_plugin_acts_for_the_chosen_lambda_within_the_training_range(tmp_path, grid):

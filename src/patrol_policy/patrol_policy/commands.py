@@ -144,13 +144,14 @@ def _run_train(args):
                     hg_weight_max=args.hg_weight_max, update_epochs=args.epochs,
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
-    if args.default_hg_weight is not None and not args.hg_weight_max:
-        raise CLIError("--default-hg-weight is for weight-conditioned trainings (--hg-weight-max)")
-    if args.default_hg_weight is not None and not (
-            args.hg_weight <= args.default_hg_weight <= args.hg_weight_max):
-        raise CLIError(f"--default-hg-weight {args.default_hg_weight} is outside the training "
-                       f"range [--hg-weight, --hg-weight-max] = [{args.hg_weight}, "
-                       f"{args.hg_weight_max}]")
+    if args.default_hg_weight is not None:
+        if not args.hg_weight_max:
+            raise CLIError("--default-hg-weight is for weight-conditioned trainings "
+                           "(--hg-weight-max)")
+        if not args.hg_weight <= args.default_hg_weight <= args.hg_weight_max:
+            raise CLIError(f"--default-hg-weight {args.default_hg_weight} is outside the "
+                           f"training range [--hg-weight, --hg-weight-max] = "
+                           f"[{args.hg_weight}, {args.hg_weight_max}]")
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
     trainer = Trainer(cfg, resume=args.resume)
