@@ -32,9 +32,8 @@ def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global
     inp = decision_inputs(ctx, feature_set, robots, random_decisions(m, robots, 60, seed=3), weight)
     with torch.no_grad():
         logits, _ = net(InputTensors.from_numpy(inp), graph)
-    adj = graph.adj.numpy()
     for b in range(len(inp.own)):
-        h = fast.encode(inp.x[b], adj)
+        h = fast.encode(inp.x[b], ctx.gat_idx, ctx.gat_mask)
         u = fast.logits(h, int(inp.own[b]), inp.buf_target[b], inp.buf_feat[b], int(inp.buf_len[b]),
                         ctx.nbr_idx, ctx.nbr_mask)
         ref = logits[b].numpy()

@@ -50,6 +50,39 @@ def test_one_gat_block_is_local(grid):
             assert changed == (j in near), (i, j)
 
 
+@pytest.mark.parametrize("mapname", ["grid", "irregular"])
+def test_gat_attention_is_the_papers_formula(mapname):
+    """The block's CPU-arranged attention (network.py) against the formula written out pair by
+    pair: e_kij = ReLU(a_dst^k . W^k h_i + a_src^k . W^k h_j + b_k) for j in {i} + N(i),
+    alpha_kij = softmax over those j, out_i = mean_k sum_j alpha_kij W^k h_j (float64 loops).
+    irregular's nodes have different degrees, so padded slots are exercised too."""
+    from patrol_sim.maps import load_map
+
+    m = load_map(mapname)
+    graph = GraphTensors.from_context(map_context(m, 2))
+    torch.manual_seed(4)
+    block = GATBlock(8, 3, 16)
+    with torch.no_grad():
+        block.a_bias.normal_()  # zero at init: make the bias count
+    h = torch.randn(2, m.num_patrol, 8)
+    with torch.no_grad():
+        got = block.attention(h, graph).numpy()
+    W = block.W.weight.detach().double().numpy().reshape(3, 8, 8)
+    a_dst, a_src = block.a_dst.detach().double().numpy(), block.a_src.detach().double().numpy()
+    bias = block.a_bias.detach().double().numpy()
+    for b in range(2):
+        hb = h[b].double().numpy()
+        for i in range(m.num_patrol):
+            group = [i, *m.neighbours[i]]
+            out = np.zeros(8)
+            for k in range(3):
+                e = np.array([max(0.0, a_dst[k] @ W[k] @ hb[i] + a_src[k] @ W[k] @ hb[j] + bias[k])
+                              for j in group])
+                alpha = np.exp(e - e.max()) / np.exp(e - e.max()).sum()
+                out += sum(a * (W[k] @ hb[j]) for a, j in zip(alpha, group)) / 3
+            np.testing.assert_allclose(got[b, i], out, atol=1e-5)
+
+
 def test_a_global_block_sees_every_node(grid):
     """The optional all-node block is what the GAT blocks are not: after it (on top of one GAT
     block) every node's embedding depends on every node, however far; without it, a node 8 hops
@@ -104,9 +137,10 @@ def test_encoder_is_permutation_equivariant(grid_batch, gat_blocks, global_block
     M = ctx.num_patrol
     perm = np.random.default_rng(0).permutation(M)  # new node k is old node perm[k]
     inv = np.argsort(perm)
-    adj = graph.adj.numpy()
-    graph_p = GraphTensors(graph.gat_idx, graph.gat_mask, graph.nbr_idx, graph.nbr_mask,
-                           torch.from_numpy(adj[np.ix_(perm, perm)]))
+    # the same graph with its nodes relabelled: rows move with their node, entries are renamed
+    graph_p = GraphTensors(*(torch.from_numpy(a) for a in (
+        inv[graph.gat_idx.numpy()[perm]], graph.gat_mask.numpy()[perm],
+        inv[graph.nbr_idx.numpy()[perm]], graph.nbr_mask.numpy()[perm])))
     x = torch.from_numpy(inp.x[:8])
     with torch.no_grad():
         h = net.encode(x, graph)

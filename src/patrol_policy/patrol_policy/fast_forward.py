@@ -18,9 +18,12 @@ from patrol_policy.network import GatMatNet
 
 
 def _layer_norm(x, p, eps=1e-5):
-    mu = x.mean(-1, keepdims=True)
-    var = ((x - mu) ** 2).mean(-1, keepdims=True)
-    return (x - mu) / np.sqrt(var + eps) * p["weight"] + p["bias"]
+    # np.add.reduce rather than .mean(): the same sums without .mean()'s Python-level wrapper,
+    # which was a third of a decision's time (22 layer norms per decision)
+    n = x.shape[-1]
+    centred = x - np.add.reduce(x, axis=-1, keepdims=True) / n
+    var = np.add.reduce(centred * centred, axis=-1, keepdims=True) / n
+    return centred / np.sqrt(var + eps) * p["weight"] + p["bias"]
 
 
 def _linear(x, p):
@@ -45,6 +48,14 @@ class NumpyGatMat:
         self.cfg = net.cfg
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.p = _nest(sd)
+        # the GAT blocks' weights in the arrangement of `GATBlock.attention`, combined once
+        K, d = net.cfg.heads, net.cfg.d_model
+        for b in range(net.cfg.gat_blocks):
+            p = self.p["blocks"][str(b)]
+            w = p["W"]["weight"].reshape(K, d, d)  # W^k, (out, in)
+            p["score_maps"] = np.concatenate([np.einsum("ko,koi->ki", p["a_dst"], w),
+                                              np.einsum("ko,koi->ki", p["a_src"], w)])
+            p["mix"] = w.transpose(0, 2, 1).reshape(K * d, d) / K
 
     def _mha(self, p, query, keys, key_mask, heads):
         Lq, d = query.shape
@@ -58,20 +69,20 @@ class NumpyGatMat:
         out = _softmax(s) @ v  # (heads, Lq, dh)
         return _linear(out.transpose(1, 0, 2).reshape(Lq, d), p["o"])
 
-    def encode(self, x: np.ndarray, adj: np.ndarray) -> np.ndarray:
-        """x (M, F) -> node embeddings (M, d)."""
+    def encode(self, x: np.ndarray, gat_idx: np.ndarray, gat_mask: np.ndarray) -> np.ndarray:
+        """x (M, F) -> node embeddings (M, d); gat_idx / gat_mask (M, S): each node's attention
+        slots (itself, then its neighbours, padded), as in `MapContext`."""
         K = self.cfg.heads
         h = _linear(x, self.p["embed"])
         M, d = h.shape
         for b in range(self.cfg.gat_blocks):
             p = self.p["blocks"][str(b)]
-            wh = (h @ p["W"]["weight"].T).reshape(M, K, d).transpose(1, 0, 2)  # (K, M, d)
-            e_dst = np.einsum("kmd,kd->km", wh, p["a_dst"])
-            e_src = np.einsum("kmd,kd->km", wh, p["a_src"])
-            e = np.maximum(e_dst[:, :, None] + e_src[:, None, :] + p["a_bias"][:, None, None], 0)
-            e = np.where(adj[None], e, -np.inf)
-            g = (_softmax(e) @ wh).mean(0)
-            h = _layer_norm(h + g, p["ln_att"])
+            scores = h @ p["score_maps"].T  # (M, 2K)
+            e = np.maximum(scores[:, :K, None] + scores[gat_idx, K:].transpose(0, 2, 1)
+                           + p["a_bias"][:, None], 0)  # (M, K, S)
+            alpha = _softmax(np.where(gat_mask[:, None, :], e, -np.inf))
+            mixed = np.einsum("mks,msd->mkd", alpha, h[gat_idx])  # one sample: gather, no scatter
+            h = _layer_norm(h + mixed.reshape(M, K * d) @ p["mix"], p["ln_att"])
             h = _relu_ff_block(h, p, "ln_ff1")
             h = _layer_norm(h + _linear(h, p["ff2"]), p["ln_ff2"])
         every = np.ones(M, dtype=bool)

@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -65,18 +64,11 @@ class GraphTensors:
     gat_mask: torch.Tensor  # (M, S)
     nbr_idx: torch.Tensor  # (M, D)
     nbr_mask: torch.Tensor  # (M, D)
-    adj: torch.Tensor  # (M, M) True where j is i itself or an action-graph neighbour
 
     @classmethod
     def from_context(cls, ctx: MapContext) -> "GraphTensors":
-        M = ctx.num_patrol
-        adj = np.zeros((M, M), dtype=bool)
-        rows = np.repeat(np.arange(M), ctx.gat_idx.shape[1])
-        keep = ctx.gat_mask.reshape(-1)
-        adj[rows[keep], ctx.gat_idx.reshape(-1)[keep]] = True
         return cls(torch.from_numpy(ctx.gat_idx), torch.from_numpy(ctx.gat_mask),
-                   torch.from_numpy(ctx.nbr_idx), torch.from_numpy(ctx.nbr_mask),
-                   torch.from_numpy(adj))
+                   torch.from_numpy(ctx.nbr_idx), torch.from_numpy(ctx.nbr_mask))
 
 
 @dataclass
@@ -118,16 +110,31 @@ class GATBlock(nn.Module):
         self.ln_ff2 = nn.LayerNorm(d)
 
     def attention(self, h: torch.Tensor, graph: GraphTensors) -> torch.Tensor:
-        # Dense (M x M) scores masked to the neighbourhood: for maps of tens to a few hundred
-        # nodes this is faster on a CPU than gathering neighbour lists, and exactly the same.
+        # The same arithmetic as scoring every pair (i, j), masking to N(i) and averaging the
+        # heads' alpha_k @ (W^k h), arranged for a CPU, where batched small matmuls and passes
+        # over (B, K, M, M) cost most of a training update (about 2x faster, tested against that
+        # direct form in tests/policy/test_network.py):
+        # - a^k . W^k h = (W^k^T a^k) . h, so both scores of all heads come from one (d -> 2K) map
+        #   of h, and W h itself is never formed;
+        # - the ReLU and the softmax run over each node's S = 1 + max degree attention slots,
+        #   not over all M nodes;
+        # - mean_k sum_j alpha_kij W^k h_j = sum_k W^k (sum_j alpha_kij h_j) / K: the weights,
+        #   scattered back onto the M nodes, mix h with one matmul per sample, then one linear
+        #   layer applies all the W^k at once.
         B, M, d = h.shape
-        wh = self.W(h).view(B, M, self.heads, d).transpose(1, 2)  # (B, K, M, d)
-        e_dst = torch.einsum("bkmd,kd->bkm", wh, self.a_dst)  # a^k · W^k h_i
-        e_src = torch.einsum("bkmd,kd->bkm", wh, self.a_src)  # a^k · W^k h_j
-        e = F.relu(e_dst[..., :, None] + e_src[..., None, :] + self.a_bias[None, :, None, None])
-        e = e.masked_fill(~graph.adj, float("-inf"))  # (B, K, M, M), row i over j in N(i)
-        alpha = torch.softmax(e, dim=-1)
-        return (alpha @ wh).mean(1)  # heads averaged -> (B, M, d)
+        K, S = self.heads, graph.gat_idx.shape[1]
+        w = self.W.weight.view(K, d, d)  # W^k, (out, in)
+        score_maps = torch.cat([torch.einsum("ko,koi->ki", self.a_dst, w),
+                                torch.einsum("ko,koi->ki", self.a_src, w)])  # (2K, d)
+        scores = h @ score_maps.T  # (B, M, 2K): a_dst^k . W^k h_m, then a_src^k . W^k h_m
+        e_src = scores[..., K:].transpose(1, 2)[:, :, graph.gat_idx].permute(0, 2, 1, 3)
+        e = F.relu(scores[..., :K, None] + e_src + self.a_bias[:, None])  # (B, M, K, S)
+        e = e.masked_fill(~graph.gat_mask[:, None, :], float("-inf"))
+        alpha = torch.softmax(e, dim=-1)  # row i over j in N(i); padded slots get 0
+        slots = graph.gat_idx[None, :, None, :].expand(B, M, K, S)
+        alpha_full = torch.zeros(B, M, K, M, dtype=h.dtype).scatter_add(-1, slots, alpha)
+        mixed = (alpha_full.view(B, M * K, M) @ h).view(B, M, K * d)  # sum_j alpha_kij h_j
+        return mixed @ (w.transpose(1, 2).reshape(K * d, d) / K)  # heads averaged -> (B, M, d)
 
     def forward(self, h: torch.Tensor, graph: GraphTensors) -> torch.Tensor:
         h = self.ln_att(h + self.attention(h, graph))

@@ -115,13 +115,11 @@ class GatMatPolicy(Policy):
     def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
         super().__init__(patrol_map, robot_id, num_robots, rng, **params)
         from patrol_policy.features import map_context
-        from patrol_policy.network import GraphTensors
 
         self.model_path = resolve_model_path(self.p.model, patrol_map.name, num_robots)
         (self.net, self.fast), self.meta = load_cached(self.model_path)
         self.feature_set = self.net.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
-        self.adj = GraphTensors.from_context(self.ctx).adj.numpy()
         self.temperature = self.p.temperature or model_temperature(self.meta)
         self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
         from patrol_policy.features import VisitMemory, uses_memory
@@ -139,7 +137,7 @@ class GatMatPolicy(Policy):
                               self.hg_weight)
         # numpy mirror of the torch network for one decision (fast_forward.py): same numbers,
         # a fraction of torch's per-operator overhead
-        h = self.fast.encode(inp.x[0], self.adj)
+        h = self.fast.encode(inp.x[0], self.ctx.gat_idx, self.ctx.gat_mask)
         logits = self.fast.logits(h, int(inp.own[0]), inp.buf_target[0], inp.buf_feat[0],
                                   int(inp.buf_len[0]), self.ctx.nbr_idx, self.ctx.nbr_mask)
         z = logits.astype(np.float64) / self.temperature
