@@ -126,11 +126,12 @@ class GATBlock(nn.Module):
         w = self.W.weight.view(K, d, d)  # W^k, (out, in)
         score_maps = torch.cat([torch.einsum("ko,koi->ki", self.a_dst, w),
                                 torch.einsum("ko,koi->ki", self.a_src, w)])  # (2K, d)
-        scores = h @ score_maps.T  # (B, M, 2K): a_dst^k . W^k h_m, then a_src^k . W^k h_m
-        e_src = scores[..., K:].transpose(1, 2)[:, :, graph.gat_idx].permute(0, 2, 1, 3)
-        e = F.relu(scores[..., :K, None] + e_src + self.a_bias[:, None])  # (B, M, K, S)
-        e = e.masked_fill(~graph.gat_mask[:, None, :], float("-inf"))
-        alpha = torch.softmax(e, dim=-1)  # row i over j in N(i); padded slots get 0
+        # (M, B, 2K): a_dst^k . W^k h_m, then a_src^k . W^k h_m
+        scores = (h @ score_maps.T).transpose(0, 1)
+        # slot axis first: a softmax over a short last axis is several times slower on a CPU
+        e = F.relu(scores[None, :, :, :K] + scores[graph.gat_idx.T, :, K:] + self.a_bias)
+        e = e.masked_fill(~graph.gat_mask.T[:, :, None, None], float("-inf"))  # (S, M, B, K)
+        alpha = torch.softmax(e, dim=0).permute(2, 1, 3, 0)  # (B, M, K, S); padded slots get 0
         slots = graph.gat_idx[None, :, None, :].expand(B, M, K, S)
         alpha_full = torch.zeros(B, M, K, M, dtype=h.dtype).scatter_add(-1, slots, alpha)
         mixed = (alpha_full.view(B, M * K, M) @ h).view(B, M, K * d)  # sum_j alpha_kij h_j

@@ -1,0 +1,73 @@
+"""PPO update and rollout time with the network's GAT attention against the direct dense form it
+replaced in session 17 (score every pair i, j of the M nodes, mask to N(i), average the heads'
+alpha_k @ W^k h), in one process, alternating, so the machine's noise hits both alike: each
+repeat collects one batch of episodes and updates on one fixed batch with each variant.
+
+    .venv/bin/python benchmarks/bench_attention.py [--repeats 3] [--gat-blocks 3]
+
+Defaults: the shipped grid model's training configuration (history features, 3 GAT blocks,
+critic time, 2 epochs x 4 minibatches, 16 episodes of 1000 steps per update).
+"""
+
+import argparse
+import time
+
+import torch
+import torch.nn.functional as F
+
+from patrol_policy import network
+from patrol_policy.ppo import PPOConfig, Trainer
+
+
+def dense_attention(self, h, graph):
+    """The same attention over all (B, K, M, M) pairs, masked to each node's neighbourhood."""
+    B, M, d = h.shape
+    adj = torch.zeros(M, M, dtype=torch.bool)
+    rows = torch.arange(M)[:, None].expand_as(graph.gat_idx)
+    adj[rows[graph.gat_mask], graph.gat_idx[graph.gat_mask]] = True
+    wh = self.W(h).view(B, M, self.heads, d).transpose(1, 2)  # (B, K, M, d)
+    e_dst = torch.einsum("bkmd,kd->bkm", wh, self.a_dst)
+    e_src = torch.einsum("bkmd,kd->bkm", wh, self.a_src)
+    e = F.relu(e_dst[..., :, None] + e_src[..., None, :] + self.a_bias[None, :, None, None])
+    e = e.masked_fill(~adj, float("-inf"))
+    return (torch.softmax(e, dim=-1) @ wh).mean(1)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--map", default="grid")
+    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--gat-blocks", type=int, default=3)
+    args = ap.parse_args()
+    cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=16, steps=1000,
+                    feature_set="history", critic_time=True, gat_blocks=args.gat_blocks,
+                    update_epochs=2, hg_weight=0.27).check()
+    trainer = Trainer(cfg)
+    batch = trainer.collect()
+    variants = {"dense (before)": dense_attention, "network": network.GATBlock.attention}
+    update_s = {name: [] for name in variants}
+    rollout_s = {name: [] for name in variants}
+    try:
+        for _ in range(args.repeats):
+            for name, attention in variants.items():
+                network.GATBlock.attention = attention
+                t0 = time.perf_counter()
+                trainer.collect()
+                t1 = time.perf_counter()
+                trainer.update(batch)
+                rollout_s[name].append(t1 - t0)
+                update_s[name].append(time.perf_counter() - t1)
+    finally:
+        network.GATBlock.attention = variants["network"]
+    print(f"{args.map}, {args.robots} robots, {args.gat_blocks} GAT block(s), "
+          f"{len(batch.episodes)} episodes per rollout and update, {args.repeats} repeats each, "
+          f"alternating")
+    for label, table in (("update", update_s), ("rollout", rollout_s)):
+        for name, s in table.items():
+            print(f"  {label:7s} {name:15s} " + " ".join(f"{x:6.2f}" for x in s) + " s")
+        ratio = sum(table["dense (before)"]) / sum(table["network"])
+        print(f"  {label}: {ratio:.2f}x as fast with the network's attention")
+
+if __name__ == "__main__":
+    main()
