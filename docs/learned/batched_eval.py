@@ -66,7 +66,7 @@ def main() -> None:
     for temperature, weight in ((float(t), w) for t in args.temperature.split(",") for w in weights):
         gen = torch.Generator().manual_seed(args.seed)
 
-        @torch.no_grad()
+        @torch.inference_mode()
         def act(inp):
             logits, value = net(InputTensors.from_numpy(inp), graph)
             probs = torch.softmax(logits / temperature, -1)
