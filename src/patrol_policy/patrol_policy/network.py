@@ -112,8 +112,9 @@ class GATBlock(nn.Module):
     def attention(self, h: torch.Tensor, graph: GraphTensors) -> torch.Tensor:
         # The same arithmetic as scoring every pair (i, j), masking to N(i) and averaging the
         # heads' alpha_k @ (W^k h), arranged for a CPU, where batched small matmuls and passes
-        # over (B, K, M, M) cost most of a training update (about 2x faster, tested against that
-        # direct form in tests/policy/test_network.py):
+        # over (B, K, M, M) cost most of a training update (updates 1.7-1.9x faster,
+        # benchmarks/bench_attention.py; checked against the formula written out pair by pair,
+        # tests/policy/test_network.py):
         # - a^k . W^k h = (W^k^T a^k) . h, so both scores of all heads come from one (d -> 2K) map
         #   of h, and W h itself is never formed;
         # - the ReLU and the softmax run over each node's S = 1 + max degree attention slots,
