@@ -10,6 +10,7 @@ critic time, 2 epochs x 4 minibatches, 16 episodes of 1000 steps per update).
 """
 
 import argparse
+import functools
 import time
 
 import torch
@@ -19,12 +20,19 @@ from patrol_policy import network
 from patrol_policy.ppo import PPOConfig, Trainer
 
 
+@functools.lru_cache(maxsize=None)  # tensors hash by identity: built once per graph, as the
+def _adjacency(gat_idx, gat_mask):  # old GraphTensors.adj was, so the baseline pays nothing extra
+    M = gat_idx.shape[0]
+    adj = torch.zeros(M, M, dtype=torch.bool)
+    rows = torch.arange(M)[:, None].expand_as(gat_idx)
+    adj[rows[gat_mask], gat_idx[gat_mask]] = True
+    return adj
+
+
 def dense_attention(self, h, graph):
     """The same attention over all (B, K, M, M) pairs, masked to each node's neighbourhood."""
     B, M, d = h.shape
-    adj = torch.zeros(M, M, dtype=torch.bool)
-    rows = torch.arange(M)[:, None].expand_as(graph.gat_idx)
-    adj[rows[graph.gat_mask], graph.gat_idx[graph.gat_mask]] = True
+    adj = _adjacency(graph.gat_idx, graph.gat_mask)
     wh = self.W(h).view(B, M, self.heads, d).transpose(1, 2)  # (B, K, M, d)
     e_dst = torch.einsum("bkmd,kd->bkm", wh, self.a_dst)
     e_src = torch.einsum("bkmd,kd->bkm", wh, self.a_src)
