@@ -1,7 +1,9 @@
-"""PPO update and rollout time with the network's GAT attention against the direct dense form it
-replaced in session 17 (score every pair i, j of the M nodes, mask to N(i), average the heads'
+"""PPO update time with the network's GAT attention against the direct dense form it replaced in
+session 17 (score every pair i, j of the M nodes, mask to N(i), average the heads'
 alpha_k @ W^k h), in one process, alternating, so the machine's noise hits both alike: each
-repeat collects one batch of episodes and updates on one fixed batch with each variant.
+repeat updates on one fixed batch of episodes with each variant. (Rollouts act through the
+numpy mirror of the network since session 18, so the torch attention is no longer part of
+them: benchmarks/bench_rollout.py times those.)
 
     .venv/bin/python benchmarks/bench_attention.py [--repeats 3] [--gat-blocks 3]
 
@@ -55,27 +57,22 @@ def main():
     batch = trainer.collect()
     variants = {"dense (before)": dense_attention, "network": network.GATBlock.attention}
     update_s = {name: [] for name in variants}
-    rollout_s = {name: [] for name in variants}
     try:
         for _ in range(args.repeats):
             for name, attention in variants.items():
                 network.GATBlock.attention = attention
                 t0 = time.perf_counter()
-                trainer.collect()
-                t1 = time.perf_counter()
                 trainer.update(batch)
-                rollout_s[name].append(t1 - t0)
-                update_s[name].append(time.perf_counter() - t1)
+                update_s[name].append(time.perf_counter() - t0)
     finally:
         network.GATBlock.attention = variants["network"]
     print(f"{args.map}, {args.robots} robots, {args.gat_blocks} GAT block(s), "
-          f"{len(batch.episodes)} episodes per rollout and update, {args.repeats} repeats each, "
-          f"alternating")
-    for label, table in (("update", update_s), ("rollout", rollout_s)):
-        for name, s in table.items():
-            print(f"  {label:7s} {name:15s} " + " ".join(f"{x:6.2f}" for x in s) + " s")
-        ratio = sum(table["dense (before)"]) / sum(table["network"])
-        print(f"  {label}: {ratio:.2f}x as fast with the network's attention")
+          f"{len(batch.episodes)} episodes per update, {args.repeats} repeats each, alternating")
+    for name, s in update_s.items():
+        print(f"  update {name:15s} " + " ".join(f"{x:6.2f}" for x in s) + " s")
+    ratio = sum(update_s["dense (before)"]) / sum(update_s["network"])
+    print(f"  update: {ratio:.2f}x as fast with the network's attention")
+
 
 if __name__ == "__main__":
     main()

@@ -4,6 +4,7 @@ the 9-16 s per episode of the paper's reference code on this machine (target: >=
     .venv/bin/python benchmarks/bench_train.py [--map grid --robots 3] [--updates 2]
     .venv/bin/python benchmarks/bench_train.py --epochs 2 --features history --gat-blocks 3 \
         --critic-time          # the shipped grid model's network and epochs
+    (--threads 2: a training alone on the two cores)
 """
 
 import argparse
@@ -25,11 +26,13 @@ def main():
     ap.add_argument("--features", default=PPOConfig.feature_set)
     ap.add_argument("--gat-blocks", type=int, default=PPOConfig.gat_blocks)
     ap.add_argument("--critic-time", action="store_true")
+    ap.add_argument("--threads", type=int, default=PPOConfig.threads)
     args = ap.parse_args()
     cfg = PPOConfig(map=args.map, robots=args.robots, num_envs=args.envs, steps=1000,
                     episodes=args.envs * args.updates, update_epochs=args.epochs,
                     minibatches=args.minibatches, feature_set=args.features,
-                    gat_blocks=args.gat_blocks, critic_time=args.critic_time).check()
+                    gat_blocks=args.gat_blocks, critic_time=args.critic_time,
+                    threads=args.threads).check()
     tr = Trainer(cfg)
     roll = upd = cpu = 0.0
     eps = 0
@@ -47,7 +50,7 @@ def main():
     per = (roll + upd) / eps
     print(f"{args.map}, {args.robots} robots, {eps} episodes of 1000 steps, {args.envs} at once, "
           f"{args.epochs} epochs x {args.minibatches} minibatches, {args.features} features, "
-          f"{args.gat_blocks} GAT block(s)")
+          f"{args.gat_blocks} GAT block(s), {args.threads} thread(s)")
     print(f"  rollout {roll / eps:.3f} s/episode, update {upd / eps:.3f} s/episode, "
           f"total {per:.3f} s/episode wall ({cpu / eps:.3f} s CPU)")
     lo, hi = REFERENCE_S_PER_EPISODE

@@ -18,7 +18,7 @@ setup(
         (f"share/{package_name}", ["package.xml"]),
         (f"lib/{package_name}", ros_executables),
     ],
-    install_requires=["numpy", "torch", "patrol_sim", "patrol_msgs_py"],
+    install_requires=["numpy", "torch", "threadpoolctl", "patrol_sim", "patrol_msgs_py"],
     zip_safe=False,
     maintainer="patrol developers",
     maintainer_email="patrol@example.org",

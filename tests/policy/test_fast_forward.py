@@ -1,4 +1,5 @@
-"""The numpy single-decision path of the plugin computes what the torch network computes."""
+"""The numpy path (the plugin's single decisions, training rollouts' batches) computes what the
+torch network computes."""
 
 import numpy as np
 import pytest
@@ -13,29 +14,39 @@ from patrol_policy.network import GraphTensors, InputTensors
 from policy_support import make_net, random_decisions
 
 
-@pytest.mark.parametrize("mapname,robots,feature_set,blocks,global_blocks,weight", [
-    ("grid", 3, "extended", 1, 0, None), ("irregular", 4, "paper", 2, 0, None),
-    ("strip", 2, "extended", 1, 0, None), ("irregular", 4, "history", 1, 0, None),
-    ("grid", 3, "history", 2, 1, None), ("strip", 2, "paper", 1, 2, None),
-    ("grid", 3, "history", 3, 0, 0.55)])
-def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global_blocks, weight):
+@pytest.mark.parametrize("mapname,robots,feature_set,blocks,global_blocks,weight,critic_time", [
+    ("grid", 3, "extended", 1, 0, None, False), ("irregular", 4, "paper", 2, 0, None, False),
+    ("strip", 2, "extended", 1, 0, None, True), ("irregular", 4, "history", 1, 0, None, False),
+    ("grid", 3, "history", 2, 1, None, False), ("strip", 2, "paper", 1, 2, None, False),
+    ("grid", 3, "history", 3, 0, 0.55, True), ("grid", 3, "history", 3, 0, None, True)])
+def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global_blocks, weight,
+                                    critic_time):
     m = load_map(mapname)
     ctx = map_context(m, robots)
     graph = GraphTensors.from_context(ctx)
     net = make_net(feature_set, seed=9, gat_blocks=blocks, global_blocks=global_blocks,
-                   weight_input=weight is not None)
+                   weight_input=weight is not None, critic_time=critic_time)
     # perturb every parameter so that no zero-initialised one hides a mistake
     with torch.no_grad():
         for p in net.parameters():
             p.add_(torch.randn_like(p) * 0.1)
     fast = NumpyGatMat(net)
     inp = decision_inputs(ctx, feature_set, robots, random_decisions(m, robots, 60, seed=3), weight)
+    if critic_time:
+        inp.time = np.random.default_rng(4).uniform(0, 1, len(inp.own)).astype(np.float32)
     with torch.no_grad():
-        logits, _ = net(InputTensors.from_numpy(inp), graph)
-    for b in range(len(inp.own)):
-        h = fast.encode(inp.x[b], ctx.gat_idx, ctx.gat_mask)
-        u = fast.logits(h, int(inp.own[b]), inp.buf_target[b], inp.buf_feat[b], int(inp.buf_len[b]),
-                        ctx.nbr_idx, ctx.nbr_mask)
-        ref = logits[b].numpy()
-        assert np.array_equal(np.isfinite(u), np.isfinite(ref))
-        np.testing.assert_allclose(u[np.isfinite(u)], ref[np.isfinite(ref)], rtol=1e-4, atol=1e-4)
+        logits, value = net(InputTensors.from_numpy(inp), graph)
+    ref, ref_value = logits.numpy(), value.numpy()
+    h = fast.encode(inp.x, ctx.gat_idx, ctx.gat_mask)  # the whole batch at once (training)
+    u = fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len, ctx.nbr_idx, ctx.nbr_mask)
+    assert np.array_equal(np.isfinite(u), np.isfinite(ref))
+    np.testing.assert_allclose(u[np.isfinite(u)], ref[np.isfinite(ref)], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(fast.value(h, inp.own, inp.time), ref_value, rtol=1e-4, atol=1e-4)
+    for b in range(len(inp.own)):  # one decision at a time (the plugin): the same numbers
+        one = slice(b, b + 1)
+        h1 = fast.encode(inp.x[one], ctx.gat_idx, ctx.gat_mask)
+        u1 = fast.logits(h1, inp.own[one], inp.buf_target[one], inp.buf_feat[one],
+                         inp.buf_len[one], ctx.nbr_idx, ctx.nbr_mask)
+        assert np.array_equal(np.isfinite(u1[0]), np.isfinite(ref[b]))
+        np.testing.assert_allclose(u1[0][np.isfinite(u1[0])], ref[b][np.isfinite(ref[b])],
+                                   rtol=1e-4, atol=1e-4)

@@ -48,6 +48,36 @@ def test_short_training_beats_the_untrained_policy(tmp_path):
     assert meta["map"] == "strip" and meta["robots"] == 2 and meta["episodes"] == 96
 
 
+def test_rollouts_record_what_the_torch_network_gives_for_the_current_weights():
+    """The trainer acts through the numpy mirror of its network: the log-probabilities and values
+    it records are the torch network's for the same inputs, also after an update and after an
+    edit of the weights (the mirror is rebuilt whenever they change)."""
+    import torch
+
+    from patrol_policy.network import InputTensors
+
+    cfg = PPOConfig(map="grid", robots=3, seed=4, episodes=4, num_envs=2, steps=120, threads=1,
+                    feature_set="history", gat_blocks=2, critic_time=True)
+    tr = Trainer(cfg)
+
+    def check(ro):
+        with torch.no_grad():
+            logits, value = tr.net(InputTensors.from_numpy(ro.inputs), tr.graph)
+        logp = torch.log_softmax(logits, -1).gather(1, torch.from_numpy(ro.action)[:, None])
+        assert np.isfinite(ro.logp).all()
+        np.testing.assert_allclose(ro.logp, logp.squeeze(-1).numpy(), atol=1e-4)
+        np.testing.assert_allclose(ro.value, value.numpy(), atol=1e-4)
+
+    ro = tr.collect()
+    check(ro)
+    tr.update(ro)
+    check(tr.collect())
+    with torch.no_grad():
+        tr.net.value_head[2].bias.add_(3.0)  # the critic only: the actor's numbers stay
+        tr.net.q_final.weight.mul_(-1.0)  # the actor: every logit changes
+    check(tr.collect())
+
+
 def test_resume_continues_where_it_stopped(tmp_path):
     out = tmp_path / "m.pt"
     # constant lr: the annealing schedule depends on the planned episodes, which resuming extends

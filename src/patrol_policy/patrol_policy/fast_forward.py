@@ -1,11 +1,12 @@
-"""Single-decision inference of `GatMatNet` in numpy.
+"""Inference of `GatMatNet` in numpy, for the plugin's single decisions and training rollouts.
 
-A robot decides one action at a time. Through torch each of the ~100 tiny operators of one
-forward pass costs tens of microseconds of dispatch, which is most of a decision; the same
-arithmetic on numpy arrays of (M, d) costs a few. This module mirrors `GatMatNet.encode` /
-`logits` for batch size 1 using that network's weights (float32, same formulas, same order);
-tests/policy/test_fast_forward.py checks it against the torch network on many random states.
-Training and batched rollouts use the torch network itself.
+A robot decides one action at a time, and a training rollout asks for 16 decisions at once.
+Through torch each of the ~100 tiny operators of one forward pass costs tens of microseconds
+of dispatch, which is most of a decision (and two thirds of a rollout); the same arithmetic on
+numpy arrays costs a few. This module mirrors `GatMatNet.encode` / `logits` / `value` for a
+batch of B decisions (B = 1 for the plugin) using that network's weights (float32, same
+formulas, same order); tests/policy/test_fast_forward.py checks it against the torch network on
+many random states. Gradients (the PPO update) use the torch network itself.
 """
 
 from __future__ import annotations
@@ -27,7 +28,10 @@ def _layer_norm(x, p, eps=1e-5):
 
 
 def _linear(x, p):
-    y = x @ p["weight"].T
+    # one (rows, in) @ (in, out) product: numpy runs a matmul of a 3-D array as one small
+    # product per leading index, 2-3x slower at a rollout's (16, 25, d)
+    y = x.reshape(-1, x.shape[-1]) @ p["weight"].T
+    y = y.reshape(*x.shape[:-1], y.shape[-1])
     return y + p["bias"] if "bias" in p else y
 
 
@@ -53,39 +57,46 @@ class NumpyGatMat:
         for b in range(net.cfg.gat_blocks):
             p = self.p["blocks"][str(b)]
             w = p["W"]["weight"].reshape(K, d, d)  # W^k, (out, in)
-            p["score_maps"] = np.concatenate([np.einsum("ko,koi->ki", p["a_dst"], w),
-                                              np.einsum("ko,koi->ki", p["a_src"], w)])
-            p["mix"] = w.transpose(0, 2, 1).reshape(K * d, d) / K
+            # (2K, d): a_dst^k . W^k h, then a_src^k . W^k h, as one linear map of h
+            p["scores"] = {"weight": np.concatenate([np.einsum("ko,koi->ki", p["a_dst"], w),
+                                                     np.einsum("ko,koi->ki", p["a_src"], w)])}
+            # Σ_k W^k (·)_k / K on the heads' mixed inputs, (K d) -> d, as (out, in)
+            p["mix"] = {"weight": np.ascontiguousarray(w.transpose(1, 0, 2).reshape(d, K * d) / K)}
 
     def _mha(self, p, query, keys, key_mask, heads):
-        Lq, d = query.shape
-        Lk = keys.shape[0]
+        """query (B, Lq, d), keys (B, Lk, d), key_mask (B, Lk)."""
+        B, Lq, d = query.shape
+        Lk = keys.shape[1]
         dh = d // heads
-        q = _linear(query, p["q"]).reshape(Lq, heads, dh).transpose(1, 0, 2)
-        k = _linear(keys, p["k"]).reshape(Lk, heads, dh).transpose(1, 0, 2)
-        v = _linear(keys, p["v"]).reshape(Lk, heads, dh).transpose(1, 0, 2)
-        s = (q @ k.transpose(0, 2, 1)) / math.sqrt(dh)
-        s = np.where(key_mask[None, None, :], s, -np.inf)
-        out = _softmax(s) @ v  # (heads, Lq, dh)
-        return _linear(out.transpose(1, 0, 2).reshape(Lq, d), p["o"])
+        q = _linear(query, p["q"]).reshape(B, Lq, heads, dh).transpose(0, 2, 1, 3)
+        k = _linear(keys, p["k"]).reshape(B, Lk, heads, dh).transpose(0, 2, 3, 1)
+        v = _linear(keys, p["v"]).reshape(B, Lk, heads, dh).transpose(0, 2, 1, 3)
+        s = (q @ k) / math.sqrt(dh)  # (B, heads, Lq, Lk)
+        s = np.where(key_mask[:, None, None, :], s, -np.inf)
+        out = _softmax(s) @ v  # (B, heads, Lq, dh)
+        return _linear(out.transpose(0, 2, 1, 3).reshape(B, Lq, d), p["o"])
 
     def encode(self, x: np.ndarray, gat_idx: np.ndarray, gat_mask: np.ndarray) -> np.ndarray:
-        """x (M, F) -> node embeddings (M, d); gat_idx / gat_mask (M, S): each node's attention
-        slots (itself, then its neighbours, padded), as in `MapContext`."""
+        """x (B, M, F) -> node embeddings (B, M, d); gat_idx / gat_mask (M, S): each node's
+        attention slots (itself, then its neighbours, padded), as in `MapContext`."""
         K = self.cfg.heads
         h = _linear(x, self.p["embed"])
-        M, d = h.shape
+        B, M, d = h.shape
+        padded = ~gat_mask.T[:, :, None, None]  # (S, M, 1, 1)
         for b in range(self.cfg.gat_blocks):
             p = self.p["blocks"][str(b)]
-            scores = h @ p["score_maps"].T  # (M, 2K)
-            e = np.maximum(scores[:, :K, None] + scores[gat_idx, K:].transpose(0, 2, 1)
-                           + p["a_bias"][:, None], 0)  # (M, K, S)
-            alpha = _softmax(np.where(gat_mask[:, None, :], e, -np.inf))
-            mixed = np.einsum("mks,msd->mkd", alpha, h[gat_idx])  # one sample: gather, no scatter
-            h = _layer_norm(h + mixed.reshape(M, K * d) @ p["mix"], p["ln_att"])
+            # slot axis first, as in `GATBlock.attention`: reductions over a short last axis
+            # are several times slower, in numpy too
+            scores = _linear(h, p["scores"]).transpose(1, 0, 2)  # (M, B, 2K)
+            e = np.maximum(scores[None, :, :, :K] + scores[gat_idx.T, :, K:] + p["a_bias"], 0)
+            e = np.where(padded, -np.inf, e)  # (S, M, B, K)
+            e = np.exp(e - e.max(0))
+            alpha = (e / e.sum(0)).transpose(2, 1, 3, 0)  # (B, M, K, S); padded slots get 0
+            mixed = alpha @ h[:, gat_idx]  # gathered slots, no scatter: (B, M, K, d)
+            h = _layer_norm(h + _linear(mixed.reshape(B, M, K * d), p["mix"]), p["ln_att"])
             h = _relu_ff_block(h, p, "ln_ff1")
             h = _layer_norm(h + _linear(h, p["ff2"]), p["ln_ff2"])
-        every = np.ones(M, dtype=bool)
+        every = np.ones((B, M), dtype=bool)
         for b in range(self.cfg.global_blocks):
             p = self.p["global_blocks"][str(b)]
             h = _layer_norm(h + self._mha(p["att"], h, h, every, K), p["ln_att"])
@@ -93,25 +104,40 @@ class NumpyGatMat:
         return h
 
     def logits(self, h, own, buf_target, buf_feat, buf_len, nbr_idx, nbr_mask) -> np.ndarray:
-        """Masked logits (D,) over the neighbour slots of `own` for one decision."""
+        """Masked logits (B, D) over the neighbour slots of each decision's node `own` (B,);
+        the buffers as in `DecisionInputs`: buf_target (B, L), buf_feat (B, L, 2), buf_len (B,)."""
         p, heads = self.p, self.cfg.heads
-        d = h.shape[1]
-        L = buf_target.shape[0]
-        tok = _linear(np.concatenate([h[buf_target], buf_feat], -1), p["action_embed"])
-        seq = np.concatenate([p["start"][None, :], tok], 0)
-        valid = np.concatenate([[True], np.arange(L) < buf_len])
+        B, M, d = h.shape
+        L = buf_target.shape[1]
+        rows = np.arange(B)
+        tok = _linear(np.concatenate([h[rows[:, None], buf_target], buf_feat], -1),
+                      p["action_embed"])
+        seq = np.concatenate([np.broadcast_to(p["start"], (B, 1, d)), tok], 1)
+        valid = np.concatenate([np.ones((B, 1), dtype=bool),
+                                np.arange(L)[None, :] < buf_len[:, None]], 1)
         seq = _layer_norm(seq + self._mha(p["buf_att"], seq, seq, valid, heads), p["ln_buf"])
-        seq = np.where(valid[:, None], seq, 0.0)
+        seq = np.where(valid[..., None], seq, 0.0)
         hp = _layer_norm(h + self._mha(p["join_att"], h, seq, valid, heads), p["ln_join"])
-        hc = _linear(np.concatenate([hp.mean(0), hp[own]]), p["context"])[None, :]
-        nbr = nbr_idx[own]
+        hc = _linear(np.concatenate([hp.mean(1), hp[rows, own]], -1), p["context"])[:, None, :]
+        nbr = nbr_idx[own]  # (B, D)
         nmask = nbr_mask[own]
-        hn = hp[nbr]
-        g = self._mha(p["glimpse"], hc, hn, nmask, heads)  # (1, d)
+        hn = hp[rows[:, None], nbr]  # (B, D, d)
+        g = self._mha(p["glimpse"], hc, hn, nmask, heads)  # (B, 1, d)
         q = _linear(g, p["q_final"])
         k = _linear(hn, p["k_final"])
         u = self.cfg.tanh_clip * np.tanh((q * k).sum(-1) / math.sqrt(d))
         return np.where(nmask, u, -np.inf)
+
+    def value(self, h, own, time=None) -> np.ndarray:
+        """V(o) (B,) of the critic for node embeddings h (B, M, d)."""
+        parts = [h.mean(1), h[np.arange(h.shape[0]), own]]
+        if self.cfg.critic_time:
+            if time is None:
+                raise ValueError("this critic reads the decision time (critic_time): inputs have none")
+            parts.append(time.astype(h.dtype)[:, None])
+        p = self.p["value_head"]
+        hidden = np.maximum(_linear(np.concatenate(parts, -1), p["0"]), 0)
+        return _linear(hidden, p["2"])[:, 0]
 
 
 def _nest(flat: dict) -> dict:

@@ -59,7 +59,9 @@ model sees the same numbers in `patrol eval`, in training and in ROS.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+
 import numpy as np
 
 from patrol_sim.maps import PatrolMap
@@ -82,6 +84,10 @@ class VisitMemory:
         self.counts = np.zeros((num_nodes, 64), dtype=np.int64)  # intervals per (node, bin)
         self.n = np.zeros(num_nodes, dtype=np.int64)
         self.clogc = np.zeros(num_nodes)  # Σ_b c ln c per node
+        self._nodes = np.arange(num_nodes)
+        # (n + 1) ln(n + 1) − Σ c ln c − (n + 1) H(v) per node: the gains' part that only an
+        # update changes (0 while a node has no interval)
+        self._base = np.zeros(num_nodes)
 
     def update(self, last_visit) -> None:
         last = np.asarray(last_visit, dtype=np.int64)
@@ -95,6 +101,11 @@ class VisitMemory:
             self.clogc[v] += (c + 1) * np.log(c + 1) - (c * np.log(c) if c else 0.0)
             self.counts[v, b] = c + 1
             self.n[v] += 1
+            n, clogc = int(self.n[v]), float(self.clogc[v])
+            h = math.log(n) - clogc / n if n >= 2 else 0.0
+            self._base[v] = (n + 1) * math.log(n + 1) - clogc - (n + 1) * h
+            if c + 2 >= _bin_gain.shape[0]:
+                _grow_bin_gain(c + 2)
         self.seen[moved] = last[moved]
 
     def entropy(self) -> np.ndarray:
@@ -108,17 +119,32 @@ class VisitMemory:
 
     def gains(self, intervals: np.ndarray) -> np.ndarray:
         """(n + 1) · ΔH(v) for one more interval `intervals[..., v]` at every node v (any
-        leading axes: several candidate intervals per node at once)."""
+        leading axes: several candidate intervals per node at once).
+
+        With c the count of the interval's bin, (n + 1) · H(v) after it is
+        (n + 1) ln(n + 1) − Σ c ln c − f(c), f(c) = (c + 1) ln(c + 1) − c ln c. Everything but
+        f(c) is kept per node and refreshed only for the nodes an update moves: a rollout asks
+        every robot's memory for its gains at every decision."""
         b = np.asarray(intervals, dtype=np.int64) // self.bin_width
         width = self.counts.shape[1]
-        nodes = np.arange(self.n.shape[0])
         # a bin beyond the table is still empty
-        c = np.where(b < width, self.counts[nodes, np.minimum(b, width - 1)], 0).astype(np.float64)
-        n = self.n.astype(np.float64)
-        h0 = self.entropy()
-        clogc1 = self.clogc - c * np.log(np.maximum(c, 1)) + (c + 1) * np.log(c + 1)
-        h1 = np.where(n >= 1, np.log(n + 1) - clogc1 / (n + 1), 0.0)
-        return (n + 1) * (h1 - h0)
+        c = np.where(b < width, self.counts[self._nodes, np.minimum(b, width - 1)], 0)
+        return self._base - _bin_gain[c]
+
+
+def _bin_gains(size: int) -> np.ndarray:
+    """f(c) = (c + 1) ln(c + 1) − c ln c for c = 0 .. size − 1: how much one more interval in a
+    bin that has c raises Σ c ln c."""
+    c = np.arange(size, dtype=np.float64)
+    return (c + 1) * np.log(c + 1) - c * np.log(np.maximum(c, 1))
+
+
+_bin_gain = _bin_gains(256)  # grown by `VisitMemory.update` when a bin's count outgrows it
+
+
+def _grow_bin_gain(top: int) -> None:
+    global _bin_gain
+    _bin_gain = _bin_gains(2 * top)
 
 
 def uses_memory(feature_set: str) -> bool:

@@ -129,8 +129,10 @@ class GATBlock(nn.Module):
                                 torch.einsum("ko,koi->ki", self.a_src, w)])  # (2K, d)
         # (M, B, 2K): a_dst^k . W^k h_m, then a_src^k . W^k h_m
         scores = (h @ score_maps.T).transpose(0, 1)
-        # slot axis first: a softmax over a short last axis is several times slower on a CPU
-        e = F.relu(scores[None, :, :, :K] + scores[graph.gat_idx.T, :, K:] + self.a_bias)
+        # slot axis first: a softmax over a short last axis is several times slower on a CPU;
+        # index_select, not indexing, whose backward (an accumulating index_put) is 4x slower
+        src = scores[:, :, K:].index_select(0, graph.gat_idx.T.reshape(-1)).view(S, M, B, K)
+        e = F.relu(scores[None, :, :, :K] + src + self.a_bias)
         e = e.masked_fill(~graph.gat_mask.T[:, :, None, None], float("-inf"))  # (S, M, B, K)
         alpha = torch.softmax(e, dim=0).permute(2, 1, 3, 0)  # (B, M, K, S); padded slots get 0
         slots = graph.gat_idx[None, :, None, :].expand(B, M, K, S)

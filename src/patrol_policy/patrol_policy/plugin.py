@@ -137,9 +137,9 @@ class GatMatPolicy(Policy):
                               self.hg_weight)
         # numpy mirror of the torch network for one decision (fast_forward.py): same numbers,
         # a fraction of torch's per-operator overhead
-        h = self.fast.encode(inp.x[0], self.ctx.gat_idx, self.ctx.gat_mask)
-        logits = self.fast.logits(h, int(inp.own[0]), inp.buf_target[0], inp.buf_feat[0],
-                                  int(inp.buf_len[0]), self.ctx.nbr_idx, self.ctx.nbr_mask)
+        h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
+        logits = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
+                                  self.ctx.nbr_idx, self.ctx.nbr_mask)[0]
         z = logits.astype(np.float64) / self.temperature
         e = np.exp(z - z.max())
         return e / e.sum()

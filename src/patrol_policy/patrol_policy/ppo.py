@@ -40,10 +40,12 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from threadpoolctl import threadpool_limits
 
 from patrol_sim.maps import check_team, load_map
 
 from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from patrol_policy.fast_forward import NumpyGatMat
 from patrol_policy.features import check_feature_set, map_context
 from patrol_policy.network import GatMatNet, GraphTensors, InputTensors, NetConfig
 from patrol_policy.vec_env import EpisodeBatch, Rollout, VecPatrolEnv
@@ -195,7 +197,7 @@ class Trainer:
         torch.set_num_threads(cfg.threads)
         self.map = load_map(cfg.map)
         check_team(self.map, cfg.robots)
-        ctx = map_context(self.map, cfg.robots)
+        ctx = self.ctx = map_context(self.map, cfg.robots)
         self.time_scale = ctx.time_scale
         self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
         self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
@@ -220,6 +222,7 @@ class Trainer:
         self.wall_s = 0.0
         self.ent_coef = float(cfg.ent_coef)
         self.history: list[dict] = []
+        self._fast = None  # (weights version, net, NumpyGatMat) for acting
         if resume:
             self._resume(resume)
 
@@ -262,14 +265,34 @@ class Trainer:
         save_checkpoint(path, self.net, meta, state)
 
     # -- acting --------------------------------------------------------------------------------
-    @torch.inference_mode()  # less per-operator bookkeeping than no_grad: 7-10 % faster rollouts
     def act(self, inp_np):
-        inp = InputTensors.from_numpy(inp_np)
-        logits, value = self.net(inp, self.graph)
-        probs = torch.softmax(logits, -1)
-        slot = torch.multinomial(probs, 1, generator=self.gen).squeeze(-1)
-        logp = torch.log_softmax(logits, -1).gather(1, slot[:, None]).squeeze(-1)
-        return slot.numpy(), logp.numpy(), value.numpy()
+        """Sample one action per decision of a batch; their log-probabilities and values.
+
+        Through the numpy mirror of the network (fast_forward.py) with the current weights: a
+        rollout asks for about 16 decisions at a time, where torch's per-operator dispatch was
+        two thirds of a rollout. Its numbers equal the torch network's to float rounding, which
+        the update's first ratios (exp(new - old log-probability) ~ 1 +- 1e-6) do not notice."""
+        fast, ctx = self._numpy_net(), self.ctx
+        h = fast.encode(inp_np.x, ctx.gat_idx, ctx.gat_mask)
+        logits = fast.logits(h, inp_np.own, inp_np.buf_target, inp_np.buf_feat, inp_np.buf_len,
+                             ctx.nbr_idx, ctx.nbr_mask)
+        value = fast.value(h, inp_np.own, inp_np.time)
+        z = logits - logits.max(-1, keepdims=True)  # every robot has a neighbour: max finite
+        logp_all = z - np.log(np.exp(z).sum(-1, keepdims=True))
+        probs = torch.from_numpy(np.exp(logp_all))
+        slot = torch.multinomial(probs, 1, generator=self.gen).squeeze(-1).numpy()
+        logp = logp_all[np.arange(len(slot)), slot]
+        return slot, logp.astype(np.float32), value.astype(np.float32)
+
+    def _numpy_net(self) -> NumpyGatMat:
+        """The numpy mirror of the current weights, rebuilt after any change to them (an
+        optimiser step, a resume, a test's edit: each bumps the changed tensor's version)."""
+        if self._fast is None or self._fast[1] is not self.net:
+            self._params = list(self.net.parameters())  # .parameters() itself is slow to walk
+        version = tuple(p._version for p in self._params)
+        if self._fast is None or self._fast[1] is not self.net or self._fast[0] != version:
+            self._fast = (version, self.net, NumpyGatMat(self.net))
+        return self._fast[2]
 
     def collect(self) -> Rollout:
         base = 1_000_000 + 100_003 * self.cfg.seed + self.episodes_done
@@ -279,12 +302,15 @@ class Trainer:
             weights = np.random.default_rng([self.cfg.seed, self.episodes_done]).uniform(
                 self.cfg.hg_weight, self.cfg.hg_weight_max, self.cfg.num_envs)
         self.net.eval()
-        if not self.chunked:
-            return self.env.run(seeds, self.act, weights)
-        if not self.in_progress:
-            self.batch, self.chunk = self.env.start(seeds, weights), 0
-        self.chunk += 1
-        return self.env.run_until(self.batch, self.chunk * self.cfg.rollout_steps, self.act)
+        # numpy's BLAS on one thread: at 16 decisions a call a second thread gains nothing and
+        # spins on the core that a second training (or torch) is using
+        with threadpool_limits(limits=1, user_api="blas"):
+            if not self.chunked:
+                return self.env.run(seeds, self.act, weights)
+            if not self.in_progress:
+                self.batch, self.chunk = self.env.start(seeds, weights), 0
+            self.chunk += 1
+            return self.env.run_until(self.batch, self.chunk * self.cfg.rollout_steps, self.act)
 
     @property
     def chunked(self) -> bool:
