@@ -269,9 +269,10 @@ class Trainer:
         """Sample one action per decision of a batch; their log-probabilities and values.
 
         Through the numpy mirror of the network (fast_forward.py) with the current weights: a
-        rollout asks for about 16 decisions at a time, where torch's per-operator dispatch was
-        two thirds of a rollout. Its numbers equal the torch network's to float rounding, which
-        the update's first ratios (exp(new - old log-probability) ~ 1 +- 1e-6) do not notice."""
+        rollout asks for about 16 decisions at a time, and the torch forward, mostly
+        per-operator dispatch at that size, was two thirds of a rollout
+        (benchmarks/bench_rollout.py). Its numbers equal the torch network's to float rounding
+        (log-probabilities within ~2e-6), which the update's ratios do not notice."""
         fast, ctx = self._numpy_net(), self.ctx
         h = fast.encode(inp_np.x, ctx.gat_idx, ctx.gat_mask)
         logits = fast.logits(h, inp_np.own, inp_np.buf_target, inp_np.buf_feat, inp_np.buf_len,
