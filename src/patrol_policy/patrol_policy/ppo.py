@@ -222,7 +222,8 @@ class Trainer:
         self.wall_s = 0.0
         self.ent_coef = float(cfg.ent_coef)
         self.history: list[dict] = []
-        self._fast = None  # (weights version, net, NumpyGatMat) for acting
+        self._params = list(self.net.parameters())  # walked at every act: .parameters() is slow
+        self._fast = None  # (weights version, NumpyGatMat) for acting
         if resume:
             self._resume(resume)
 
@@ -288,12 +289,10 @@ class Trainer:
     def _numpy_net(self) -> NumpyGatMat:
         """The numpy mirror of the current weights, rebuilt after any change to them (an
         optimiser step, a resume, a test's edit: each bumps the changed tensor's version)."""
-        if self._fast is None or self._fast[1] is not self.net:
-            self._params = list(self.net.parameters())  # .parameters() itself is slow to walk
         version = tuple(p._version for p in self._params)
-        if self._fast is None or self._fast[1] is not self.net or self._fast[0] != version:
-            self._fast = (version, self.net, NumpyGatMat(self.net))
-        return self._fast[2]
+        if self._fast is None or self._fast[0] != version:
+            self._fast = (version, NumpyGatMat(self.net))
+        return self._fast[1]
 
     def collect(self) -> Rollout:
         base = 1_000_000 + 100_003 * self.cfg.seed + self.episodes_done
