@@ -1,12 +1,12 @@
 """Screen a gat_mat model on many seeds fast: all runs at once through the trainer's batched rollout.
 
 `patrol eval` runs one episode after another (a few seconds each at T = 5000); this script runs
-them together through `VecPatrolEnv`, one forward pass per buffer position for every run (about
-16 s for 40 grid runs). The runs are the ones `patrol eval --seed S --runs R` makes (the same
-start nodes from the same seeds, the same engine, features and visit memories; the trainer's
-rollout and `patrol eval` make identical decisions, `tests/policy/test_rollout.py`), but the
-moves are sampled from another random stream, so single runs differ and means agree within
-their noise. Used to choose among trainings; the numbers the README reports as results come
+them together through `VecPatrolEnv`, one forward pass of the plugin's numpy mirror of the
+network per buffer position for every run (about 2 minutes for 200 grid runs here). The runs
+are the ones `patrol eval --seed S --runs R` makes (the same start nodes from the same seeds,
+the same engine, features, visit memories and target rule; the trainer's rollout and `patrol
+eval` make identical decisions, `tests/policy/test_rollout.py`), but the moves are sampled from
+another random stream, so single runs differ and means agree within their noise. Used to choose among trainings; the numbers the README reports as results come
 from `patrol eval` / `patrol reproduce`.
 
     python docs/learned/batched_eval.py --map grid --robots 3 --model grid.pt \
@@ -15,7 +15,7 @@ from `patrol eval` / `patrol reproduce`.
 
 writes one JSON line per run (map, robots, policy, params, seed, start_nodes, agi, entropy,
 intervals), the fields `colour_split.py` and `interval_shape.py` read, and prints the mean AGI
-and H_G per temperature.
+and H_G per setting (temperature, target rule, λ).
 """
 
 from __future__ import annotations
@@ -27,14 +27,15 @@ import statistics
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from patrol_sim.maps import load_map
 from patrol_sim.policy import PolicyError
 
 from patrol_policy.checkpoint import load_model
 from patrol_policy.features import map_context
-from patrol_policy.network import GraphTensors, InputTensors
-from patrol_policy.plugin import model_hg_weight
+from patrol_policy.fast_forward import NumpyGatMat
+from patrol_policy.plugin import TARGET_RULES, model_hg_weight, model_targets
 from patrol_policy.vec_env import VecPatrolEnv
 
 
@@ -47,6 +48,9 @@ def main() -> None:
     ap.add_argument("--hg-weight", default="",
                     help="weight-conditioned models: comma-separated λ values (default: the "
                          "model's own, as gat_mat picks it)")
+    ap.add_argument("--targets", default="",
+                    help="comma-separated target rules, shared and/or exclusive (default: the "
+                         "model's own, as gat_mat picks it)")
     ap.add_argument("--seed", type=int, default=1000, help="run k uses seed + k")
     ap.add_argument("--runs", type=int, default=40)
     ap.add_argument("--steps", type=int, default=5000)
@@ -55,38 +59,49 @@ def main() -> None:
     torch.set_num_threads(1)
     m = load_map(args.map)
     net, meta = load_model(args.model)
-    graph = GraphTensors.from_context(map_context(m, args.robots))
+    ctx = map_context(m, args.robots)
     seeds = list(range(args.seed, args.seed + args.runs))
     try:
         weights = [model_hg_weight(meta, net, float(w)) for w in args.hg_weight.split(",") if w] \
             or [model_hg_weight(meta, net, 0.0)]
     except (PolicyError, ValueError) as exc:
         raise SystemExit(f"error: --hg-weight: {exc}") from None
+    try:
+        rules = [model_targets(meta, net, r) for r in args.targets.split(",") if r] \
+            or [model_targets(meta, net, "")]
+    except PolicyError as exc:
+        raise SystemExit(f"error: --targets: {exc}") from None
+    if any(r not in TARGET_RULES for r in rules):
+        raise SystemExit(f"error: --targets must be {' or '.join(TARGET_RULES)}")
+    fast = NumpyGatMat(net)  # the plugin's numpy mirror of the network, batched
     lines = []
-    for temperature, weight in ((float(t), w) for t in args.temperature.split(",") for w in weights):
+    for temperature, weight, rule in ((float(t), w, r) for t in args.temperature.split(",")
+                                      for w in weights for r in rules):
         gen = torch.Generator().manual_seed(args.seed)
 
-        @torch.inference_mode()
         def act(inp):
-            logits, value = net(InputTensors.from_numpy(inp), graph)
-            probs = torch.softmax(logits / temperature, -1)
+            h = fast.encode(inp.x, ctx.gat_idx, ctx.gat_mask)
+            logits = fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
+                                 ctx.nbr_idx, ctx.nbr_mask, rule == "exclusive")
+            probs = torch.softmax(torch.from_numpy(logits) / temperature, -1)
             slot = torch.multinomial(probs, 1, generator=gen).squeeze(-1)
-            return slot.numpy(), np.zeros(len(inp.own)), value.numpy()
+            return slot.numpy(), np.zeros(len(inp.own)), np.zeros(len(inp.own))
 
         # gamma and reward scale only shape the training rewards, which are not used here
         env = VecPatrolEnv(m, args.robots, args.steps, net.cfg.feature_set, 0.99, 1.0,
                            weight_input=net.cfg.weight_input)
         batch = env.start(seeds, None if weight is None else [weight] * len(seeds))
         starts = [[int(v) for v in eng.robot_node] for eng in batch.engines]
-        episodes = env.run_until(batch, args.steps, act).episodes
+        with threadpool_limits(limits=1, user_api="blas"):  # as the trainer's rollouts
+            episodes = env.run_until(batch, args.steps, act).episodes
         for seed, start, ep, eng in zip(seeds, starts, episodes, batch.engines):
             lines.append(json.dumps({
                 "map": m.name, "robots": args.robots, "policy": "gat_mat",
-                "params": {"model": args.model, "temperature": temperature,
+                "params": {"model": args.model, "temperature": temperature, "targets": rule,
                            **({} if weight is None else {"hg_weight": weight})}, "seed": seed,
                 "steps": args.steps, "start_nodes": start, "agi": ep.agi, "entropy": ep.entropy,
                 "intervals": [list(iv) for iv in eng.tracker.intervals]}))
-        setting = f"T {temperature}" + ("" if weight is None else f", λ {weight}")
+        setting = f"T {temperature}, {rule}" + ("" if weight is None else f", λ {weight}")
         print(f"{setting}: {len(episodes)} runs, AGI {statistics.fmean(e.agi for e in episodes):.2f}"
               f", H_G {statistics.fmean(e.entropy for e in episodes):.2f}", flush=True)
     tmp = f"{args.out}.tmp"

@@ -44,7 +44,7 @@ def one_colour_share(sides, robots: int) -> float:
 
 def label(run: dict) -> str:
     params = ",".join(f"{k}={v}" for k, v in sorted(run.get("params", {}).items())
-                      if k in ("model", "temperature", "hg_weight"))
+                      if k in ("model", "temperature", "hg_weight", "targets"))
     return f"{run['policy']}:{params}" if params else run["policy"]
 
 

@@ -102,12 +102,15 @@ def test_targets_td0_and_gae():
     assert y[0] == pytest.approx(-1 + 0.5 * (-2 + 0.25 * 2.0))
 
 
-@pytest.mark.parametrize("feature_set", ["extended", "history", "spread", "lookahead", "visits"])
-def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular, feature_set):
+@pytest.mark.parametrize("feature_set,exclusive", [
+    ("extended", False), ("history", False), ("spread", False), ("lookahead", False),
+    ("visits", False), ("history", True)])
+def test_vectorised_rollout_is_the_eval_trajectory(tmp_path, irregular, feature_set, exclusive):
     """The trainer's batched rollout and `patrol eval`'s gat_mat (near-greedy temperature) make
     the same decisions under the engine's round semantics (asynchronous map, random order);
-    with `history` each robot's visit memory is the same in both."""
-    net = make_net(feature_set, seed=2)
+    with `history` each robot's visit memory is the same in both, and a model trained under
+    the exclusive target rule runs under it in both."""
+    net = make_net(feature_set, seed=2, exclusive_targets=exclusive)
     path = tmp_path / "m.pt"
     save_checkpoint(path, net, {"map": "irregular", "robots": 4})
     ctx = map_context(irregular, 4)

@@ -237,10 +237,12 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
     summary = json.loads((rep / "summary.json").read_text())
     for name, robots in (("strip", 2), ("grid", 3), ("irregular", 4)):
         path = bundled_model_path(name, robots)
-        temperature = read_checkpoint(path)["meta"]["temperature"]
-        assert summary[name]["gat_mat"] == {"model": str(path), "temperature": temperature}
+        meta = read_checkpoint(path)["meta"]
+        temperature, targets = meta["temperature"], meta.get("targets", "shared")
+        assert summary[name]["gat_mat"] == {"model": str(path), "temperature": temperature,
+                                            "targets": targets}
         section = md.split(f"## {name}")[1].split("##")[0]
-        assert f"gat_mat: model `{path.name}`, temperature {temperature:g}" in section
+        assert f"gat_mat: model `{path.name}`, temperature {temperature:g}, targets {targets}" in section
 
 
 def test_critic_time_trains_resumes_and_must_match_on_resume(tmp_path):

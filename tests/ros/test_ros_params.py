@@ -46,6 +46,9 @@ def test_bad_parameters_exit_2_with_one_line(stack):
     if gat_mat_installed():  # the bundled grid model has no λ input: refused once it is loaded
         late.append((stack.node("policy", robot_id=1, policy="gat_mat", __ns="/robot_1",
                                 **{"gat_mat.hg_weight": 0.3}), "this model has no λ input"))
+        late.append((stack.node("policy", robot_id=2, policy="gat_mat", __ns="/robot_2",
+                                **{"gat_mat.targets": "sometimes"}),
+                     "parameter 'targets': 'sometimes' is not '', shared or exclusive"))
     stack.node("sim", map="grid", robots=3, wait_for_metrics=False)
     for proc, expect in procs + late:
         try:

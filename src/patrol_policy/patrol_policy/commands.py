@@ -49,6 +49,7 @@ _nonnegative_float = _checked_float(lambda v: v >= 0 and v != float("inf"),
 # -- patrol train ---------------------------------------------------------------------------
 def train_command(sub, name):
     from patrol_policy.features import FEATURE_SETS
+    from patrol_policy.plugin import TARGET_RULES
     from patrol_policy.ppo import PPOConfig
     from patrol_policy.vec_env import HG_CREDITS
 
@@ -74,6 +75,10 @@ def train_command(sub, name):
                         f"{d.global_blocks}; not in the paper)")
     p.add_argument("--critic-time", action="store_true",
                    help="the critic also reads the decision's time t / --steps (the actor never does)")
+    p.add_argument("--targets", choices=TARGET_RULES, default="shared",
+                   help="exclusive: a robot never picks a node that a robot earlier in the "
+                        "buffer is heading to (unless it has no other move), in the rollouts "
+                        "and the update; shared: the paper's decoder (default %(default)s)")
     p.add_argument("--d-model", type=positive_int, default=d.d_model,
                    help=f"width d_h of the network, a multiple of its {d.heads} heads "
                         f"(default {d.d_model})")
@@ -118,6 +123,9 @@ def train_command(sub, name):
     p.add_argument("--default-hg-weight", type=_positive_float, default=None, metavar="LAMBDA",
                    help="λ stored in a weight-conditioned model; gat_mat uses it when no "
                         "hg_weight is given (default: the middle of the training range)")
+    p.add_argument("--default-targets", choices=TARGET_RULES, default=None,
+                   help="target rule stored in the model; gat_mat uses it when no targets "
+                        "parameter is given (default: the rule it was trained with)")
     p.add_argument("--threads", type=positive_int, default=d.threads)
     p.add_argument("--resume", metavar="MODEL.pt", help="continue a training from its checkpoint")
     p.add_argument("--out", required=True, metavar="MODEL.pt",
@@ -141,7 +149,8 @@ def _run_train(args):
                     gamma=args.gamma, gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
-                    hg_weight_max=args.hg_weight_max, update_epochs=args.epochs,
+                    hg_weight_max=args.hg_weight_max, exclusive_targets=args.targets == "exclusive",
+                    update_epochs=args.epochs,
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
     if args.default_hg_weight is not None:
@@ -168,11 +177,14 @@ def _run_train(args):
         meta["temperature"] = args.default_temperature
     if args.default_hg_weight is not None:
         meta["hg_weight"] = args.default_hg_weight
+    if args.default_targets is not None:
+        meta["targets"] = args.default_targets
     if args.resume:  # keep the first command and calibrated settings across a resume
         if old.get("command"):
             meta["command"] = f"{old['command']} ; {command}"
         for key, given in (("temperature", args.default_temperature),
-                           ("hg_weight", args.default_hg_weight)):
+                           ("hg_weight", args.default_hg_weight),
+                           ("targets", args.default_targets)):
             if given is None and old.get(key) is not None:
                 meta[key] = old[key]
     trainer.save(out, meta)
@@ -236,7 +248,8 @@ def _run_reproduce(args):
     gat_used = {}  # fail before the work: every bundled model must load
     for m, r in maps:
         policy = specs[0].build(m, r, 0)[0]  # robot 0: every robot loads the same model
-        gat_used[m.name] = {"model": str(policy.model_path), "temperature": policy.temperature}
+        gat_used[m.name] = {"model": str(policy.model_path), "temperature": policy.temperature,
+                            "targets": "exclusive" if policy.exclusive else "shared"}
     total = args.runs * len(specs) * len(maps)
     summaries, md = {}, [f"# gat_mat vs classic strategies ({args.runs} runs, T = {args.steps}, "
                          f"random start nodes, seeds {args.seed}..{args.seed + args.runs - 1})\n"]
@@ -266,7 +279,8 @@ def _run_reproduce(args):
                 json.dumps(x.record()) + "\n" for v in results.values() for x in v))
             md.append(f"\n## {m.name}, N = {robots} (ideal cyclic AGI {ideal:.2f})\n\n"
                       f"gat_mat: model `{Path(gat_used[m.name]['model']).name}`, temperature "
-                      f"{gat_used[m.name]['temperature']:g}\n\n")
+                      f"{gat_used[m.name]['temperature']:g}, targets {gat_used[m.name]['targets']}"
+                      f"\n\n")
             md.append(_markdown(("policy", "AGI", "H_G", "worst idleness"), _table_rows(summary)))
         staged.write_text("results.md", "".join(md))
         staged.write_text("summary.json", json.dumps(summaries, indent=2) + "\n")

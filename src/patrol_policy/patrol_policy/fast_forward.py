@@ -47,6 +47,14 @@ def _softmax(x, axis=-1):
     return e / e.sum(axis=axis, keepdims=True)
 
 
+def _unclaimed_slots(nbr, nmask, buf_target, buf_len):
+    """network.unclaimed_slots on numpy arrays."""
+    in_buffer = np.arange(buf_target.shape[1])[None, :] < buf_len[:, None]
+    claimed = ((nbr[:, :, None] == buf_target[:, None, :]) & in_buffer[:, None, :]).any(-1)
+    free = nmask & ~claimed
+    return np.where(free.any(-1, keepdims=True), free, nmask)
+
+
 class NumpyGatMat:
     def __init__(self, net: GatMatNet):
         self.cfg = net.cfg
@@ -103,9 +111,12 @@ class NumpyGatMat:
             h = _relu_ff_block(h, p, "ln_ff")
         return h
 
-    def logits(self, h, own, buf_target, buf_feat, buf_len, nbr_idx, nbr_mask) -> np.ndarray:
+    def logits(self, h, own, buf_target, buf_feat, buf_len, nbr_idx, nbr_mask,
+               exclusive: bool | None = None) -> np.ndarray:
         """Masked logits (B, D) over the neighbour slots of each decision's node `own` (B,);
-        the buffers as in `DecisionInputs`: buf_target (B, L), buf_feat (B, L, 2), buf_len (B,)."""
+        the buffers as in `DecisionInputs`: buf_target (B, L), buf_feat (B, L, 2), buf_len (B,).
+        `exclusive` masks the slots claimed in the buffer as well (network.unclaimed_slots);
+        None = as the network's `exclusive_targets`."""
         p, heads = self.p, self.cfg.heads
         B, M, d = h.shape
         L = buf_target.shape[1]
@@ -126,6 +137,8 @@ class NumpyGatMat:
         q = _linear(g, p["q_final"])
         k = _linear(hn, p["k_final"])
         u = self.cfg.tanh_clip * np.tanh((q * k).sum(-1) / math.sqrt(d))
+        if self.cfg.exclusive_targets if exclusive is None else exclusive:
+            nmask = _unclaimed_slots(nbr, nmask, buf_target, buf_len)
         return np.where(nmask, u, -np.inf)
 
     def value(self, h, own, time=None) -> np.ndarray:

@@ -21,6 +21,13 @@ Paper §III-A, from its text:
   block 2 lets every node embedding attend to them -> h'_1..h'_M; context h^c =
   (mean_m h'_m, h'_l); a glimpse MHA from h^c over the neighbours of v_l only; logits
   u_i = C·tanh(q̂·k_i / √d_h) for the neighbours, -inf elsewhere; the temperature divides them.
+- optional (`exclusive_targets`, not in the paper): the logits also mask every neighbour that a
+  robot earlier in the buffer is heading to, unless that leaves none (`unclaimed_slots`). Only
+  the final logits: the glimpse still sees every neighbour, so the rule can be switched on for
+  a model trained without it (the plugin's `targets`). Why: a second robot sent to a node that
+  one is already heading to mostly makes a visit that resets almost no idleness; the shipped
+  grid model did that at 0.2 % of its decisions, and forbidding it lowered its AGI by 0.06
+  points at the same H_G (README, "Exclusive targets").
 
 No parameter is sized by M or N: one model runs on any map and team size. Heads are split and
 merged per sample (B stays the leading axis everywhere), so samples of a batch never mix.
@@ -49,6 +56,7 @@ class NetConfig:
     critic_time: bool = False  # the value head also reads t / T
     global_blocks: int = 0  # self-attention blocks over all nodes after the GAT blocks
     weight_input: bool = False  # one more node column: the H_G reward's λ (features.py)
+    exclusive_targets: bool = False  # mask neighbours claimed in the buffer (unclaimed_slots)
 
     @property
     def in_features(self) -> int:
@@ -256,11 +264,25 @@ class GatMatNet(nn.Module):
         q = self.q_final(g)  # (B, 1, d)
         k = self.k_final(hn)  # (B, D, d)
         u = self.cfg.tanh_clip * torch.tanh((q * k).sum(-1) / math.sqrt(d))
+        if self.cfg.exclusive_targets:
+            nmask = unclaimed_slots(nbr, nmask, inp.buf_target, inp.buf_len)
         return u.masked_fill(~nmask, float("-inf"))
 
     def forward(self, inp: InputTensors, graph: GraphTensors):
         h = self.encode(inp.x, graph)
         return self.logits(h, inp, graph), self.value(h, inp.own, inp.time)
+
+
+def unclaimed_slots(nbr: torch.Tensor, nmask: torch.Tensor, buf_target: torch.Tensor,
+                    buf_len: torch.Tensor) -> torch.Tensor:
+    """The neighbour slots (B, D) that no buffer entry is heading to: of `nmask`, those whose
+    node `nbr` is not among the first `buf_len` targets of the buffer; all of `nmask` where
+    that would leave none (a robot always has a move)."""
+    L = buf_target.shape[1]
+    in_buffer = torch.arange(L)[None, :] < buf_len[:, None]  # (B, L)
+    claimed = ((nbr[:, :, None] == buf_target[:, None, :]) & in_buffer[:, None, :]).any(-1)
+    free = nmask & ~claimed
+    return torch.where(free.any(-1, keepdim=True), free, nmask)
 
 
 def action_probs(logits: torch.Tensor, temperature: float = 1.0) -> torch.Tensor:

@@ -7,6 +7,13 @@ the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
 --default-temperature` after calibration on held-out seeds), or 1 for a model without one. The action is drawn
 from the robot's own random stream, so a run is deterministic given the seed.
 
+`targets` is the decoder's rule for nodes other robots are heading to: "exclusive" masks every
+neighbour that a robot earlier in the action buffer (travelling, or deciding before this one in
+the round) is heading to, unless that leaves no move; "shared" (the paper's decoder) does not.
+Empty (the default) means the model's stored rule (`meta["targets"]`, set by `patrol train
+--default-targets` after calibration), else the one it was trained with (`--targets`). It acts
+on the final logits only, so it can be switched for any model (network.py).
+
 `hg_weight` is for weight-conditioned models (`patrol train --hg-weight-max`): the λ of the H_G
 reward the model acts for (AGI per nat of H_G), within the range it was trained on; 0 (the
 default) means the model's stored
@@ -25,6 +32,8 @@ from patrol_sim.policy import Param, Policy, PolicyError
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 _models: dict[str, tuple[float, object, dict]] = {}  # path -> (mtime, net, meta)
+
+TARGET_RULES = ("shared", "exclusive")
 
 
 def bundled_model_path(map_name: str, robots: int) -> Path:
@@ -80,6 +89,17 @@ def model_temperature(meta: dict) -> float:
     return t
 
 
+def model_targets(meta: dict, net, requested: str) -> str:
+    """The target rule a policy runs with: the requested one, else the model's stored one,
+    else the one it was trained with."""
+    rule = requested or meta.get("targets") or ("exclusive" if net.cfg.exclusive_targets
+                                                 else "shared")
+    if rule not in TARGET_RULES:
+        raise PolicyError(f"gat_mat: model target rule {rule!r} is not one of "
+                          f"{', '.join(TARGET_RULES)}")
+    return rule
+
+
 def model_hg_weight(meta: dict, net, requested: float) -> float | None:
     """The λ a weight-conditioned model acts for (None for other models), checked against the
     range it was trained on."""
@@ -107,6 +127,10 @@ class GatMatPolicy(Policy):
         "temperature": Param(float, 0.0, "divides the logits: < 1 more efficient, > 1 less "
                              "predictable; 0 = the model's calibrated one (1 if it has none)",
                              check=lambda v: v >= 0, check_doc="non-negative"),
+        "targets": Param(str, "", "exclusive: never a node another robot is already heading "
+                         "to (unless no other move); shared: the paper's decoder; empty = the "
+                         "model's rule", check=lambda v: v in ("", *TARGET_RULES),
+                         check_doc="'', " + " or ".join(TARGET_RULES)),
         "hg_weight": Param(float, 0.0, "λ of a weight-conditioned model (AGI per nat of H_G, "
                            "within its training range); 0 = the model's default",
                            check=lambda v: v >= 0, check_doc="non-negative"),
@@ -122,6 +146,7 @@ class GatMatPolicy(Policy):
         self.ctx = map_context(patrol_map, num_robots)
         self.temperature = self.p.temperature or model_temperature(self.meta)
         self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
+        self.exclusive = model_targets(self.meta, self.net, self.p.targets) == "exclusive"
         from patrol_policy.features import VisitMemory, uses_memory
 
         self.memory = VisitMemory(patrol_map.num_patrol) if uses_memory(self.feature_set) else None
@@ -139,7 +164,7 @@ class GatMatPolicy(Policy):
         # a fraction of torch's per-operator overhead
         h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
         logits = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
-                                  self.ctx.nbr_idx, self.ctx.nbr_mask)[0]
+                                  self.ctx.nbr_idx, self.ctx.nbr_mask, self.exclusive)[0]
         z = logits.astype(np.float64) / self.temperature
         e = np.exp(z - z.max())
         return e / e.sum()

@@ -81,6 +81,7 @@ class PPOConfig:
     global_blocks: int = 0  # all-node attention blocks after the GAT ones (network.py)
     d_ff: int = 64
     tanh_clip: float = 10.0
+    exclusive_targets: bool = False  # never a neighbour claimed in the buffer (network.py)
     # algorithm
     lr: float = 5e-4
     anneal_lr: bool = True
@@ -116,7 +117,7 @@ class PPOConfig:
     def net_config(self) -> NetConfig:
         return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
                          self.tanh_clip, self.critic_time, self.global_blocks,
-                         self.weight_conditioned)
+                         self.weight_conditioned, self.exclusive_targets)
 
     def check(self) -> "PPOConfig":
         check_feature_set(self.feature_set)
@@ -235,7 +236,7 @@ class Trainer:
             raise CheckpointError(f"model file '{path}' has no trainer state to resume from")
         old = PPOConfig.from_dict(st["config"])
         for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
-                    "critic_time", "global_blocks", "weight_conditioned"):
+                    "critic_time", "global_blocks", "weight_conditioned", "exclusive_targets"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
