@@ -6,8 +6,9 @@ network per buffer position for every run (about 2 minutes for 200 grid runs her
 are the ones `patrol eval --seed S --runs R` makes (the same start nodes from the same seeds,
 the same engine, features, visit memories and target rule; the trainer's rollout and `patrol
 eval` make identical decisions, `tests/policy/test_rollout.py`), but the moves are sampled from
-another random stream, so single runs differ and means agree within their noise. Used to choose among trainings; the numbers the README reports as results come
-from `patrol eval` / `patrol reproduce`.
+another random stream, so single runs differ and means agree within their noise. Used to choose
+among trainings; the numbers the README reports as results come from `patrol eval` / `patrol
+reproduce`.
 
     python docs/learned/batched_eval.py --map grid --robots 3 --model grid.pt \
         --temperature 0.1,0.5 --seed 1000 --runs 200 --out runs.jsonl
@@ -66,13 +67,13 @@ def main() -> None:
             or [model_hg_weight(meta, net, 0.0)]
     except (PolicyError, ValueError) as exc:
         raise SystemExit(f"error: --hg-weight: {exc}") from None
-    try:
-        rules = [model_targets(meta, net, r) for r in args.targets.split(",") if r] \
-            or [model_targets(meta, net, "")]
-    except PolicyError as exc:
-        raise SystemExit(f"error: --targets: {exc}") from None
+    rules = [r for r in args.targets.split(",") if r]
     if any(r not in TARGET_RULES for r in rules):
-        raise SystemExit(f"error: --targets must be {' or '.join(TARGET_RULES)}")
+        raise SystemExit(f"error: --targets must be {' and/or '.join(TARGET_RULES)}")
+    try:
+        rules = rules or [model_targets(meta, net, "")]
+    except PolicyError as exc:
+        raise SystemExit(f"error: {exc}") from None
     fast = NumpyGatMat(net)  # the plugin's numpy mirror of the network, batched
     lines = []
     for temperature, weight, rule in ((float(t), w, r) for t in args.temperature.split(",")

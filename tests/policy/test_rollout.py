@@ -168,10 +168,14 @@ def test_rollouts_of_part_episodes_join_up_to_the_whole_one(grid):
         offset += len(p)
 
 
-def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, grid):
+def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, irregular):
     """docs/learned/batched_eval.py at a near-greedy temperature: the runs `patrol eval`
-    makes from the same seeds (start nodes, metrics and intervals), written as colour_split.py
-    and interval_shape.py read them."""
+    makes from the same seeds (start nodes, metrics and intervals), under either target rule,
+    written as colour_split.py and interval_shape.py read them. The two draw their moves from
+    different random streams, so the test needs moves that no draw can change: irregular, whose
+    lack of symmetry leaves no two moves with equal logits (on grid mirror-image moves tie), and
+    a temperature at which logits 1e-4 apart (the exclusive rule's second-best moves came that
+    close) still give one move all the probability."""
     import json
     import subprocess
     import sys
@@ -179,19 +183,22 @@ def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, grid):
 
     net = make_net("history", seed=4)
     path = tmp_path / "m.pt"
-    save_checkpoint(path, net, {"map": "grid", "robots": 3})
+    save_checkpoint(path, net, {"map": "irregular", "robots": 4})
     script = Path(__file__).resolve().parents[2] / "docs" / "learned" / "batched_eval.py"
     out = tmp_path / "runs.jsonl"
-    proc = subprocess.run([sys.executable, str(script), "--map", "grid", "--robots", "3",
-                           "--model", str(path), "--temperature", "0.0001", "--seed", "20",
-                           "--runs", "3", "--steps", "400", "--out", str(out)],
-                          capture_output=True, text=True)
+    proc = subprocess.run([sys.executable, str(script), "--map", "irregular", "--robots", "4",
+                           "--model", str(path), "--temperature", "1e-6", "--seed", "20",
+                           "--runs", "3", "--steps", "400", "--targets", "shared,exclusive",
+                           "--out", str(out)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     runs = [json.loads(line) for line in out.read_text().splitlines()]
-    spec = resolve_policies([f"gat_mat:model={path},temperature=0.0001"])[0]
-    assert [r["seed"] for r in runs] == [20, 21, 22]
+    assert [(r["seed"], r["params"]["targets"]) for r in runs] == \
+        [(s, "shared") for s in (20, 21, 22)] + [(s, "exclusive") for s in (20, 21, 22)]
     for r in runs:
-        res = run_one(grid, 3, spec, r["seed"], 400)
+        spec = resolve_policies([f"gat_mat:model={path},temperature=1e-6,"
+                                 f"targets={r['params']['targets']}"])[0]
+        res = run_one(irregular, 4, spec, r["seed"], 400)
         assert r["start_nodes"] == list(res.start_nodes)
         assert r["agi"] == res.metrics.agi and r["entropy"] == res.metrics.entropy
         assert r["intervals"] == res.intervals
+    assert any(a["intervals"] != b["intervals"] for a, b in zip(runs[:3], runs[3:]))  # the rule acted

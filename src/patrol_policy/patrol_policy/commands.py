@@ -149,8 +149,8 @@ def _run_train(args):
                     gamma=args.gamma, gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
-                    hg_weight_max=args.hg_weight_max, exclusive_targets=args.targets == "exclusive",
-                    update_epochs=args.epochs,
+                    hg_weight_max=args.hg_weight_max,
+                    exclusive_targets=args.targets == "exclusive", update_epochs=args.epochs,
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
     if args.default_hg_weight is not None:
