@@ -22,8 +22,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from ros_support import BIN, SCRIPTS, Stack  # noqa: E402
 
 # Domains 1..100 (Fast DDS maps each to its own ports); start from this process's id so that two
-# test sessions running at once are unlikely to share one.
-_DOMAINS = itertools.count((os.getpid() * 7) % 100)
+# test sessions running at once are unlikely to share one. PATROL_TEST_DOMAINS=LO-HI gives a test
+# session a range of its own (for several checkouts tested at once on one machine).
+_DOMAIN_RANGE = tuple(int(x) for x in os.environ.get("PATROL_TEST_DOMAINS", "1-100").split("-"))
+_DOMAINS = itertools.count((os.getpid() * 7) % (_DOMAIN_RANGE[1] - _DOMAIN_RANGE[0] + 1))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
@@ -73,7 +75,8 @@ def ros_session_env(ros_tmp_root):
 
 @pytest.fixture
 def domain_id() -> int:
-    return next(_DOMAINS) % 100 + 1
+    low, high = _DOMAIN_RANGE
+    return low + next(_DOMAINS) % (high - low + 1)
 
 
 @pytest.fixture
