@@ -1,8 +1,8 @@
 """PPO update time with the network's GAT attention against the direct dense form it replaced in
-session 17 (score every pair i, j of the M nodes, mask to N(i), average the heads'
-alpha_k @ W^k h), in one process, alternating, so the machine's noise hits both alike: each
+commit e27e515 (2026-12-16: score every pair i, j of the M nodes, mask to N(i), average the
+heads' alpha_k @ W^k h), in one process, alternating, so the machine's noise hits both alike: each
 repeat updates on one fixed batch of episodes with each variant. (Rollouts act through the
-numpy mirror of the network since session 18, so the torch attention is no longer part of
+numpy mirror of the network since commit 97426f6, so the torch attention is no longer part of
 them: benchmarks/bench_rollout.py times those.)
 
     .venv/bin/python benchmarks/bench_attention.py [--repeats 3] [--gat-blocks 3]

@@ -1,5 +1,6 @@
-"""Rollout time of the trainer (16 episodes of 1000 steps at once) with its acting as it was in
-session 17 and as it is now, in one process, alternating, so the machine's noise hits all alike:
+"""Rollout time of the trainer (16 episodes of 1000 steps at once) with its acting as it was before
+commit 97426f6 (2026-12-17) and as it is now, in one process, alternating, so the machine's
+noise hits all alike:
 
 - "torch act, old gains": every batch of decisions through the torch network under
   inference_mode, and `VisitMemory.gains` recomputing H(v) and every log at each call
@@ -25,7 +26,7 @@ from patrol_policy.ppo import PPOConfig, Trainer
 
 
 def torch_act(trainer):
-    """Session 17's `Trainer.act`: the torch network for every batch of decisions."""
+    """`Trainer.act` before 97426f6: the torch network for every batch of decisions."""
 
     @torch.inference_mode()
     def act(inp_np):
@@ -38,7 +39,7 @@ def torch_act(trainer):
 
 
 def old_gains(self, intervals):
-    """Session 17's `VisitMemory.gains`: H(v) before and after, from scratch at every call."""
+    """`VisitMemory.gains` before 97426f6: H(v) before and after, from scratch at every call."""
     b = np.asarray(intervals, dtype=np.int64) // self.bin_width
     width = self.counts.shape[1]
     nodes = np.arange(self.n.shape[0])
@@ -51,7 +52,7 @@ def old_gains(self, intervals):
 
 
 def old_update(self, last_visit):
-    """Session 17's `VisitMemory.update`: the counts only, no gains' part kept per node."""
+    """`VisitMemory.update` before 97426f6: the counts only, no gains' part kept per node."""
     last = np.asarray(last_visit, dtype=np.int64)
     moved = np.nonzero(last > self.seen)[0]
     for v in moved:

@@ -1,4 +1,4 @@
-"""Shared fixtures for the gat_mat tests: maps, a batch of decisions, the docs-script runner."""
+"""Shared fixtures for the gat_mat tests: maps, a batch of decisions, the experiment-script runner."""
 
 import json
 import subprocess
@@ -35,15 +35,15 @@ def grid_batch(grid):
         GraphTensors.from_context(ctx)
 
 
-DOCS_LEARNED = Path(__file__).resolve().parents[2] / "docs" / "learned"
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "experiments"
 
 
 @pytest.fixture
-def run_docs_script(tmp_path):
-    """Run a docs/learned script on a runs.jsonl made of the given runs -> CompletedProcess."""
+def run_experiment_script(tmp_path):
+    """Run an experiments/ script on a runs.jsonl made of the given runs -> CompletedProcess."""
     def run(script, runs, *args):
         path = tmp_path / "runs.jsonl"
         path.write_text("".join(json.dumps(r) + "\n" for r in runs))
-        return subprocess.run([sys.executable, str(DOCS_LEARNED / script), *args, str(path)],
+        return subprocess.run([sys.executable, str(EXPERIMENTS / script), *args, str(path)],
                               capture_output=True, text=True)
     return run

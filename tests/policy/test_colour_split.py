@@ -1,9 +1,9 @@
-"""docs/learned/colour_split.py: runs split by start colour and re-weighted, worked by hand."""
+"""experiments/colour_split.py: runs split by start colour and re-weighted, worked by hand."""
 
 import pytest
 
 
-def test_split_and_reweighting_by_hand(run_docs_script):
+def test_split_and_reweighting_by_hand(run_experiment_script):
     # grid's 5 x 5 nodes: node (r, c) = 5r + c has colour (r + c) % 2, so 0, 2, 4 are one colour
     # (13 nodes) and 0, 1, 2 mixed. Three distinct uniform start nodes all fall on one colour
     # with probability (C(13, 3) + C(12, 3)) / C(25, 3) = (286 + 220) / 2300 = 0.22.
@@ -12,7 +12,7 @@ def test_split_and_reweighting_by_hand(run_docs_script):
             dict(base, start_nodes=[0, 1, 2], agi=44.0, entropy=60.0),
             dict(base, start_nodes=[6, 7, 8], agi=46.0, entropy=62.0),
             dict(base, robots=2, start_nodes=[0, 1], agi=99.0, entropy=9.0)]  # other team: left out
-    proc = run_docs_script("colour_split.py", runs, "--map", "grid", "--robots", "3")
+    proc = run_experiment_script("colour_split.py", runs, "--map", "grid", "--robots", "3")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0].endswith("0.220")

@@ -1,4 +1,4 @@
-"""docs/learned/interval_shape.py: per-node H, its Miller–Madow estimate and the best entropy
+"""experiments/interval_shape.py: per-node H, its Miller–Madow estimate and the best entropy
 for the same moments, on runs made up so that the first two can be worked by hand."""
 
 import math
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "docs" / "learned" / "interval_shape.py"
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "interval_shape.py"
 
 
 def _rows(stdout):
@@ -16,12 +16,12 @@ def _rows(stdout):
             for line in stdout.splitlines()[1:]}
 
 
-def test_hand_worked_nodes(run_docs_script):
+def test_hand_worked_nodes(run_experiment_script):
     # grid starts 0 and 1 are neighbours, so of two colours: "mixed"; node 0 after its first
     # interval: 9, 9, 18, 18 -> bins {0: 2, 1: 2}: H = ln 2, K = 2, n = 4; node 1: always 10
     run = {"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0,
            "start_nodes": [0, 1], "intervals": [[3, 9, 9, 18, 18], [4, 10, 10, 10], [7]]}
-    proc = run_docs_script("interval_shape.py", [run])
+    proc = run_experiment_script("interval_shape.py", [run])
     assert proc.returncode == 0, proc.stderr
     nodes, h, mm, best = _rows(proc.stdout)[("p", "mixed")]
     assert nodes == 2  # node 2 has too few intervals to count
@@ -47,7 +47,7 @@ def test_best_distribution_has_the_moments_and_the_maximum_entropy_form():
     assert coeffs[0] < 0 and residual[0] < 1e-12
 
 
-def test_a_run_without_intervals_is_refused(run_docs_script):
-    proc = run_docs_script("interval_shape.py", [{"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0,
+def test_a_run_without_intervals_is_refused(run_experiment_script):
+    proc = run_experiment_script("interval_shape.py", [{"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0,
                             "start_nodes": [0, 1]}])
     assert proc.returncode != 0 and "no 'intervals'" in proc.stderr

@@ -169,7 +169,7 @@ def test_rollouts_of_part_episodes_join_up_to_the_whole_one(grid):
 
 
 def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, irregular):
-    """docs/learned/batched_eval.py at a near-greedy temperature: the runs `patrol eval`
+    """experiments/batched_eval.py at a near-greedy temperature: the runs `patrol eval`
     makes from the same seeds (start nodes, metrics and intervals), under either target rule,
     written as colour_split.py and interval_shape.py read them. The two draw their moves from
     different random streams, so the test needs moves that no draw can change: irregular, whose
@@ -184,7 +184,7 @@ def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, irregular):
     net = make_net("history", seed=4)
     path = tmp_path / "m.pt"
     save_checkpoint(path, net, {"map": "irregular", "robots": 4})
-    script = Path(__file__).resolve().parents[2] / "docs" / "learned" / "batched_eval.py"
+    script = Path(__file__).resolve().parents[2] / "experiments" / "batched_eval.py"
     out = tmp_path / "runs.jsonl"
     proc = subprocess.run([sys.executable, str(script), "--map", "irregular", "--robots", "4",
                            "--model", str(path), "--temperature", "1e-6", "--seed", "20",

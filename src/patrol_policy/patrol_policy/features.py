@@ -21,37 +21,21 @@ its decisions, every node whose last visit moved since the robot's previous deci
 interval (two visits of a node between two decisions of one robot count as one). The memory
 lives with the robot's policy instance; training keeps one per robot in the same way.
 
-The `spread` feature set adds, per node m, H(m) itself / HISTORY_SCALE: how spread m's intervals
-are so far. Low values everywhere mean a team whose visits can only fall on a coarse lattice of
-times (on grid: every robot started on one colour, so every interval is a multiple of 18), where
-entropy has to come from wider spreads than with mixed starts.
-
-The `lookahead` feature set adds to `history`, per node m, the same gain for an arrival one, two
-and three entropy bins later (Δ + 10, + 20, + 30 steps): the shape of m's interval histogram
-just beyond the soonest arrival. Why: a visit's own gain says whether that interval's bin is
-rare, not whether waiting a little would fill a rarer one, and H_G is computed from the
-intervals a run actually had (about 66 per node at T = 5000), so a team that fills each node's
-bins evenly on purpose scores higher than one whose intervals fall like independent draws
-from the same distribution.
-
-The `visits` feature set adds to `history`, per node m, how far m's visits lag behind the
-team's average: (mean over nodes of n − n(m)) / VISIT_DEFICIT_SCALE, clipped to
-±VISIT_DEFICIT_CAP, n = the intervals the robot has seen per node. Why: AGI is the mean over nodes of
-(μ(v) + σ(v)² / μ(v)) / 2 for mean interval μ and spread σ, and for a fixed number of visits
-the first term is smallest when every node gets the same share. The `history` models visit
-grid's degree-2 nodes every ~85 steps and its degree-4 ones every ~67 (about 0.5 AGI points
-more than equal rates at the same spreads, which H_G would buy back at ~2 nats per point),
-and idleness alone does not show that a node keeps coming last. (Tried on grid: the models
-evened the rates but spent the gain on spread without more H_G; README, "What was tried".)
+The other sets extend `history`, per node m (docs/learned.md has the table; docs/experiments.md
+what each gave):
+- `spread`: H(m) itself / HISTORY_SCALE, how spread m's intervals are so far (low everywhere
+  when the team's visits can only fall on a coarse lattice of times: on grid, every robot
+  started on one colour, so every interval is a multiple of 18);
+- `lookahead`: the same gain for an arrival LOOKAHEAD_OFFSETS steps (one, two and three entropy
+  bins) after the soonest one, i.e. whether waiting a little would fill a rarer bin of m;
+- `visits`: how far m's visits lag behind the team's average, (mean over nodes of n − n(m)) /
+  VISIT_DEFICIT_SCALE clipped to ±VISIT_DEFICIT_CAP, n = the intervals the robot has seen per
+  node: a node that keeps coming last, which idleness alone does not show.
 
 A weight-conditioned model (`patrol train --hg-weight-max`) reads one more column after its
 feature set's: the λ of the H_G reward (vec_env.py), the same at every node. Each training
-episode draws its own λ from a range, so one model learns the whole family of trade-offs and
-the operating point (how much AGI a nat of H_G is worth) becomes a run-time choice, the
-plugin's `hg_weight`, next to the temperature. Why: a training lands wherever its seed puts it
-along the trade-off, and the temperature can move a model only towards more AGI (its lowest
-setting is already the most efficient), at fewer nats per AGI point than λ does. (Tried on
-grid: the two models trained so far hardly used the column; README, "What was tried".)
+episode draws its own λ from a range, so the operating point (how much AGI a nat of H_G is
+worth) is a run-time choice, the plugin's `hg_weight`, next to the temperature.
 
 The plugin (one decision) and the vectorised trainer (many) both call `decision_inputs`, so a
 model sees the same numbers in `patrol eval`, in training and in ROS.

@@ -25,9 +25,8 @@ Paper §III-A, from its text:
   robot earlier in the buffer is heading to, unless that leaves none (`unclaimed_slots`). Only
   the final logits: the glimpse still sees every neighbour, so the rule can be switched on for
   a model trained without it (the plugin's `targets`). Why: a second robot sent to a node that
-  one is already heading to mostly makes a visit that resets almost no idleness; the shipped
-  grid model did that at 0.2 % of its decisions, and forbidding it lowered its AGI by 0.06
-  points at the same H_G (README, "Exclusive targets").
+  one is already heading to mostly makes a visit that resets almost no idleness (docs/learned.md,
+  "Exclusive targets").
 
 No parameter is sized by M or N: one model runs on any map and team size. Heads are split and
 merged per sample (B stays the leading axis everywhere), so samples of a batch never mix.

@@ -16,8 +16,7 @@ Optional interval-surprise bonus (`hg_bonus` > 0, off by default): H_G is the en
 node's binned revisit intervals, so a visit whose interval falls in a bin that node has seldom
 seen this episode earns the robot that made it hg_bonus · (1 − γ) · (−ln p̂), p̂ = (count of
 that bin + 1) / (visits so far + 10). It rewards spreading the intervals, which the −IGI reward
-alone never does. (Tried on grid; it did not move the trade-off: its mean is positive, so it
-also pays for visiting often.)
+alone never does; its mean is positive, so it also pays for visiting often.
 
 Optional H_G reward (`hg_weight` = λ > 0, off by default): each visit that changes its node's
 H(v) by ΔH (`IdlenessTracker.node_entropy`, the metrics module's own term) earns the robot(s)

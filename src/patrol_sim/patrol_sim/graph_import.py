@@ -4,7 +4,7 @@ Format: six header numbers (vertex count, image width, image height, metres per 
 y offset), then per vertex: id, x px, y px, neighbour count, and per neighbour: id, compass
 direction, integer cost in pixels. All vertices are patrol nodes.
 
-Conversion rule (documented in the README): coordinates in metres are `px * resolution + offset`;
+Conversion rule (docs/maps.md): coordinates in metres are `px * resolution + offset`;
 an edge's travel time in steps is its cost in metres divided by `metres_per_step` (default 1 m
 per step), rounded, at least 1. When the two directions of an edge carry different costs the
 smaller one is used, since the corridor is the same.

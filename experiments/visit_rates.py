@@ -16,7 +16,7 @@ some nodes more often than others. The script prints both terms per policy label
 group (as `colour_split.py` / `interval_shape.py` group them), and the mean interval per node
 degree in the action graph:
 
-    python docs/learned/visit_rates.py results/reproduce/grid_runs.jsonl
+    python experiments/visit_rates.py results/reproduce/grid_runs.jsonl
 
 It reads runs.jsonl files with per-run `intervals` (`patrol eval`, `patrol reproduce`,
 `batched_eval.py`). As in `interval_shape.py`, the first interval of a node (from t = 0) is

@@ -15,7 +15,7 @@ independent draws from the best distribution for their AGI: the shape is right a
 the gap is the plug-in bias of n draws, which only a policy that fills each node's bins evenly
 on purpose (stratifies) can recover. If Miller–Madow ≥ H*, the policy already stratifies.
 
-    python docs/learned/interval_shape.py results/reproduce/grid_runs.jsonl
+    python experiments/interval_shape.py results/reproduce/grid_runs.jsonl
 
 reads runs.jsonl files with per-run `intervals` (`patrol eval`, `patrol reproduce`,
 `batched_eval.py`) and prints the per-node means per policy label, for runs whose robots start

@@ -7,12 +7,12 @@ are the ones `patrol eval --seed S --runs R` makes (the same start nodes from th
 the same engine, features, visit memories and target rule; the trainer's rollout and `patrol
 eval` make identical decisions, `tests/policy/test_rollout.py`), but the moves are sampled from
 another random stream, so single runs differ and means agree within their noise. Used to choose
-among trainings; the numbers the README reports as results come from `patrol eval` / `patrol
+among trainings; the numbers the docs report as results come from `patrol eval` / `patrol
 reproduce`.
 
-    python docs/learned/batched_eval.py --map grid --robots 3 --model grid.pt \
+    python experiments/batched_eval.py --map grid --robots 3 --model grid.pt \
         --temperature 0.1,0.5 --seed 1000 --runs 200 --out runs.jsonl
-    python docs/learned/colour_split.py --map grid --robots 3 runs.jsonl
+    python experiments/colour_split.py --map grid --robots 3 runs.jsonl
 
 writes one JSON line per run (map, robots, policy, params, seed, start_nodes, agi, entropy,
 intervals), the fields `colour_split.py` and `interval_shape.py` read, and prints the mean AGI

@@ -1,8 +1,8 @@
 """How much H_G can any policy reach on a map whose action edges all have one length?
 
-Used for the grid target of the learned strategy (README, "Learned strategy"): it estimates the
-largest mean H_G that *any* policy can reach at a given mean AGI, from three facts of the
-semantics (DESIGN.md §4–5):
+Used for the grid target of the learned strategy (docs/experiments.md, "Why grid is hard"): it
+estimates the largest mean H_G that *any* policy can reach at a given mean AGI, from three facts
+of the semantics (DESIGN.md §4–5):
 
 1. With every action edge L steps long and every robot deciding at t = 0, robots arrive only at
    t = L, 2L, ...: the team makes at most N·⌊T/L⌋ visits, every interval is a multiple of L,
@@ -23,7 +23,7 @@ resulting ceiling on mean H_G. It is an estimate, not a proof: the per-node visi
 taken equal and the graph's own constraints on where robots can be are ignored, so a real
 policy stays below it.
 
-    python docs/learned/entropy_limit.py --map grid --robots 3 --steps 5000 --agi 43.49
+    python experiments/entropy_limit.py --map grid --robots 3 --steps 5000 --agi 43.49
 """
 
 from __future__ import annotations

@@ -3,11 +3,11 @@
 On a bipartite action graph whose edges all take the same time (grid), a robot changes colour at
 every arrival. When all robots start on one colour, every node is only visited at even (or only
 at odd) multiples of the edge time, so every revisit interval is an even multiple and H_G is
-much lower for any policy (README, "Why grid is hard"). How many of a batch's seeds start that
-way therefore moves a batch's mean H_G: 13 of the 50 reproduce seeds on grid, 7 of the 40
-held-out seeds 1000–1039, against about 22 % expected.
+much lower for any policy (docs/experiments.md, "Why grid is hard"). How many of a batch's
+seeds start that way therefore moves a batch's mean H_G: 13 of the 50 reproduce seeds on grid,
+7 of the 40 held-out seeds 1000–1039, against about 22 % expected.
 
-    python docs/learned/colour_split.py --map grid --robots 3 results/reproduce/grid_runs.jsonl
+    python experiments/colour_split.py --map grid --robots 3 results/reproduce/grid_runs.jsonl
 
 prints, per policy label, mean AGI and H_G over the one-colour runs, the mixed runs, and the
 mean re-weighted to the expected share of one-colour starts (uniform distinct start nodes, as
