@@ -47,6 +47,21 @@ def int_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got '{text}'") from None
 
 
+def attack_durations_arg(text: str) -> list[int]:
+    from patrol_sim.attacks import check_durations
+
+    try:
+        return check_durations(int_list(text))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_attack_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--attack-durations", type=attack_durations_arg, default=None, metavar="D,D",
+                   help="attack lengths (steps) for the capture probabilities, e.g. 20,45 "
+                        "(default: R/2 and R, R = the map's ideal revisit interval lap/N)")
+
+
 def add_run_arguments(p: argparse.ArgumentParser, policy: bool = True) -> None:
     """Flags shared by the commands that run the simulator."""
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
@@ -143,6 +158,7 @@ def eval_command(sub, name):
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn per run")
     p.add_argument("--trace", action="store_true", help="also record every visit in runs.jsonl")
+    add_attack_argument(p)
     p.add_argument("--out", help="directory for summary.json, runs.jsonl, agi.png, entropy.png")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(run=_run_eval)
@@ -152,7 +168,8 @@ def _run_eval(args):
     from tqdm import tqdm
 
     from patrol_sim.engine import check_start_nodes
-    from patrol_sim.evaluation import evaluate, format_table, resolve_policies, summarize, write_results
+    from patrol_sim.evaluation import (evaluate, format_attack_table, format_table, resolve_policies,
+                                       summarize, write_results)
     from patrol_sim.files import prepare_output_dir
 
     m = load_team_map(args)
@@ -169,13 +186,17 @@ def _run_eval(args):
             bar.update(1)
 
         results = evaluate(m, args.robots, specs, args.runs, args.steps, args.seed, args.order,
-                           args.trace, args.entropy_bin, args.start_nodes, progress)
+                           args.trace, args.entropy_bin, args.start_nodes, progress,
+                           args.attack_durations)
     inputs = {"map": m.name, "robots": args.robots, "runs": args.runs, "steps": args.steps,
               "seed": args.seed, "order": args.order, "entropy_bin": args.entropy_bin,
               "start_nodes": args.start_nodes, "policies": [s.label for s in specs]}
     summary = summarize(results, inputs)
     print(f"map {m.name}, {args.robots} robots, T = {args.steps}, {args.runs} runs (mean ± std)")
     print(format_table(summary))
+    print("\ncapture probability of an attack of d steps at a node (mean ± std over runs; "
+          "null: undefined, docs/attacks.md)")
+    print(format_attack_table(summary))
     if args.out:
         write_results(args.out, results, summary, f"{m.name}, N = {args.robots}")
         print(f"results in {args.out}")

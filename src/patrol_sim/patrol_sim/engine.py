@@ -203,6 +203,7 @@ class RunResult:
     visits: list[list[int]] | None = field(default=None)
     policies: list[str] | None = field(default=None)  # per robot, when they differ
     label: str = ""  # what tables call this policy (name, or name:params when repeated)
+    attacks: dict | None = field(default=None)  # patrol_sim.attacks.attacks_record, when computed
 
     def record(self) -> dict:
         """One `runs.jsonl` line (DESIGN.md §8)."""
@@ -219,6 +220,8 @@ class RunResult:
             "decisions": self.decisions,
             "intervals": self.intervals,
         }
+        if self.attacks is not None:
+            rec["attacks"] = self.attacks
         if self.policies is not None:
             rec["policies"] = self.policies
         if self.visits is not None:

@@ -6,6 +6,7 @@ import json
 import statistics
 from dataclasses import dataclass, field
 
+from patrol_sim.attacks import ATTACK_KEYS, attacks_record, check_durations, map_default_durations
 from patrol_sim.engine import Engine, RunResult, run_episode
 from patrol_sim.files import StagedFiles, prepare_output_dir
 from patrol_sim.maps import PatrolMap, check_team
@@ -48,13 +49,24 @@ def resolve_policies(specs: list[str]) -> list[PolicySpec]:
     return out
 
 
+def attack_durations_for(patrol_map: PatrolMap, robots: int, durations=None) -> list[int]:
+    """The given attack durations, checked, or the map's default ones (docs/attacks.md)."""
+    if durations is None or len(durations) == 0:
+        return map_default_durations(patrol_map, robots)
+    return check_durations(durations)
+
+
 def run_one(patrol_map: PatrolMap, robots: int, spec: PolicySpec, seed: int, steps: int,
             order: str = "id", start_nodes=None, trace: bool = False,
-            bin_width: int = DEFAULT_ENTROPY_BIN) -> RunResult:
+            bin_width: int = DEFAULT_ENTROPY_BIN, attack_durations=None) -> RunResult:
+    """One seeded run, with its attack figures (`attack_durations`; None = the map's default)."""
     engine = Engine(patrol_map, robots, seed=seed, steps=steps, start_nodes=start_nodes,
                     order=order, trace=trace, bin_width=bin_width)
-    return run_episode(engine, spec.build(patrol_map, robots, seed), spec.name, spec.params,
-                       spec.label)
+    result = run_episode(engine, spec.build(patrol_map, robots, seed), spec.name, spec.params,
+                         spec.label)
+    result.attacks = attacks_record(result.intervals, steps,
+                                    attack_durations_for(patrol_map, robots, attack_durations))
+    return result
 
 
 def check_batch(patrol_map: PatrolMap, robots: int, runs: int, steps: int, bin_width: int) -> None:
@@ -68,16 +80,17 @@ def check_batch(patrol_map: PatrolMap, robots: int, runs: int, steps: int, bin_w
 
 def evaluate(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec], runs: int, steps: int,
              seed: int = 0, order: str = "id", trace: bool = False,
-             bin_width: int = DEFAULT_ENTROPY_BIN, start_nodes=None, progress=None
-             ) -> dict[str, list[RunResult]]:
+             bin_width: int = DEFAULT_ENTROPY_BIN, start_nodes=None, progress=None,
+             attack_durations=None) -> dict[str, list[RunResult]]:
     """Run k of every policy uses seed `seed + k` (so every policy sees the same start nodes)."""
     check_batch(patrol_map, robots, runs, steps, bin_width)
+    durations = attack_durations_for(patrol_map, robots, attack_durations)
     results: dict[str, list[RunResult]] = {}
     for spec in specs:
         batch = []
         for k in range(runs):
             batch.append(run_one(patrol_map, robots, spec, seed + k, steps, order, start_nodes,
-                                 trace, bin_width))
+                                 trace, bin_width, durations))
             if progress is not None:
                 progress(spec.label, batch[-1])
         results[spec.label] = batch
@@ -94,12 +107,33 @@ def _stats(values) -> dict:
     }
 
 
+def attack_summary(records: list[dict]) -> dict:
+    """Per duration, each attack figure's mean/std/min/max over the runs that define it (None
+    when none does) and `<figure>_null_runs`, the number of runs left out."""
+    out = {}
+    for d in records[0]["attacks"]:
+        entry = {}
+        for key in ATTACK_KEYS:
+            values = [r["attacks"][d][key] for r in records]
+            defined = [v for v in values if v is not None]
+            entry[key] = _stats(defined) if defined else None
+            entry[f"{key}_null_runs"] = len(values) - len(defined)
+        out[d] = entry
+    return out
+
+
 def summarize(results: dict[str, list[RunResult]], inputs: dict) -> dict:
+    """Per policy: mean/std/min/max of AGI, H_G, WI and, when the runs carry them, the attack
+    figures (`attacks`; the durations are added to the inputs as `attack_durations`)."""
     policies = {}
+    inputs = dict(inputs)
     for label, batch in results.items():
         entry = {"policy": batch[0].policy, "params": batch[0].params, "runs": len(batch)}
         for key in SUMMARY_KEYS:
             entry[key] = _stats(getattr(r.metrics, key) for r in batch)
+        if batch[0].attacks is not None:
+            entry["attacks"] = attack_summary([{"attacks": r.attacks} for r in batch])
+            inputs.setdefault("attack_durations", [int(d) for d in batch[0].attacks])
         policies[label] = entry
     return {"inputs": inputs, "policies": policies}
 
@@ -108,11 +142,45 @@ def format_table(summary: dict) -> str:
     rows = [("policy", "AGI", "H_G", "worst idleness")]
     for label, e in summary["policies"].items():
         rows.append((label, *(f"{e[k]['mean']:.2f} ± {e[k]['std']:.2f}" for k in SUMMARY_KEYS)))
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
+    return _aligned(rows)
+
+
+def attack_columns(summary: dict) -> list[tuple[str, str, str]]:
+    """(header, duration, figure) of each attack column of the tables."""
+    cols = []
+    for d in summary["inputs"].get("attack_durations", []):
+        cols += [(f"random d={d}", str(d), "random"), (f"random worst d={d}", str(d), "random_worst"),
+                 (f"timing d={d}", str(d), "timing")]
+    return cols
+
+
+def attack_cell(entry: dict, duration: str, key: str) -> str:
+    """mean ± std of one figure, with the runs that left it undefined, e.g. `0.71 ± 0.03 (2 null)`."""
+    a = entry["attacks"][duration]
+    nulls = a[f"{key}_null_runs"]
+    if a[key] is None:
+        return f"null ({nulls} runs)"
+    cell = f"{a[key]['mean']:.3f} ± {a[key]['std']:.3f}"
+    return cell + (f" ({nulls} null)" if nulls else "")
+
+
+def _aligned(rows) -> str:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths)))
              for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
+
+
+def format_attack_table(summary: dict) -> str:
+    """Capture probabilities per policy and duration (empty when the runs carry none)."""
+    cols = attack_columns(summary)
+    if not cols:
+        return ""
+    rows = [("policy", *(c[0] for c in cols))]
+    for label, e in summary["policies"].items():
+        rows.append((label, *(attack_cell(e, d, key) for _, d, key in cols)))
+    return _aligned(rows)
 
 
 def write_results(out_dir, results: dict[str, list[RunResult]], summary: dict, title: str) -> None:
