@@ -219,11 +219,16 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
     out = tmp_path / "frontier"
     proc = _patrol("frontier", "--map", "grid", "--robots", "3", "--temperature", "0.5,2",
                    "--runs", "2", "--steps", "200", "--baselines", "greedy", "--out", str(out),
+                   "--attack-durations", "30,10",
                    "--no-progress")
     assert proc.returncode == 0, proc.stderr
     text = (out / "frontier.md").read_text()
     assert "gat_mat T=0.5" in text and "gat_mat T=2" in text and "greedy" in text
     assert (out / "frontier.png").stat().st_size > 1000
+    assert (out / "frontier_attack.png").stat().st_size > 1000
+    front = json.loads((out / "summary.json").read_text())
+    assert front["inputs"]["attack_durations"] == [10, 30]
+    assert "timing d=10" in text and "timing d=30" in text and "random d=10" in text
     rep = tmp_path / "rep"
     proc = _patrol("reproduce", "--runs", "2", "--steps", "150", "--out", str(rep), "--no-progress")
     assert proc.returncode == 0, proc.stderr
@@ -243,6 +248,14 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
                                             "targets": targets}
         section = md.split(f"## {name}")[1].split("##")[0]
         assert f"gat_mat: model `{path.name}`, temperature {temperature:g}, targets {targets}" in section
+        # the attack figures at the map's default durations, as columns of its table
+        durations = summary[name]["inputs"]["attack_durations"]
+        assert len(durations) == 2
+        header = next(line for line in section.splitlines() if line.startswith("| policy"))
+        for d in durations:
+            for col in (f"random d={d}", f"random worst d={d}", f"timing d={d}"):
+                assert f"| {col} |" in header + " |"
+        assert "timing" in summary[name]["policies"]["greedy"]["attacks"][str(durations[0])]
 
 
 def test_critic_time_trains_resumes_and_must_match_on_resume(tmp_path):

@@ -388,6 +388,9 @@ class _Watch:
         final = decode_metrics(self.metrics[-1])
         assert final["message"] == "complete" and final["step"] == steps
         assert (final["agi"], final["worst_idleness"]) == (rec["agi"], rec["worst_idleness"])
+        # the final status carries the results file's attack figures (map default durations)
+        assert final["attacks"] == rec["attacks"] and list(rec["attacks"]) == ["39", "78"]
+        assert all("attacks" not in decode_metrics(msg) for msg in self.metrics[:-1])
         # the map is latched: a node that joins after the run still gets it
         got = []
         peer.node.create_subscription(String, names.MAP, got.append, qos.LATCHED)

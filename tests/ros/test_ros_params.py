@@ -30,6 +30,9 @@ BAD = [
     ("coordinator", {"fallback": "telepathy"}, "unknown policy 'telepathy'"),
     ("metrics", {"entropy_bin": 0}, "parameter 'entropy_bin': must be at least 1"),
     ("metrics", {"output": "/proc/no/such/dir/run.json"}, "cannot write to output directory"),
+    ("metrics", {"attack_durations": [20, 0]},
+     "parameter 'attack_durations': attack durations must be integers >= 1"),
+    ("metrics", {"attack_durations": [20, 20]}, "attack duration 20 given twice"),
 ]
 
 

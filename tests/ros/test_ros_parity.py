@@ -1,6 +1,7 @@
 """Lockstep parity: `patrol launch --rate 0` (separate processes over DDS) gives the run that
 `patrol eval --runs 1` gives offline, on a synchronous map (grid) and an asynchronous one
-(irregular), for every bundled strategy, per-robot policies and a random decision order."""
+(irregular), for every bundled strategy, per-robot policies and a random decision order; the
+attack figures too (the metrics node's `attack_durations` parameter, or the map's default)."""
 
 from __future__ import annotations
 
@@ -11,21 +12,23 @@ from ros_support import BIN, assert_same_run, gat_mat_installed, offline, read_r
 STEPS = 400
 
 CASES = [
-    # (map, robots, policies (one spec, or one per robot), order)
-    ("grid", 3, ["greedy"], "id"),
-    ("grid", 3, ["cbls"], "id"),
-    ("grid", 3, ["random"], "id"),
-    ("irregular", 4, ["greedy"], "id"),
-    ("irregular", 4, ["cbls"], "id"),
-    ("irregular", 4, ["random"], "id"),
-    ("irregular", 4, ["greedy", "cbls:lookahead_weight=0.5", "random", "greedy"], "random"),
+    # (map, robots, policies (one spec, or one per robot), order, attack durations (None: default))
+    ("grid", 3, ["greedy"], "id", None),
+    ("grid", 3, ["cbls"], "id", None),
+    ("grid", 3, ["random"], "id", None),
+    ("irregular", 4, ["greedy"], "id", [20, 5]),
+    ("irregular", 4, ["cbls"], "id", None),
+    ("irregular", 4, ["random"], "id", None),
+    ("irregular", 4, ["greedy", "cbls:lookahead_weight=0.5", "random", "greedy"], "random", None),
 ]
 
 
-def _launch(stack, tmp_path, map_name, robots, policies, order, seed, steps):
+def _launch(stack, tmp_path, map_name, robots, policies, order, seed, steps, durations=None):
     out = tmp_path / "out"
     argv = [BIN / "patrol", "launch", "--map", map_name, "--robots", robots, "--steps", steps,
             "--seed", seed, "--order", order, "--rate", "0", "--out", out, "--no-progress"]
+    if durations:
+        argv += ["--attack-durations", ",".join(map(str, durations))]
     for spec in policies:
         argv += ["--policy", spec]
     proc = stack.command("launch", argv)
@@ -36,13 +39,17 @@ def _launch(stack, tmp_path, map_name, robots, policies, order, seed, steps):
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("map_name,robots,policies,order", CASES,
+@pytest.mark.parametrize("map_name,robots,policies,order,durations", CASES,
                          ids=[f"{c[0]}-{'+'.join(p.split(':')[0] for p in c[2])}-{c[3]}" for c in CASES])
-def test_launch_lockstep_equals_offline(stack, tmp_path, map_name, robots, policies, order):
+def test_launch_lockstep_equals_offline(stack, tmp_path, map_name, robots, policies, order,
+                                        durations):
     seed = 3
-    ros, text = _launch(stack, tmp_path, map_name, robots, policies, order, seed, STEPS)
-    ref = offline(map_name, robots, policies[0] if len(policies) == 1 else policies, seed, STEPS, order)
-    assert_same_run(ros, ref)
+    ros, text = _launch(stack, tmp_path, map_name, robots, policies, order, seed, STEPS, durations)
+    ref = offline(map_name, robots, policies[0] if len(policies) == 1 else policies, seed, STEPS,
+                  order, attack_durations=durations)
+    assert_same_run(ros, ref)  # the attack figures included
+    if durations:
+        assert list(ros["attacks"]) == [str(d) for d in sorted(durations)]
     assert set(ros) == set(ref) - {"policies"} | ({"policies"} if len(policies) > 1 else set())
     assert ros["order"] == order and ros["map"] == map_name and ros["robots"] == robots
     if len(policies) == 1:
@@ -54,6 +61,8 @@ def test_launch_lockstep_equals_offline(stack, tmp_path, map_name, robots, polic
     # the launcher prints the metrics it got from the results file
     assert f"AGI {ref['agi']:.3f}" in text and f"worst idleness {ref['worst_idleness']}" in text
     assert "steps/s" in text and "p99" in text
+    for d in ros["attacks"]:
+        assert f"attack of {d} steps caught: random {ros['attacks'][d]['random']:.3f}" in text
 
 
 def _gat_mat_spec(tmp_path, map_name, robots) -> str:

@@ -150,6 +150,14 @@ def test_ros_codecs_idleness_metrics_poses(irregular):
     assert (stamp.sec, stamp.nanosec) == (3, 500_000_000)
     back = decode_metrics(metrics_msg(7, 12.25, 3.5, 40, "running", stamp))
     assert back == {"step": 7, "agi": 12.25, "entropy": 3.5, "worst_idleness": 40, "message": "running"}
+    attacks = {"20": {"random": 0.1 + 0.2, "random_worst": 0.0, "timing": None},
+               "45": {"random": 1 / 3, "random_worst": 0.25, "timing": 2 / 3}}
+    final = metrics_msg(7, 12.25, 3.5, 40, "complete", stamp, attacks=attacks)
+    assert {kv.key for kv in final.status[0].values} >= {"attack.20.timing", "attack.45.random"}
+    assert decode_metrics(final)["attacks"] == attacks  # exact: repr round-trips floats
+    final.status[0].values[-1].key = "attack.x.timing"
+    with pytest.raises(WireError, match="not numbers"):
+        decode_metrics(final)
     poses = poses_msg([(1.0, 2.0, math.pi / 2)], "map", stamp)
     q = poses.poses[0].orientation
     assert poses.header.frame_id == "map" and math.isclose(2 * math.atan2(q.z, q.w), math.pi / 2)

@@ -45,3 +45,4 @@ EXECUTABLES = {
 # The one DiagnosticStatus on /patrol/metrics and the keys of its values.
 METRICS_STATUS_NAME = "patrol metrics"
 METRICS_KEYS = ("step", "agi", "entropy", "worst_idleness")
+ATTACK_KEY_PREFIX = "attack."  # final metrics status: attack.<d>.<figure> (docs/attacks.md)

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from patrol_sim.cli import CLIError
-from patrol_sim.commands import any_int, nonnegative_int, positive_int
+from patrol_sim.commands import add_attack_argument, any_int, nonnegative_int, positive_int
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random")
@@ -195,22 +195,40 @@ def _run_train(args):
 
 
 # -- shared evaluation helpers ----------------------------------------------------------------
-def _evaluate_with_bar(m, robots, specs, runs, steps, seed, bar):
+def _evaluate_with_bar(m, robots, specs, runs, steps, seed, bar, attack_durations=None):
     from patrol_sim.evaluation import evaluate
 
     def progress(label, result):
         bar.set_postfix_str(f"{m.name} {label} AGI {result.metrics.agi:.1f} H_G {result.metrics.entropy:.1f}")
         bar.update(1)
 
-    return evaluate(m, robots, specs, runs, steps, seed, progress=progress)
+    return evaluate(m, robots, specs, runs, steps, seed, progress=progress,
+                    attack_durations=attack_durations)
 
 
-def _table_rows(summary) -> list[tuple[str, str, str, str]]:
-    rows = []
-    for label, e in summary["policies"].items():
-        rows.append((label, *(f"{e[k]['mean']:.2f} ± {e[k]['std']:.2f}"
-                              for k in ("agi", "entropy", "worst_idleness"))))
-    return rows
+def _mean_std(key):
+    return lambda e: f"{e[key]['mean']:.2f} ± {e[key]['std']:.2f}"
+
+
+METRIC_COLUMNS = (("AGI", _mean_std("agi")), ("H_G", _mean_std("entropy")),
+                  ("worst idleness", _mean_std("worst_idleness")))
+
+
+def attack_table_columns(summary, figures=("random", "random_worst", "timing")) -> list:
+    """(header, cell of a summary entry) for the attack figures of a summary, per duration."""
+    from patrol_sim.evaluation import attack_cell, attack_columns
+
+    return [(header, lambda e, d=d, key=key: attack_cell(e, d, key))
+            for header, d, key in attack_columns(summary) if key in figures]
+
+
+def _table(summary, columns, names=None) -> tuple[list[str], list[tuple[str, ...]]]:
+    """Header and one row per policy of a summary: its name (`names[label]` if given) and one
+    cell per (header, cell function) column; generic over policies and columns."""
+    header = ["policy", *(c[0] for c in columns)]
+    rows = [((names or {}).get(label, label), *(cell(e) for _, cell in columns))
+            for label, e in summary["policies"].items()]
+    return header, rows
 
 
 def _markdown(header, rows) -> str:
@@ -227,6 +245,7 @@ def reproduce_command(sub, name):
     p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
     p.add_argument("--temperature", type=_positive_float, default=None,
                    help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
+    add_attack_argument(p)
     p.add_argument("--out", required=True, help="directory for the table, plots and runs")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_reproduce)
@@ -235,7 +254,7 @@ def reproduce_command(sub, name):
 def _run_reproduce(args):
     from tqdm import tqdm
 
-    from patrol_sim.evaluation import format_table, resolve_policies, summarize
+    from patrol_sim.evaluation import format_attack_table, format_table, resolve_policies, summarize
     from patrol_sim.files import StagedFiles, prepare_output_dir
     from patrol_sim.maps import load_map
     from patrol_sim.plots import metric_boxplot
@@ -257,7 +276,8 @@ def _run_reproduce(args):
                                           disable=args.no_progress or None, file=sys.stderr,
                                           dynamic_ncols=True) as bar:
         for m, robots in maps:
-            results = _evaluate_with_bar(m, robots, specs, args.runs, args.steps, args.seed, bar)
+            results = _evaluate_with_bar(m, robots, specs, args.runs, args.steps, args.seed, bar,
+                                         args.attack_durations)
             inputs = {"map": m.name, "robots": robots, "runs": args.runs, "steps": args.steps,
                       "seed": args.seed, "policies": [s.label for s in specs]}
             summary = summarize(results, inputs)
@@ -268,6 +288,7 @@ def _run_reproduce(args):
             print(f"\nmap {m.name}, {robots} robots, T = {args.steps}, {args.runs} runs "
                   f"(ideal cyclic AGI {ideal:.2f})", file=sys.stderr if not args.no_progress else sys.stdout)
             print(format_table(summary))
+            print(format_attack_table(summary))
             title = f"{m.name}, N = {robots}"
             metric_boxplot({k: [x.metrics.agi for x in v] for k, v in results.items()},
                            f"{title}: average global idleness", "AGI (steps)",
@@ -281,7 +302,7 @@ def _run_reproduce(args):
                       f"gat_mat: model `{Path(gat_used[m.name]['model']).name}`, temperature "
                       f"{gat_used[m.name]['temperature']:g}, targets {gat_used[m.name]['targets']}"
                       f"\n\n")
-            md.append(_markdown(("policy", "AGI", "H_G", "worst idleness"), _table_rows(summary)))
+            md.append(_markdown(*_table(summary, [*METRIC_COLUMNS, *attack_table_columns(summary)])))
         staged.write_text("results.md", "".join(md))
         staged.write_text("summary.json", json.dumps(summaries, indent=2) + "\n")
     print(f"results in {out}")
@@ -301,7 +322,9 @@ def frontier_command(sub, name):
     p.add_argument("--runs", type=positive_int, default=50)
     p.add_argument("--steps", type=positive_int, default=5000)
     p.add_argument("--seed", type=any_int, default=0)
-    p.add_argument("--out", required=True, help="directory for frontier.png, frontier.md, summary.json")
+    add_attack_argument(p)
+    p.add_argument("--out", required=True,
+                   help="directory for frontier.png, frontier_attack.png, frontier.md, summary.json")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_frontier)
 
@@ -327,24 +350,24 @@ def _run_frontier(args):
     out = prepare_output_dir(args.out)
     with tqdm(total=args.runs * len(specs), desc="frontier", unit="run",
               disable=args.no_progress or None, file=sys.stderr, dynamic_ncols=True) as bar:
-        results = _evaluate_with_bar(m, args.robots, specs, args.runs, args.steps, args.seed, bar)
+        results = _evaluate_with_bar(m, args.robots, specs, args.runs, args.steps, args.seed, bar,
+                                     args.attack_durations)
     summary = summarize(results, {"map": m.name, "robots": args.robots, "runs": args.runs,
                                   "steps": args.steps, "seed": args.seed, "temperatures": temps,
                                   "model": args.model or "bundled"})
     ideal = ideal_cyclic_agi(m, args.robots, args.steps)
     summary["ideal_cyclic_agi"] = ideal
     labels = list(results)
-    rows = []
-    for i, label in enumerate(labels):
-        e = summary["policies"][label]
-        name = f"gat_mat T={temps[i]:g}" if i < len(temps) else label
-        rows.append((name, f"{e['agi']['mean']:.2f} ± {e['agi']['std']:.2f}",
-                     f"{e['entropy']['mean']:.2f} ± {e['entropy']['std']:.2f}",
-                     f"{100 * (e['agi']['mean'] / ideal - 1):+.1f}%"))
-    table = _markdown(("policy", "AGI", "H_G", "AGI vs ideal cyclic"), rows)
+    names = {label: f"gat_mat T={t:g}" for label, t in zip(labels, temps)}
+    columns = [*METRIC_COLUMNS[:2],
+               ("AGI vs ideal cyclic", lambda e: f"{100 * (e['agi']['mean'] / ideal - 1):+.1f}%"),
+               *attack_table_columns(summary, ("random", "timing"))]
+    table = _markdown(*_table(summary, columns, names))
     with StagedFiles(out) as staged:
         _frontier_plot(summary, temps, labels, ideal, f"{m.name}, N = {args.robots}",
                        staged.path_for("frontier.png"))
+        _frontier_attack_plot(summary, temps, labels, ideal, f"{m.name}, N = {args.robots}",
+                              staged.path_for("frontier_attack.png"))
         staged.write_text("frontier.md", f"# {m.name}, N = {args.robots}: {args.runs} runs, "
                           f"T = {args.steps}; ideal cyclic AGI {ideal:.2f}\n\n" + table)
         staged.write_text("summary.json", json.dumps(summary, indent=2) + "\n")
@@ -381,6 +404,45 @@ def _frontier_plot(summary, temps, labels, ideal, title, path):
     ax.set_title(f"{title}: efficiency vs unpredictability")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=120)
+    plt.close(fig)
+
+
+def _frontier_attack_plot(summary, temps, labels, ideal, title, path):
+    """AGI against the timing attacker's capture probability, one panel per attack duration:
+    down and to the right is efficient and hard to time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pol = summary["policies"]
+    durations = [str(d) for d in summary["inputs"]["attack_durations"]]
+    fig, axes = plt.subplots(1, len(durations), figsize=(5.2 * len(durations), 4.6), squeeze=False)
+    markers = "sD^vP*X"
+    for ax, d in zip(axes[0], durations):
+        gat = [(t, pol[lab]["agi"]["mean"], pol[lab]["attacks"][d]["timing"])
+               for t, lab in zip(temps, labels) if pol[lab]["attacks"][d]["timing"] is not None]
+        if gat:
+            ax.plot([g[1] for g in gat], [g[2]["mean"] for g in gat], "-o", color="tab:blue",
+                    label="gat_mat")
+            for t, x, y in gat:
+                ax.annotate(f"T={t:g}", (x, y["mean"]), textcoords="offset points", xytext=(5, 4),
+                            fontsize=8)
+        for k, lab in enumerate(labels[len(temps):]):
+            timing = pol[lab]["attacks"][d]["timing"]
+            if timing is None:  # no run defined it: nothing to draw
+                continue
+            ax.errorbar(pol[lab]["agi"]["mean"], timing["mean"], xerr=pol[lab]["agi"]["std"],
+                        yerr=timing["std"], fmt=markers[k % len(markers)], capsize=3, label=lab)
+        ax.axvline(ideal, linestyle="--", color="tab:gray", linewidth=1, label="ideal cyclic AGI")
+        ax.set_xlabel("AGI (steps, lower is more efficient)")
+        ax.set_ylabel("timing attacker caught (probability)")
+        ax.set_title(f"attack of d = {d} steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{title}: efficiency vs capture of a timed attack")
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=120)
     plt.close(fig)

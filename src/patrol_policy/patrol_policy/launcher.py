@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 from patrol_sim.cli import CLIError
-from patrol_sim.commands import add_run_arguments, int_list, load_team_map, positive_int
+from patrol_sim.commands import (add_attack_argument, add_run_arguments, int_list, load_team_map,
+                                 positive_int)
 
 
 def _float_at_least(lo: float, strict: bool):
@@ -53,6 +54,7 @@ def launch_command(sub, name):
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn from the seed")
     p.add_argument("--entropy-bin", type=positive_int, default=10, help="H_G bin width (default 10)")
+    add_attack_argument(p)
     p.add_argument("--step-duration", type=_float_at_least(0.0, True), default=1.0,
                    help="sim seconds per step on /clock (default 1.0)")
     p.add_argument("--decision-timeout", type=_float_at_least(0.0, True), default=1.0,
@@ -97,7 +99,9 @@ def plan_nodes(args, results_path: str, robots: list[tuple[str, dict]]):
                    "fallback": args.fallback})], "coordinator"))
     nodes.append(NodeProcess("metrics_node", [
         find_executable("patrol_sim", "metrics_node"),
-        *ros_args({"entropy_bin": args.entropy_bin, "output": results_path})], "metrics"))
+        *ros_args({"entropy_bin": args.entropy_bin, "output": results_path,
+                   **({"attack_durations": args.attack_durations} if args.attack_durations else {})})],
+        "metrics"))
     sim = {"map": str(Path(args.map).resolve()) if os.sep in args.map or Path(args.map).is_file() else args.map,
            "robots": args.robots, "steps": args.steps, "seed": args.seed, "rate": args.rate,
            "step_duration": args.step_duration}
@@ -302,6 +306,9 @@ def _report(args, record, stats, path, outcome):
     print(f"{head}: AGI {record['agi']:.3f}  H_G {record['entropy']:.3f}  "
           f"worst idleness {record['worst_idleness']}  ({record['decisions']} decisions, "
           f"T = {record['steps']})")
+    for d, fig in (record.get("attacks") or {}).items():
+        print(f"attack of {d} steps caught: "
+              + "  ".join(f"{k} {'null' if v is None else f'{v:.3f}'}" for k, v in fig.items()))
     if stats:
         lat = stats.get("round_latency_ms") or {}
         sps = stats.get("steps_per_s")

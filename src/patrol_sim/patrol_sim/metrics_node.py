@@ -6,7 +6,10 @@ metrics implementation, so its numbers are the offline ones. Each message names 
 (layout label `t=<step>`) and must follow from the previous step (every entry 0 or one more than
 before); anything else is dropped with a log line. At the end of the run (`end` on
 /patrol/sim_status) or on SIGINT / SIGTERM it writes `output` atomically: the same JSON object as
-one `runs.jsonl` line of `patrol eval` (RunResult.record()), for the steps done.
+one `runs.jsonl` line of `patrol eval` (RunResult.record()), for the steps done, with the attack
+figures (`attacks`, patrol_sim.attacks) at the durations of parameter `attack_durations` (empty:
+the map's default ones, as `patrol eval`); the last /patrol/metrics message, state `complete` or
+`interrupted`, carries them too, as values `attack.<d>.<figure>`.
 """
 
 from __future__ import annotations
@@ -23,10 +26,21 @@ from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_protocol,
                                        metrics_msg, sim_time)
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
+from patrol_sim.attacks import attacks_record, check_durations
 from patrol_sim.engine import RunResult
+from patrol_sim.evaluation import attack_durations_for
 from patrol_sim.files import OutputError, prepare_output_dir, write_json_atomic
 from patrol_sim.ros_run import read_new_run
 from patrol_sim.metrics import IdlenessTracker
+
+def _durations_problem(durations: list[int]) -> str | None:
+    try:
+        if durations:
+            check_durations(durations)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
 
 PARAMS = [
     ParamSpec("entropy_bin", "int", 10, "bin width (steps) of the visit-time entropy H_G",
@@ -35,6 +49,9 @@ PARAMS = [
     ParamSpec("publish_rate", "double", 10.0,
               "max wall-clock rate of /patrol/metrics; 0 = every step",
               lambda v: None if v >= 0 else "must be >= 0"),
+    ParamSpec("attack_durations", "int_array", None,
+              "attack lengths (steps) of the capture probabilities; empty = the map's default "
+              "(R/2 and R, R = lap / N)", _durations_problem),
 ]
 
 POLICY_LABEL_GRACE_S = 3.0  # seconds to wait after the end for missing ready announcements
@@ -47,6 +64,7 @@ class MetricsNode(Node):
         p = declare_parameters(self, PARAMS)
         self.bin = p["entropy_bin"]
         self.output = p["output"]
+        self.attack_durations = p["attack_durations"]
         if self.output:
             from pathlib import Path
 
@@ -163,11 +181,11 @@ class MetricsNode(Node):
             self._maybe_finish()
 
     # -- outputs -------------------------------------------------------------------------------
-    def _publish(self, message: str):
+    def _publish(self, message: str, attacks: dict | None = None):
         m = self.tracker.metrics(max(self.t, 0))
         self.pub_metrics.publish(metrics_msg(max(self.t, 0), m.agi, m.entropy, m.worst_idleness,
                                              message, sim_time(max(self.t, 0), self.run.step_duration),
-                                             hardware_id=self.map.name))
+                                             hardware_id=self.map.name, attacks=attacks))
 
     def record(self) -> dict:
         """The results of the steps counted so far, as one runs.jsonl line."""
@@ -188,6 +206,10 @@ class MetricsNode(Node):
             decisions=self.end.decisions if self.end is not None else self.decisions,
             policies=None if same else [p[0] for p in per_robot],
         )
+        if steps >= 1:
+            result.attacks = attacks_record(
+                result.intervals, steps,
+                attack_durations_for(self.map, run.robots, self.attack_durations))
         return result.record()
 
     def _write(self, state: str):
@@ -199,7 +221,7 @@ class MetricsNode(Node):
             f"run {state} at t={rec['steps']}: AGI {rec['agi']:.3f}, H_G {rec['entropy']:.3f}, "
             f"worst idleness {rec['worst_idleness']}"
             + (f"; results in {self.output}" if self.output else ""))
-        self._publish(state)
+        self._publish(state, rec.get("attacks"))
 
     def _maybe_finish(self):
         if self.done or self.end is None:

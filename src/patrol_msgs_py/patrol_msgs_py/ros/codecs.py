@@ -17,7 +17,7 @@ from std_msgs.msg import ColorRGBA, Float32MultiArray, MultiArrayDimension, Stri
 from visualization_msgs.msg import Marker, MarkerArray
 
 from patrol_msgs_py import protocol
-from patrol_msgs_py.names import METRICS_KEYS, METRICS_STATUS_NAME
+from patrol_msgs_py.names import ATTACK_KEY_PREFIX, METRICS_KEYS, METRICS_STATUS_NAME
 from patrol_msgs_py.protocol import WireError
 
 
@@ -158,15 +158,21 @@ class MarkerBuilder:
 
 # -- /patrol/metrics -----------------------------------------------------------------------------
 def metrics_msg(step: int, agi: float, entropy: float, worst: int, message: str, stamp: Time,
-                hardware_id: str = "") -> DiagnosticArray:
+                hardware_id: str = "", attacks: dict | None = None) -> DiagnosticArray:
     """One DiagnosticStatus "patrol metrics" with values step, agi, entropy, worst_idleness;
-    `message` is the run state ("running", "complete", "interrupted")."""
+    `message` is the run state ("running", "complete", "interrupted"). `attacks` (a runs.jsonl
+    `attacks` value, {"20": {"random": p, …}}) adds one value per duration and figure, key
+    `attack.<d>.<figure>`, value the number or `null`."""
     status = DiagnosticStatus(level=DiagnosticStatus.OK, name=METRICS_STATUS_NAME,
                               message=message, hardware_id=hardware_id)
     status.values = [KeyValue(key="step", value=str(int(step))),
                      KeyValue(key="agi", value=repr(float(agi))),
                      KeyValue(key="entropy", value=repr(float(entropy))),
                      KeyValue(key="worst_idleness", value=str(int(worst)))]
+    for d, figures in (attacks or {}).items():
+        for name, v in figures.items():
+            status.values.append(KeyValue(key=f"{ATTACK_KEY_PREFIX}{int(d)}.{name}",
+                                          value="null" if v is None else repr(float(v))))
     msg = DiagnosticArray()
     msg.header.stamp = stamp
     msg.status = [status]
@@ -174,7 +180,8 @@ def metrics_msg(step: int, agi: float, entropy: float, worst: int, message: str,
 
 
 def decode_metrics(msg) -> dict:
-    """DiagnosticArray -> {"step", "agi", "entropy", "worst_idleness", "message"}."""
+    """DiagnosticArray -> {"step", "agi", "entropy", "worst_idleness", "message"}, and
+    "attacks" ({"20": {"random": p or None, …}}) when the status has `attack.*` values."""
     if not isinstance(msg, DiagnosticArray):
         raise WireError(f"expected diagnostic_msgs/DiagnosticArray, got {type(msg).__name__}")
     for status in msg.status:
@@ -188,8 +195,17 @@ def decode_metrics(msg) -> dict:
             out = {"step": int(values["step"]), "agi": float(values["agi"]),
                    "entropy": float(values["entropy"]),
                    "worst_idleness": int(values["worst_idleness"])}
+            attacks: dict = {}
+            for key, text in values.items():
+                if key.startswith(ATTACK_KEY_PREFIX):
+                    d, _, name = key[len(ATTACK_KEY_PREFIX):].partition(".")
+                    if not name or int(d) < 1:
+                        raise ValueError(key)
+                    attacks.setdefault(str(int(d)), {})[name] = None if text == "null" else float(text)
         except ValueError:
             raise WireError("metrics values are not numbers") from None
+        if attacks:
+            out["attacks"] = attacks
         out["message"] = status.message
         return out
     raise WireError(f"no '{METRICS_STATUS_NAME}' status")
