@@ -380,68 +380,69 @@ def _run_frontier(args):
     return 0
 
 
-def _frontier_plot(summary, temps, labels, ideal, title, path):
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pol = summary["policies"]
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    xs = [pol[lab]["agi"]["mean"] for lab in labels[:len(temps)]]
-    ys = [pol[lab]["entropy"]["mean"] for lab in labels[:len(temps)]]
-    ax.plot(xs, ys, "-o", color="tab:blue", label="gat_mat")
-    for t, x, y in zip(temps, xs, ys):
+    return plt
+
+
+def _frontier_panel(ax, gat, baselines, ideal, ylabel, title):
+    """One frontier panel: gat_mat's temperatures as a line of (temperature, AGI, y) points,
+    the baselines as (label, AGI, AGI std, y, y std) points with error bars (y None: not drawn,
+    its marker kept for it so that every panel marks a baseline alike)."""
+    if gat:
+        ax.plot([g[1] for g in gat], [g[2] for g in gat], "-o", color="tab:blue", label="gat_mat")
+    for t, x, y in gat:
         ax.annotate(f"T={t:g}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
     markers = "sD^vP*X"
-    for k, lab in enumerate(labels[len(temps):]):
-        ax.errorbar(pol[lab]["agi"]["mean"], pol[lab]["entropy"]["mean"],
-                    xerr=pol[lab]["agi"]["std"], yerr=pol[lab]["entropy"]["std"],
-                    fmt=markers[k % len(markers)], capsize=3, label=lab)
+    for k, (lab, x, xerr, y, yerr) in enumerate(baselines):
+        if y is None:
+            continue
+        ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt=markers[k % len(markers)], capsize=3,
+                    label=lab)
     ax.axvline(ideal, linestyle="--", color="tab:gray", linewidth=1, label="ideal cyclic AGI")
     ax.set_xlabel("AGI (steps, lower is more efficient)")
-    ax.set_ylabel("H_G (nats, higher is less predictable)")
-    ax.set_title(f"{title}: efficiency vs unpredictability")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+
+
+def _frontier_plot(summary, temps, labels, ideal, title, path):
+    plt = _pyplot()
+    pol = summary["policies"]
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    gat = [(t, pol[lab]["agi"]["mean"], pol[lab]["entropy"]["mean"])
+           for t, lab in zip(temps, labels)]
+    base = [(lab, pol[lab]["agi"]["mean"], pol[lab]["agi"]["std"], pol[lab]["entropy"]["mean"],
+             pol[lab]["entropy"]["std"]) for lab in labels[len(temps):]]
+    _frontier_panel(ax, gat, base, ideal, "H_G (nats, higher is less predictable)",
+                    f"{title}: efficiency vs unpredictability")
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=120)
     plt.close(fig)
 
 
 def _frontier_attack_plot(summary, temps, labels, ideal, title, path):
-    """AGI against the timing attacker's capture probability, one panel per attack duration:
-    down and to the right is efficient and hard to time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """AGI against the timing attacker's capture probability, one panel per attack duration
+    (a policy whose runs all left it undefined is not drawn): up and to the left is efficient
+    and hard to time."""
+    plt = _pyplot()
     pol = summary["policies"]
     durations = [str(d) for d in summary["inputs"]["attack_durations"]]
     fig, axes = plt.subplots(1, len(durations), figsize=(5.2 * len(durations), 4.6), squeeze=False)
-    markers = "sD^vP*X"
     for ax, d in zip(axes[0], durations):
-        gat = [(t, pol[lab]["agi"]["mean"], pol[lab]["attacks"][d]["timing"])
-               for t, lab in zip(temps, labels) if pol[lab]["attacks"][d]["timing"] is not None]
-        if gat:
-            ax.plot([g[1] for g in gat], [g[2]["mean"] for g in gat], "-o", color="tab:blue",
-                    label="gat_mat")
-            for t, x, y in gat:
-                ax.annotate(f"T={t:g}", (x, y["mean"]), textcoords="offset points", xytext=(5, 4),
-                            fontsize=8)
-        for k, lab in enumerate(labels[len(temps):]):
-            timing = pol[lab]["attacks"][d]["timing"]
-            if timing is None:  # no run defined it: nothing to draw
-                continue
-            ax.errorbar(pol[lab]["agi"]["mean"], timing["mean"], xerr=pol[lab]["agi"]["std"],
-                        yerr=timing["std"], fmt=markers[k % len(markers)], capsize=3, label=lab)
-        ax.axvline(ideal, linestyle="--", color="tab:gray", linewidth=1, label="ideal cyclic AGI")
-        ax.set_xlabel("AGI (steps, lower is more efficient)")
-        ax.set_ylabel("timing attacker caught (probability)")
-        ax.set_title(f"attack of d = {d} steps")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        timing = {lab: pol[lab]["attacks"][d]["timing"] for lab in labels}
+        gat = [(t, pol[lab]["agi"]["mean"], timing[lab]["mean"])
+               for t, lab in zip(temps, labels) if timing[lab] is not None]
+        base = [(lab, pol[lab]["agi"]["mean"], pol[lab]["agi"]["std"],
+                 *((timing[lab]["mean"], timing[lab]["std"]) if timing[lab] else (None, None)))
+                for lab in labels[len(temps):]]
+        _frontier_panel(ax, gat, base, ideal, "timing attacker caught (probability)",
+                        f"attack of d = {d} steps")
     fig.suptitle(f"{title}: efficiency vs capture of a timed attack")
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=120)
