@@ -3,7 +3,7 @@
 <package format="3">
   <name>patrol_sim</name>
   <version>0.1.0</version>
-  <description>Patrol stack core: maps, simulator engine, metrics, policy interface, evaluation; sim and metrics nodes.</description>
+  <description>Patrol stack core: maps, simulator engine, metrics, policy interface, evaluation; sim, fleet, fake robots and metrics nodes.</description>
   <maintainer email="patrol@example.org">patrol developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

@@ -32,6 +32,8 @@ setup(
             "patrol = patrol_sim.cli:main",
             "patrol_sim_node = patrol_sim.sim_node:main",
             "patrol_metrics_node = patrol_sim.metrics_node:main",
+            "patrol_fleet_node = patrol_sim.fleet_node:main",
+            "patrol_fake_robots = patrol_sim.fake_robots_node:main",
         ],
         "patrol.commands": [
             "maps = patrol_sim.commands:maps_command",

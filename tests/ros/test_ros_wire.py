@@ -161,7 +161,8 @@ def test_ros_codecs_idleness_metrics_poses(irregular):
 
 
 def test_sim_edge_geometry_follows_corridors(irregular):
-    from patrol_sim.sim_node import EdgeGeometry, percentile
+    from patrol_sim.run_host import percentile
+    from patrol_sim.sim_node import EdgeGeometry
 
     geo = EdgeGeometry(irregular)
     (u, v), edge = next((k, e) for k, e in irregular.action_edges.items() if len(e.corridor) > 2)

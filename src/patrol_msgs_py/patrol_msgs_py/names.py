@@ -30,6 +30,8 @@ def decision_request_topic(robot: int) -> str:
 
 # -- nodes ---------------------------------------------------------------------------------------
 SIM_NODE = "sim_node"
+FLEET_NODE = "fleet_node"     # in sim_node's place for robots that drive themselves
+FAKE_ROBOTS = "fake_robots"   # kinematic stand-ins for Nav2 robots
 METRICS_NODE = "metrics_node"
 COORDINATOR_NODE = "coordinator_node"
 POLICY_NODE = "policy_node"  # in namespace /robot_<i>
@@ -38,6 +40,8 @@ POLICY_NODE = "policy_node"  # in namespace /robot_<i>
 EXECUTABLES = {
     ("patrol_sim", "sim_node"): "patrol_sim_node",
     ("patrol_sim", "metrics_node"): "patrol_metrics_node",
+    ("patrol_sim", "fleet_node"): "patrol_fleet_node",
+    ("patrol_sim", "fake_robots"): "patrol_fake_robots",
     ("patrol_policy", "coordinator_node"): "patrol_coordinator_node",
     ("patrol_policy", "policy_node"): "patrol_policy_node",
 }

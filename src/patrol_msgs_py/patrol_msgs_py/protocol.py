@@ -84,10 +84,14 @@ class Snapshot:
     robot_node: list[int]       # (N,)
     robot_target: list[int]     # (N,) -1 = deciding
     robot_remaining: list[int]  # (N,)
+    # Robots out of the team for now (the fleet node's lost robots, or robots still driving to
+    # their node): neither asked nor in the buffer; they sit at their last node with target -1.
+    # The simulator never has any (and then the field is not sent).
+    absent: list[int] = field(default_factory=list)
 
     @property
     def deciding(self) -> list[int]:
-        return [r for r, g in enumerate(self.robot_target) if g < 0]
+        return [r for r, g in enumerate(self.robot_target) if g < 0 and r not in self.absent]
 
     def travelling_buffer(self) -> list[tuple[int, int]]:
         """The fixed head of the round's buffer, in robot-id order (as `Engine` builds it)."""
@@ -153,9 +157,12 @@ MESSAGE_TYPES = {c.kind: c for c in (RunInfo, Ready, RoundRequest, DecisionReque
 
 # -- encoding ----------------------------------------------------------------------------------
 def _snapshot_dict(s: Snapshot) -> dict:
-    return {"t": s.t, "last_visit": s.last_visit, "visit_counts": s.visit_counts,
-            "robot_node": s.robot_node, "robot_target": s.robot_target,
-            "robot_remaining": s.robot_remaining}
+    out = {"t": s.t, "last_visit": s.last_visit, "visit_counts": s.visit_counts,
+           "robot_node": s.robot_node, "robot_target": s.robot_target,
+           "robot_remaining": s.robot_remaining}
+    if s.absent:
+        out["absent"] = list(s.absent)
+    return out
 
 
 def encode(msg) -> str:
@@ -264,7 +271,14 @@ def decode_snapshot(x, team: Team) -> Snapshot:
                 raise WireError(f"robot {r}: target {target[r]} is not a neighbour of node {node[r]}")
         elif remaining[r] != 0:
             raise WireError(f"robot {r} is deciding but has {remaining[r]} steps remaining")
-    return Snapshot(t, last, counts, node, target, remaining)
+    absent = x.get("absent", [])
+    if (not isinstance(absent, list) or not all(_is_int(r) and 0 <= r < n for r in absent)
+            or len(set(absent)) != len(absent)):
+        raise WireError(f"'absent' must list distinct robot ids 0..{n - 1}")
+    for r in absent:
+        if target[r] >= 0:
+            raise WireError(f"robot {r} is absent but travels to {target[r]}")
+    return Snapshot(t, last, counts, node, target, remaining, sorted(absent))
 
 
 def _check_map_doc(doc) -> dict:
@@ -343,6 +357,8 @@ def decode(text: str, expect: type, team: Team | None = None, session: str | Non
         robot = _int(body, "robot", 0, n - 1)
         if snap.robot_target[robot] >= 0:
             raise WireError(f"robot {robot} is travelling in this snapshot, it cannot decide")
+        if robot in snap.absent:
+            raise WireError(f"robot {robot} is absent in this snapshot, it cannot decide")
         buffer = _pairs(body.get("buffer"), "buffer", team)
         if any(r == robot for r, _ in buffer):
             raise WireError(f"the buffer already holds robot {robot}")

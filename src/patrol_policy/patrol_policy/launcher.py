@@ -1,11 +1,14 @@
 """`patrol launch`: the whole ROS 2 stack as separate processes, supervised.
 
     patrol launch --map grid --robots 3 --policy greedy --steps 5000 --seed 0 [--rate 0] [--out DIR]
+    patrol launch --world fleet --fake-robots --map grid --robots 3 --policy gat_mat --duration 120
 
 Starts one policy node per robot, the coordinator, the metrics node and the simulator (in that
 order; any order works), shows progress from /patrol/metrics, and when the metrics node reports
 the run complete prints the final metrics and stops every node with SIGINT (SIGKILL after a
-deadline). `--policy` once applies to every robot; given N times it is per robot. `--out DIR`
+deadline). `--world fleet` puts the fleet node in the simulator's place: it drives robots that
+move by themselves (Nav2 robots, or with `--fake-robots` kinematic stand-ins it starts too) for
+`--duration` seconds of the ROS clock, and the report adds the fleet's counts. `--policy` once applies to every robot; given N times it is per robot. `--out DIR`
 keeps the metrics node's results file as DIR/run.json. Exit status: 0 when the run completed
 and every node stopped cleanly, 1 when a node failed, 2 for bad arguments, 130 when interrupted
 (the results of the steps done are still written and printed).
@@ -53,8 +56,8 @@ def launch_command(sub, name):
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn from the seed")
     p.add_argument("--entropy-bin", type=positive_int, default=10, help="H_G bin width (default 10)")
-    p.add_argument("--step-duration", type=_float_at_least(0.0, True), default=1.0,
-                   help="sim seconds per step on /clock (default 1.0)")
+    p.add_argument("--step-duration", type=_float_at_least(0.0, True), default=None,
+                   help="seconds per step (default 1.0; --world fleet: 0.25)")
     p.add_argument("--decision-timeout", type=_float_at_least(0.0, True), default=1.0,
                    help="seconds before the coordinator decides for a silent robot (default 1.0)")
     p.add_argument("--fallback", default="greedy",
@@ -62,6 +65,33 @@ def launch_command(sub, name):
     p.add_argument("--start-timeout", type=_float_at_least(0.0, True), default=120.0,
                    help="seconds the stack may take to come up (default 120)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    fleet = p.add_argument_group("--world fleet (robots that drive themselves; docs/fleet.md)")
+    fleet.add_argument("--world", choices=("sim", "fleet"), default="sim",
+                       help="sim: the simulator node; fleet: the fleet node drives real, Nav2 or stand-in robots")
+    fleet.add_argument("--fake-robots", action="store_true", help="also start kinematic stand-in robots")
+    fleet.add_argument("--duration", type=_float_at_least(0.0, True), default=120.0,
+                       help="run length in seconds of the ROS clock (default 120)")
+    fleet.add_argument("--arrival-radius", type=_float_at_least(0.0, True), default=0.5,
+                       help="metres: a robot this close to its target has visited it (default 0.5)")
+    fleet.add_argument("--pose-timeout", type=_float_at_least(0.0, True), default=2.0,
+                       help="seconds without a pose before a robot is left out (default 2)")
+    fleet.add_argument("--goal-timeout-factor", type=_float_at_least(1.0, False), default=3.0,
+                       help="a goal is resent, then dropped, after this x its expected time (default 3)")
+    fleet.add_argument("--namespace-pattern", default="/robot_{i}",
+                       help="robot namespace, {i} = robot number (default /robot_{i})")
+    fleet.add_argument("--namespace-first", type=int, default=0,
+                       help="the number of robot 0 (1 for Nav2's robot1, robot2, ...; default 0)")
+    fleet.add_argument("--pose-topic", default="amcl_pose", help="pose topic per robot (default amcl_pose)")
+    fleet.add_argument("--pose-type", default="PoseWithCovarianceStamped",
+                       choices=("PoseWithCovarianceStamped", "Odometry", "PoseStamped"),
+                       help="pose message type (default PoseWithCovarianceStamped)")
+    fleet.add_argument("--goal-topic", default="goal_pose", help="goal topic per robot (default goal_pose)")
+    fleet.add_argument("--frame-id", default="", help="frame of goals and poses (default: the map's)")
+    fleet.add_argument("--use-sim-time", action="store_true", help="follow /clock (Gazebo)")
+    fleet.add_argument("--speed", type=_float_at_least(0.0, False), default=0.0,
+                       help="stand-ins: m/s (default 0 = the map's pace: an edge of w steps takes w steps)")
+    fleet.add_argument("--noise", type=_float_at_least(0.0, False), default=0.0,
+                       help="stand-ins: standard deviation (m) of their poses (default 0)")
     p.add_argument("--verbose", action="store_true", help="show every log line of every node")
     p.set_defaults(run=run_launch)
 
@@ -98,14 +128,47 @@ def plan_nodes(args, results_path: str, robots: list[tuple[str, dict]]):
     nodes.append(NodeProcess("metrics_node", [
         find_executable("patrol_sim", "metrics_node"),
         *ros_args({"entropy_bin": args.entropy_bin, "output": results_path})], "metrics"))
-    sim = {"map": str(Path(args.map).resolve()) if os.sep in args.map or Path(args.map).is_file() else args.map,
-           "robots": args.robots, "steps": args.steps, "seed": args.seed, "rate": args.rate,
+    map_arg = str(Path(args.map).resolve()) if os.sep in args.map or Path(args.map).is_file() else args.map
+    if args.world == "fleet":
+        return nodes + fleet_nodes(args, map_arg)
+    sim = {"map": map_arg, "robots": args.robots, "steps": args.steps, "seed": args.seed, "rate": args.rate,
            "step_duration": args.step_duration}
     if args.start_nodes:
         sim["start_nodes"] = args.start_nodes
     nodes.append(NodeProcess("sim_node", [find_executable("patrol_sim", "sim_node"),
                                           *ros_args(sim)], "sim"))
     return nodes
+
+
+def fleet_nodes(args, map_arg: str):
+    """The fleet node (in the simulator's place, role "sim") and, with --fake-robots, the
+    stand-in robots."""
+    from patrol_policy.ros_processes import NodeProcess, find_executable, ros_args
+
+    shared = {"map": map_arg, "robots": args.robots, "seed": args.seed,
+              "step_duration": args.step_duration, "arrival_radius": args.arrival_radius,
+              "namespace_pattern": args.namespace_pattern, "namespace_first": args.namespace_first,
+              "goal_topic": args.goal_topic, "pose_topic": args.pose_topic, "pose_type": args.pose_type,
+              "use_sim_time": args.use_sim_time}
+    if args.frame_id:  # (an empty -p value would not be a string)
+        shared["frame_id"] = args.frame_id
+    nodes = []
+    if args.fake_robots:
+        fake = {**shared, "speed": args.speed, "noise": args.noise}
+        if args.start_nodes:
+            fake["start_nodes"] = args.start_nodes
+        nodes.append(NodeProcess("fake_robots", [find_executable("patrol_sim", "fake_robots"),
+                                                 *ros_args(fake)], "robots"))
+    fleet = {**shared, "duration": args.duration, "pose_timeout": args.pose_timeout,
+             "goal_timeout_factor": args.goal_timeout_factor}
+    nodes.append(NodeProcess("fleet_node", [find_executable("patrol_sim", "fleet_node"),
+                                            *ros_args(fleet)], "sim"))
+    return nodes
+
+
+def fleet_steps(duration: float, step_duration: float) -> int:
+    """T of a fleet run: its duration in whole steps (the fleet node's rule)."""
+    return round(duration / step_duration)
 
 
 # -- supervision -----------------------------------------------------------------------------------
@@ -144,6 +207,21 @@ def run_launch(args) -> int:
     robots = robot_policies(args.policy, m, args.robots, args.seed)
     if args.start_nodes is not None:
         check_start_nodes(m, args.robots, args.start_nodes)
+    if args.step_duration is None:
+        args.step_duration = 0.25 if args.world == "fleet" else 1.0
+    if args.world == "fleet":
+        from patrol_sim.fleet_node import check_namespace_pattern
+
+        problem = check_namespace_pattern(args.namespace_pattern)
+        if problem:
+            raise CLIError(f"--namespace-pattern {args.namespace_pattern}: {problem}")
+        if args.namespace_first < 0:
+            raise CLIError("--namespace-first must be >= 0")
+        args.steps = fleet_steps(args.duration, args.step_duration)
+        if args.steps < 1:
+            raise CLIError(f"--duration {args.duration:g} is less than one step of {args.step_duration:g} s")
+    elif args.fake_robots:
+        raise CLIError("--fake-robots needs --world fleet")
     check_policy(args.fallback, {})
     tmp = None
     if args.out:
@@ -170,7 +248,11 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
 
     names = sorted({n for n, _ in robots})
     label = names[0] if len(names) == 1 else "per robot: " + ", ".join(n for n, _ in robots)
-    mode = "lockstep" if args.rate == 0 else f"{args.rate:g} steps/s"
+    if args.world == "fleet":
+        mode = (f"fleet: {args.duration:g} s in steps of {args.step_duration:g} s, "
+                + ("stand-in robots" if args.fake_robots else f"robots at {args.namespace_pattern}"))
+    else:
+        mode = "lockstep" if args.rate == 0 else f"{args.rate:g} steps/s"
     print(f"patrol launch: map {m.name}, {args.robots} robots, policy {label}, T = {args.steps}, "
           f"seed {args.seed}, {mode}", flush=True)
     before = _file_id(results)
@@ -244,7 +326,8 @@ def _supervise(args, m, robots, nodes, results: Path) -> int:
         raise
     finally:
         bar.close()
-        sim_first = sorted(nodes, key=lambda n: {"sim": 0, "coordinator": 1, "policy": 2, "metrics": 3}[n.role])
+        sim_first = sorted(nodes, key=lambda n: {"sim": 0, "coordinator": 1, "policy": 2, "metrics": 3,
+                                                 "robots": 4}[n.role])
         rp.stop(sim_first, deadline_s=10.0)
         stats = monitor.end_stats if monitor is not None else None
         signals.ignore_rest()
@@ -302,10 +385,13 @@ def _report(args, record, stats, path, outcome):
     print(f"{head}: AGI {record['agi']:.3f}  H_G {record['entropy']:.3f}  "
           f"worst idleness {record['worst_idleness']}  ({record['decisions']} decisions, "
           f"T = {record['steps']})")
+    fleet = record.get("fleet")
+    if isinstance(fleet, dict):
+        print(fleet_summary(fleet))
     if stats:
         lat = stats.get("round_latency_ms") or {}
         sps = stats.get("steps_per_s")
-        line = f"simulator: {record['steps']} steps in {stats.get('wall_s', 0):.2f} s"
+        line = f"{'fleet' if fleet else 'simulator'}: {record['steps']} steps in {stats.get('wall_s', 0):.2f} s"
         if sps:
             line += f" ({sps:.0f} steps/s)"
         if lat:
@@ -313,6 +399,14 @@ def _report(args, record, stats, path, outcome):
         print(line)
     if path is not None:
         print(f"results in {path}")
+
+
+def fleet_summary(fleet: dict) -> str:
+    poses = fleet.get("dropped_poses", {})
+    return (f"fleet: {fleet.get('goals_sent', 0)} goals sent, {fleet.get('arrivals', 0)} arrivals, "
+            f"{fleet.get('resends', 0)} resent, {fleet.get('dropped_goals', 0)} dropped goals, "
+            f"{fleet.get('lost', 0)} lost, {fleet.get('rejoined', 0)} rejoined; dropped poses: "
+            + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in poses.items()))
 
 
 class _Monitor:

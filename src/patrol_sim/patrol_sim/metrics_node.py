@@ -35,6 +35,8 @@ PARAMS = [
     ParamSpec("publish_rate", "double", 10.0,
               "max wall-clock rate of /patrol/metrics; 0 = every step",
               lambda v: None if v >= 0 else "must be >= 0"),
+    ParamSpec("exit_after_run", "bool", False,
+              "exit (status 0) once a complete run's results are written: a launch file ends with it"),
 ]
 
 POLICY_LABEL_GRACE_S = 3.0  # seconds to wait after the end for missing ready announcements
@@ -55,6 +57,7 @@ class MetricsNode(Node):
             except OutputError as exc:
                 raise ConfigError(f"parameter 'output': {exc}") from None
         self.period = 1.0 / p["publish_rate"] if p["publish_rate"] > 0 else 0.0
+        self.exit_after_run = p["exit_after_run"]
         self.exit_code = None
         self.drop = DropLog(self.get_logger())
         self.pub_metrics = self.create_publisher(DiagnosticArray, names.METRICS, qos.LATEST)
@@ -188,7 +191,11 @@ class MetricsNode(Node):
             decisions=self.end.decisions if self.end is not None else self.decisions,
             policies=None if same else [p[0] for p in per_robot],
         )
-        return result.record()
+        rec = result.record()
+        fleet = self.end.stats.get("fleet") if self.end is not None else None
+        if isinstance(fleet, dict):  # a fleet node's counts (goals, arrivals, faults)
+            rec["fleet"] = fleet
+        return rec
 
     def _write(self, state: str):
         self.done = True
@@ -211,7 +218,11 @@ class MetricsNode(Node):
             if (len(known) < self.run.robots
                     and time.monotonic() - self.end_seen_at < POLICY_LABEL_GRACE_S):
                 return
-            self._write("complete" if self.end.reason == "finished" else "interrupted")
+            complete = self.end.reason == "finished"
+            self._write("complete" if complete else "interrupted")
+            if complete and self.exit_after_run:
+                self.get_logger().info("the run is complete: exiting (exit_after_run)")
+                self.exit_code = 0
         elif time.monotonic() - self.end_seen_at >= END_GRACE_S:
             self.get_logger().warning(f"the run ended at t={self.end.t} but idleness arrived only "
                                       f"up to t={self.t}: writing what was counted")

@@ -26,18 +26,17 @@ import time
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float32MultiArray, String
+from std_msgs.msg import Float32MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from patrol_msgs_py import names
-from patrol_msgs_py.protocol import (FLOAT32_EXACT, JointAction, Ready, RoundRequest, RunInfo, SimStatus, Snapshot,
-                                     WireError, map_document, team_of)
+from patrol_msgs_py.protocol import FLOAT32_EXACT, RunInfo, SimStatus, Snapshot, map_document, team_of
 from patrol_msgs_py.ros import qos
-from patrol_msgs_py.ros.codecs import (MarkerBuilder, clock_msg, decode_protocol, encode_protocol,
-                                       idleness_msg, poses_msg, sim_time)
+from patrol_msgs_py.ros.codecs import MarkerBuilder, clock_msg, idleness_msg, poses_msg, sim_time
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.engine import Engine, EngineError, check_start_nodes
 from patrol_sim.maps import MapError, check_team, load_map
+from patrol_sim.run_host import WARN_AFTER_S, RunHost
 
 PARAMS = [
     ParamSpec("map", "string", "grid", "bundled map name or a .yaml/.graph path",
@@ -58,18 +57,6 @@ PARAMS = [
               "max wall-clock rate of /patrol/markers (and of /patrol/robot_poses in lockstep); 0 = every step",
               lambda v: None if v >= 0 else "must be >= 0"),
 ]
-
-RESEND_AFTER_S = 1.0   # resend an unanswered round (discovery races, a restarted coordinator)
-WARN_AFTER_S = 5.0     # then say what we are waiting for
-
-
-def percentile(values: list[float], q: float) -> float:
-    """Nearest-rank percentile (q in [0, 100])."""
-    if not values:
-        return float("nan")
-    s = sorted(values)
-    k = max(0, min(len(s) - 1, math.ceil(q / 100.0 * len(s)) - 1))
-    return s[k]
 
 
 class EdgeGeometry:
@@ -122,27 +109,14 @@ class SimNode(Node):
         self.markers = MarkerBuilder(self.map, self.n)
         self.drop = DropLog(self.get_logger())
 
-        self.pub_map = self.create_publisher(String, names.MAP, qos.LATCHED)
+        self.host = RunHost(self, self.session, self.team, self.drop, p["wait_for_metrics"],
+                            self._check_action, self._on_decisions, self._maybe_start)
         self.pub_idleness = self.create_publisher(Float32MultiArray, names.IDLENESS, qos.STEP_STREAM)
         self.pub_poses = self.create_publisher(PoseArray, names.ROBOT_POSES, qos.LATEST)
         self.pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATEST)
         self.pub_clock = self.create_publisher(Clock, names.CLOCK, qos.LATEST)
-        self.pub_round = self.create_publisher(String, names.ROUND, qos.PROTOCOL)
-        self.pub_status = self.create_publisher(String, names.SIM_STATUS, qos.STATUS)
-        self.create_subscription(String, names.READY, self._on_ready, qos.LATCHED_READER)
-        self.create_subscription(String, names.JOINT_ACTION, self._on_joint_action, qos.PROTOCOL)
 
         # run state
-        self.state = "waiting"          # waiting -> running -> ended
-        self.ready_coordinator = False
-        self.ready_metrics = False
-        self.ready_policies: set[int] = set()
-        self.round = -1                 # id of the latest round sent
-        self.pending: Snapshot | None = None  # that round's snapshot while unanswered
-        self.round_text = ""
-        self.round_sent = 0.0           # wall time of the last (re)send
-        self.round_start = 0.0          # wall time the round was first sent
-        self.latencies: list[float] = []
         self.wall_start = 0.0
         self.wall_end = 0.0
         self.end_reason = ""
@@ -152,7 +126,7 @@ class SimNode(Node):
 
         info = RunInfo(self.session, map_document(self.map), self.n, p["seed"], p["steps"],
                        list(self.engine.start_nodes), p["rate"], p["step_duration"])
-        self.pub_map.publish(encode_protocol(info))
+        self.host.publish_run(info)
         self.create_timer(0.1, self._watchdog)
         self.step_timer = None
         if not self.lockstep:
@@ -166,43 +140,17 @@ class SimNode(Node):
             f"{self.n} policy nodes{' and metrics' if p['wait_for_metrics'] else ''}")
 
     # -- readiness -----------------------------------------------------------------------------
-    def _on_ready(self, msg):
-        try:
-            ready = decode_protocol(msg, Ready, self.team)
-        except WireError as exc:
-            self.drop(names.READY, str(exc))
-            return
-        if ready.session != self.session:
-            return  # an announcement for an earlier run: expected after a restart, not an error
-        if ready.role == "coordinator":
-            if self.state == "running" and self.ready_coordinator and self.pending is not None:
-                self.get_logger().info("coordinator (re)announced: resending the pending round")
-                self._send_round(resend=True)
-            self.ready_coordinator = True
-        elif ready.role == "metrics":
-            self.ready_metrics = True
-        else:
-            self.ready_policies.add(ready.robot)
-        self._maybe_start()
+    @property
+    def state(self) -> str:
+        return self.host.state
 
     def _missing(self) -> list[str]:
-        out = []
-        if not self.ready_coordinator:
-            out.append("coordinator_node")
-        out += [f"robot_{r}/policy_node" for r in range(self.n) if r not in self.ready_policies]
-        if self.p["wait_for_metrics"] and not self.ready_metrics:
-            out.append("metrics_node")
-        if not out:  # announced, but our writers must also have matched their readers
-            if self.pub_round.get_subscription_count() < 1:
-                out.append(f"a subscriber on {names.ROUND}")
-            if self.p["wait_for_metrics"] and self.pub_idleness.get_subscription_count() < 1:
-                out.append(f"a subscriber on {names.IDLENESS}")
-        return out
+        return self.host.missing(self.pub_idleness)
 
     def _maybe_start(self):
         if self.state != "waiting" or self._missing():
             return
-        self.state = "running"
+        self.host.state = "running"
         self.wall_start = time.perf_counter()
         self.get_logger().info("all nodes ready: starting the run")
         self._publish_step(0, self._robot_state(), force_viz=True, clock=True)
@@ -211,50 +159,23 @@ class SimNode(Node):
             self.step_timer.reset()
 
     # -- rounds --------------------------------------------------------------------------------
-    def _send_round(self, resend: bool = False):
-        now = time.perf_counter()
-        if not resend:
-            obs = self.engine.observation()
-            self.round += 1
-            self.pending = Snapshot(obs.t, obs.last_visit.tolist(), list(obs.visit_counts),
-                                    list(obs.robot_node), list(obs.robot_target),
-                                    list(obs.robot_remaining))
-            self.round_text = encode_protocol(RoundRequest(self.session, self.round, self.pending))
-            self.round_start = now
-        self.round_sent = now
-        self.pub_round.publish(self.round_text)
+    def _send_round(self):
+        obs = self.engine.observation()
+        self.host.send_round(Snapshot(obs.t, obs.last_visit.tolist(), list(obs.visit_counts),
+                                      list(obs.robot_node), list(obs.robot_target),
+                                      list(obs.robot_remaining)))
 
-    def _on_joint_action(self, msg):
+    def _check_action(self, robot: int, target: int) -> str | None:
         try:
-            action = decode_protocol(msg, JointAction, self.team, self.session)
-            if self.state == "ended":
-                return  # the answer to a round that the end of the run (real time) overtook
-            if self.state != "running":
-                raise WireError(f"no round is open (sim is {self.state})")
-            if self.pending is None or action.round != self.round:
-                raise WireError(f"stale round {action.round} (open round: "
-                                f"{self.round if self.pending is not None else 'none'})")
-            if action.t != self.pending.t:
-                raise WireError(f"round {action.round} is at t={self.pending.t}, message says t={action.t}")
-            expected = set(self.pending.deciding)
-            robots = [r for r, _ in action.actions]
-            if set(robots) != expected:
-                raise WireError(f"round {action.round} decides robots {sorted(expected)}, "
-                                f"message has {sorted(robots)}")
-            for r, g in action.actions:
-                try:
-                    self.engine.check_action(r, g)
-                except EngineError as exc:
-                    raise WireError(str(exc)) from None
-        except WireError as exc:
-            self.drop(names.JOINT_ACTION, str(exc))
-            return
-        self.latencies.append(time.perf_counter() - self.round_start)
+            self.engine.check_action(robot, target)
+        except EngineError as exc:
+            return str(exc)
+        return None
+
+    def _on_decisions(self, action):
         for r, g in action.actions:
             self.engine.assign(r, g)
-        self.pending = None
-        self.pub_status.publish(encode_protocol(
-            SimStatus(self.session, "running", self.engine.t, self.engine.decisions)))
+        self.host.publish_status(SimStatus(self.session, "running", self.engine.t, self.engine.decisions))
         if self.lockstep:
             self._advance()
         # real time: the step timer moves on; robots leave now
@@ -287,7 +208,7 @@ class SimNode(Node):
         self._publish_step(eng.t, self._robot_state(), force_viz=eng.done)
         if eng.done:
             self._end("finished")
-        elif self.pending is None and eng.deciding():
+        elif self.host.pending is None and eng.deciding():
             self._send_round()
 
     # -- publishing ----------------------------------------------------------------------------
@@ -318,26 +239,21 @@ class SimNode(Node):
                 self.pub_markers.publish(self.markers.build(idle, poses, stamp))
 
     def _end_status(self) -> SimStatus:
-        wall = self.wall_end - self.wall_start
-        lat = self.latencies
-        stats = {"wall_s": wall, "steps_per_s": self.engine.t / wall if wall > 0 else None,
-                 "rounds": len(lat), "lockstep": self.lockstep,
-                 "round_latency_ms": {"p50": percentile(lat, 50) * 1e3, "p99": percentile(lat, 99) * 1e3,
-                                      "max": max(lat) * 1e3} if lat else {}}
+        stats = self.host.timing_stats(self.engine.t, self.wall_end - self.wall_start, self.lockstep)
         return SimStatus(self.session, "end", self.engine.t, self.engine.decisions,
                          self.end_reason, stats)
 
     def _end(self, reason: str):
         if self.state == "ended":
             return
-        self.state = "ended"
-        self.pending = None
+        self.host.state = "ended"
+        self.host.pending = None
         self.end_reason = reason
         self.wall_end = time.perf_counter()
         if self.step_timer is not None:
             self.step_timer.cancel()
         status = self._end_status()
-        self.pub_status.publish(encode_protocol(status))
+        self.host.publish_status(status)
         s = status.stats
         lat = s.get("round_latency_ms") or {}
         self.get_logger().info(
@@ -353,18 +269,11 @@ class SimNode(Node):
             if self.state == "waiting" and now - self._last_wait_log >= WARN_AFTER_S:
                 self._last_wait_log = now
                 self.get_logger().info(f"waiting for {', '.join(self._missing())}")
-        elif self.state == "running" and self.pending is not None:
-            waited = time.perf_counter() - self.round_sent
-            if waited >= RESEND_AFTER_S:
-                if time.perf_counter() - self.round_start >= WARN_AFTER_S and now - self._last_wait_log >= WARN_AFTER_S:
-                    self._last_wait_log = now
-                    self.get_logger().warning(
-                        f"round {self.round} (t={self.pending.t}) unanswered for "
-                        f"{time.perf_counter() - self.round_start:.0f} s: is the coordinator running?")
-                self._send_round(resend=True)
+        elif self.state == "running":
+            self.host.resend_if_unanswered()
         elif self.state == "ended" and now - self._last_wait_log >= 1.0:
             self._last_wait_log = now
-            self.pub_status.publish(encode_protocol(self._end_status()))
+            self.host.publish_status(self._end_status())
 
     def stop(self, reason: str):
         if self.state == "running":

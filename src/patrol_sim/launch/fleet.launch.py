@@ -1,0 +1,65 @@
+"""Patrol robots that drive themselves: `ros2 launch patrol_sim fleet.launch.py`.
+
+    ros2 launch patrol_sim fleet.launch.py map:=grid robots:=3 policy:=gat_mat duration:=120
+    ros2 launch patrol_sim fleet.launch.py fake_robots:=false map:=/path/site.yaml robots:=2 \
+        namespace_pattern:=/robot{i} namespace_first:=1 use_sim_time:=true duration:=600
+
+Starts fleet_node (in sim_node's place), coordinator_node, metrics_node, one policy_node per
+robot and, with `fake_robots:=true` (the default), kinematic stand-in robots. For Nav2 robots
+set `fake_robots:=false` and point the fleet node at them: `namespace_pattern` /
+`namespace_first` (Nav2's multi-robot examples: /robot1, /robot2, ...), `goal_topic`
+(goal_pose), `pose_topic` / `pose_type` (amcl_pose, PoseWithCovarianceStamped), `frame_id`
+(map), `use_sim_time:=true` under Gazebo; see docs/fleet.md. A finite run (duration > 0) ends
+the launch once its results are written, with status 0, as patrol.launch.py does.
+"""
+
+from patrol_sim.launch_support import COMMON_ARGUMENTS, is_true, launch_description, stack_nodes
+
+ARGUMENTS = {
+    **COMMON_ARGUMENTS,
+    "duration": ("120.0", "run length in seconds of the ROS clock; 0 = until stopped"),
+    "step_duration": ("0.25", "seconds per step (idleness, observations, metrics)"),
+    "arrival_radius": ("0.5", "metres: a robot this close to its target has visited it"),
+    "pose_timeout": ("2.0", "seconds without a pose before a robot is left out"),
+    "goal_timeout_factor": ("3.0", "a goal is resent, then dropped, after this x its expected time"),
+    "namespace_pattern": ("/robot_{i}", "robot namespace, {i} = robot number"),
+    "namespace_first": ("0", "the number of robot 0 (1 for robot1, robot2, ...)"),
+    "goal_topic": ("goal_pose", "goal topic in each robot namespace"),
+    "pose_topic": ("amcl_pose", "pose topic in each robot namespace"),
+    "pose_type": ("PoseWithCovarianceStamped", "PoseWithCovarianceStamped, Odometry or PoseStamped"),
+    "frame_id": ("", "frame of goals and poses; empty = the map's frame_id"),
+    "use_sim_time": ("false", "follow /clock (Gazebo) instead of the system clock"),
+    "fake_robots": ("true", "start kinematic stand-in robots (false: drive real / Nav2 robots)"),
+    "speed": ("0.0", "stand-ins: m/s; 0 = the map's pace (edge length x step_duration s)"),
+    "noise": ("0.0", "stand-ins: standard deviation (m) of their poses"),
+}
+
+SHARED = ("map", "robots", "seed", "step_duration", "arrival_radius", "namespace_pattern",
+          "namespace_first", "goal_topic", "pose_topic", "pose_type", "frame_id")
+NUMBERS = {"robots": int, "seed": int, "namespace_first": int, "step_duration": float,
+           "arrival_radius": float, "duration": float, "pose_timeout": float,
+           "goal_timeout_factor": float, "speed": float, "noise": float}
+
+
+def nodes(arg):
+    from launch_ros.actions import Node
+
+    def value(name):
+        return NUMBERS.get(name, str)(arg(name))
+
+    sim_time = is_true(arg("use_sim_time"))
+    shared = {k: value(k) for k in SHARED}
+    fleet = {**shared, "duration": value("duration"), "pose_timeout": value("pose_timeout"),
+             "goal_timeout_factor": value("goal_timeout_factor"), "use_sim_time": sim_time}
+    actions = stack_nodes(arg, finite=value("duration") > 0)
+    actions.append(Node(package="patrol_sim", executable="fleet_node", output="screen",
+                        parameters=[fleet]))
+    if is_true(arg("fake_robots")):
+        actions.append(Node(package="patrol_sim", executable="fake_robots", output="screen",
+                            parameters=[{**shared, "speed": value("speed"), "noise": value("noise"),
+                                         "use_sim_time": sim_time}]))
+    return actions
+
+
+def generate_launch_description():
+    return launch_description(ARGUMENTS, nodes)
