@@ -13,7 +13,8 @@ from pathlib import Path
 
 BIN = Path(sys.executable).parent  # the venv's bin/, where pip installed the console scripts
 SCRIPTS = {"sim": "patrol_sim_node", "metrics": "patrol_metrics_node",
-           "coordinator": "patrol_coordinator_node", "policy": "patrol_policy_node"}
+           "coordinator": "patrol_coordinator_node", "policy": "patrol_policy_node",
+           "fleet": "patrol_fleet_node", "fake": "patrol_fake_robots"}
 STOP_DEADLINE_S = 10.0
 
 

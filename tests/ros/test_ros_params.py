@@ -30,6 +30,17 @@ BAD = [
     ("coordinator", {"fallback": "telepathy"}, "unknown policy 'telepathy'"),
     ("metrics", {"entropy_bin": 0}, "parameter 'entropy_bin': must be at least 1"),
     ("metrics", {"output": "/proc/no/such/dir/run.json"}, "cannot write to output directory"),
+    ("metrics", {"exit_after_run": "yes"}, "parameter 'exit_after_run': expected bool"),
+    ("fleet", {"map": "atlantis"}, "unknown map 'atlantis'"),
+    ("fleet", {"step_duration": 0.0}, "parameter 'step_duration': must be > 0"),
+    ("fleet", {"duration": 0.2, "step_duration": 1.0}, "parameter 'duration': 0.2 s is 0 steps of 1 s"),
+    ("fleet", {"pose_type": "Twist"}, "parameter 'pose_type': must be one of PoseWithCovarianceStamped"),
+    ("fleet", {"namespace_pattern": "/robot"}, "parameter 'namespace_pattern': must contain '{i}' exactly once"),
+    ("fleet", {"arrival_radius": -1.0}, "parameter 'arrival_radius': must be > 0"),
+    ("fleet", {"goal_timeout_factor": 0.5}, "parameter 'goal_timeout_factor': must be >= 1"),
+    ("fake", {"faults": "1:explode:2:0"}, "kind must be silent or stall"),
+    ("fake", {"robots": 2, "faults": "2:silent:1:0"}, "robot 2 is not in 0..1"),
+    ("fake", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
 ]
 
 

@@ -133,6 +133,8 @@ class FakeRobotsNode(Node):
 
     def _tick(self):
         now = self._now()
+        if now == 0.0:
+            return  # use_sim_time before the first /clock
         dt = 0.0 if self.last is None else max(0.0, now - self.last)
         self.last = now
         stamp = self.get_clock().now().to_msg()

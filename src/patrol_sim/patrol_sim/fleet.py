@@ -7,8 +7,8 @@ are; the stack's policies, coordinator and metrics count in integer steps. `Flee
 - **Time**: a `StepClock` cuts the ROS clock (seconds, wall or simulated) into steps of
   `step_duration` s from the run's start; step t covers ((t−1)·d, t·d].
 - **Arrival**: a robot whose pose comes within `arrival_radius` metres of its target has visited
-  it; the visit counts at the next step to be published (the step in which it happened, when the
-  node keeps up). Visits go through `IdlenessTracker`, the one metrics implementation.
+  it, in the step its pose arrived in (or, if that step was published already, the next one).
+  Visits go through `IdlenessTracker`, the one metrics implementation.
 - **Start**: each robot's first pose puts it at its nearest patrol node; a robot farther than
   `arrival_radius` is sent there first, and the run starts (t = 0, every robot deciding) once
   every robot is at its start node.
@@ -159,7 +159,7 @@ class Fleet:
         self.visits: list[list[int]] | None = [] if trace else None
         self.outbox: list[Goal] = []
         self.log: list[tuple[str, str]] = []
-        self._arrived: list[tuple[int, int]] = []   # (robot, node) since the last published step
+        self._arrived: list[tuple[int, int, int]] = []  # (step, robot, node) not published yet
         # metres per second at the map's pace (edge length in steps = travel time): the
         # expected time of a goal that follows no action edge
         euclid = sum(math.dist(patrol_map.nodes[u].xy, patrol_map.nodes[v].xy) for u, v, _ in patrol_map.edges)
@@ -270,16 +270,17 @@ class Fleet:
             if math.dist(s.xy, self.map.coords[s.node]) <= self.radius:
                 self._join(r, s.node)
                 if self.started:  # a real arrival during the run: a visit
-                    self._arrive(r, s.node)
+                    self._arrive(r, s.node, now)
             return
         if s.target >= 0 and math.dist(s.xy, self.map.coords[s.target]) <= self.radius:
             v = s.target
             self._join(r, v)
-            self._arrive(r, v)
+            self._arrive(r, v, now)
 
-    def _arrive(self, r: int, v: int) -> None:
+    def _arrive(self, r: int, v: int, now: float) -> None:
         self.counts.arrivals += 1
-        self._arrived.append((r, v))
+        step = max(self.t + 1, math.ceil((now - self.clock.t0) / self.clock.step_duration - 1e-9))
+        self._arrived.append((step, r, v))
 
     def start(self, now: float) -> list[int]:
         """t = 0: every robot is at its start node and decides. -> the start nodes."""
@@ -292,8 +293,8 @@ class Fleet:
     # -- time ------------------------------------------------------------------------------------
     def tick(self, now: float) -> list[tuple[int, list[int]]]:
         """Advance to `now`: the steps passed since the last tick, each as (t, idleness per patrol
-        node), with the arrivals applied at the first of them; then lost robots and overdue
-        goals. Before the start only the faults are handled."""
+        node) with its arrivals applied; then lost robots and overdue goals. Before the start only
+        the faults are handled."""
         out = []
         if self.started and not self.done:
             target = self.clock.step_at(now)
@@ -301,12 +302,13 @@ class Fleet:
                 target = min(target, self.steps)
             while self.t < target:
                 self.t += 1
-                for r, v in self._arrived:
+                now_due = [a for a in self._arrived if a[0] <= self.t]
+                self._arrived = [a for a in self._arrived if a[0] > self.t]
+                for _, r, v in sorted(now_due):
                     if self.tracker.visit(v, self.t):
                         self.visit_counts[v] += 1
                     if self.visits is not None:
                         self.visits.append([self.t, r, v])
-                self._arrived.clear()
                 out.append((self.t, (self.t - self.tracker.last_visit).tolist()))
         self._faults(now)
         return out

@@ -162,7 +162,9 @@ class FleetNode(Node):
             topic_in(p["namespace_pattern"].format(i=mark), p["pose_topic"])).replace(mark, r"(\d+)"))
         self._outsiders: dict[str, object] = {}
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(min(0.05, p["step_duration"] / 4), self._tick, clock=self.steady)
+        # a tick publishes the steps passed: ten per step (at most 20 per second, at least 200),
+        # so that a step is out, and its round sent, soon after its boundary
+        self.create_timer(min(0.05, max(0.005, p["step_duration"] / 10)), self._tick, clock=self.steady)
         self.create_timer(0.1, self._watchdog, clock=self.steady)
         self.create_timer(GRAPH_SCAN_S, self._scan_graph, clock=self.steady)
         self.run_published = False
@@ -195,7 +197,10 @@ class FleetNode(Node):
                 "a value is NaN or infinite"
             self.drop(topic_in(self.namespaces[r], self.p["pose_topic"]), f"robot {r}: {detail}")
             return
-        self.fleet.pose(r, x, y, self._now())
+        now = self._now()
+        if now == 0.0:
+            return  # use_sim_time before the first /clock: no time to put it at
+        self.fleet.pose(r, x, y, now)
         self._flush()
 
     def _scan_graph(self):
@@ -219,7 +224,10 @@ class FleetNode(Node):
     # -- goals and log -------------------------------------------------------------------------
     def _flush(self):
         for level, text in self.fleet.take_log():
-            (self.get_logger().warning if level == "warn" else self.get_logger().info)(text)
+            if level == "warn":  # (rclpy wants one severity per call site)
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
         stamp = self.get_clock().now().to_msg()
         for g in self.fleet.take_goals():
             msg = PoseStamped()
@@ -229,12 +237,14 @@ class FleetNode(Node):
 
     # -- run -----------------------------------------------------------------------------------
     def _missing(self) -> list[str]:
+        if self.get_clock().now().nanoseconds == 0:
+            return ["a first /clock message (use_sim_time)"]
         waiting = self.fleet.missing_at_start()
         return waiting if waiting else self.host.missing(self.pub_idleness)
 
     def _maybe_start(self):
-        if self.state != "waiting":
-            return
+        if self.state != "waiting" or self.get_clock().now().nanoseconds == 0:
+            return  # ROS time 0: the simulated clock has not started (the run's t = 0 needs it)
         if not self.run_published:
             if self.fleet.missing_at_start():
                 return
@@ -275,7 +285,10 @@ class FleetNode(Node):
         self._next_round()
 
     def _tick(self):
-        steps = self.fleet.tick(self._now())
+        now = self._now()
+        if now == 0.0:
+            return  # use_sim_time before the first /clock
+        steps = self.fleet.tick(now)
         for t, idle in steps:
             self.pub_idleness.publish(idleness_msg(t, idle))
         if steps:

@@ -1,0 +1,308 @@
+"""The fleet node with stand-in robots: real processes over DDS (fake_robots, fleet_node,
+coordinator, policy nodes, metrics node), checked against the offline run, the stand-ins' own
+arrival logs and what a test peer hears on the robots' topics. Fast steps (0.1 s) and robots at
+the map's pace keep each run to seconds."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from ros_support import read_results, wait_for
+
+from patrol_sim.fleet import arrival_heading, nearest_node
+from patrol_sim.maps import load_map
+
+STEP = 0.1   # seconds per step
+
+
+def start_fleet(stack, tmp_path, robots, duration, policy="greedy", fleet=None, fake=None,
+                exit_after_run=True):
+    """Stand-ins + fleet node + coordinator + policy nodes + metrics node. -> (results path,
+    arrivals path, metrics process, fleet process)."""
+    out, arrivals = tmp_path / "run.json", tmp_path / "arrivals.json"
+    stack.team(robots, policy=policy)
+    stack.node("coordinator")
+    metrics = stack.node("metrics", output=str(out), exit_after_run=exit_after_run)
+    stack.node("fake", **{"map": "grid", "robots": robots, "step_duration": STEP, "pose_rate": 50.0,
+                          "arrivals_output": str(arrivals), **(fake or {})})
+    node = stack.node("fleet", **{"map": "grid", "robots": robots, "step_duration": STEP,
+                                  "duration": duration, "trace": True, **(fleet or {})})
+    return out, arrivals, metrics, node
+
+
+def stop_and_read_arrivals(stack, arrivals_path) -> dict[int, list[int]]:
+    """Stop the stand-ins (they write their arrival log on the way out) -> robot -> node list."""
+    fake = next(p for p in stack.procs if p.label.startswith("fake"))
+    assert fake.stop() == 0, fake.output()
+    per_robot: dict[int, list[int]] = {}
+    for r, node, _t in json.loads(arrivals_path.read_text())["arrivals"]:
+        per_robot.setdefault(r, []).append(node)
+    return per_robot
+
+
+def visits_by_robot(visits) -> dict[int, list[int]]:
+    out: dict[int, list[int]] = {}
+    for _t, r, v in visits:
+        out.setdefault(r, []).append(v)
+    return out
+
+
+def visit_times_from_intervals(intervals) -> set[tuple[int, int]]:
+    """(t, node) of every visit the metrics node counted (its intervals are the gaps)."""
+    return {(int(t), v) for v, iv in enumerate(intervals) for t in np.cumsum(iv)}
+
+
+class GoalLog:
+    """Every goal the fleet node sends, per robot, as (patrol node, yaw)."""
+
+    def __init__(self, peer, patrol_map, robots):
+        from geometry_msgs.msg import PoseStamped
+
+        from patrol_msgs_py.ros import qos
+
+        self.map = patrol_map
+        self.goals: dict[int, list[tuple[int, float, float]]] = {r: [] for r in range(robots)}
+        for r in range(robots):
+            peer.node.create_subscription(PoseStamped, f"/robot_{r}/goal_pose",
+                                          lambda m, r=r: self._on(r, m), qos.LATCHED_READER)
+
+    def _on(self, r, msg):
+        k, dist = nearest_node(self.map, msg.pose.position.x, msg.pose.position.y)
+        assert dist < 1e-6 and msg.header.frame_id == "map", (msg.pose.position, msg.header.frame_id)
+        q = msg.pose.orientation
+        self.goals[r].append((k, 2 * math.atan2(q.z, q.w), time.monotonic()))
+
+
+@pytest.mark.timeout(150)
+def test_fleet_run_goals_visits_and_agi_against_offline(stack, tmp_path, peer):
+    """cyclic on grid, 3 stand-ins at the map's pace: every goal is an action-graph neighbour of
+    the node before it and faces along the corridor; the visits in the results are the stand-ins'
+    arrivals, robot by robot; each robot's sequence of nodes is the offline run's; AGI is the
+    offline run's plus the time lost to reporting and deciding at each node (a few %)."""
+    from patrol_sim.engine import Engine, draw_start_nodes, run_episode
+    from patrol_sim.policy import make_policy
+
+    grid, n, steps = load_map("grid"), 3, 150
+    goals = GoalLog(peer, grid, n)
+    out, arrivals, metrics, _fleet = start_fleet(stack, tmp_path, n, steps * STEP, policy="cyclic")
+    peer.spin_until(out.exists, 90, "the results file", stack)
+    peer.spin(0.5)
+    assert metrics.wait(timeout=15) == 0, metrics.output()  # exit_after_run: it ends by itself
+    res = read_results(out)
+    fake = stop_and_read_arrivals(stack, arrivals)
+    fleet = res["fleet"]
+    start = res["start_nodes"]
+    assert start == draw_start_nodes(grid.num_patrol, n, 0)  # the stand-ins' own start nodes
+    assert res["steps"] == steps and fleet["resends"] == fleet["dropped_goals"] == fleet["lost"] == 0
+
+    # goals: from the start node on, each one a neighbour of the one before, facing along the
+    # corridor's last segment
+    for r in range(n):
+        nodes = [start[r]] + [k for k, _, _ in goals.goals[r]]
+        assert len(nodes) > 5
+        for (u, v), (_, yaw, _) in zip(zip(nodes, nodes[1:]), goals.goals[r]):
+            assert grid.is_neighbour(u, v), (r, u, v)
+            assert math.isclose(math.cos(yaw - arrival_heading(grid, u, v)), 1.0, abs_tol=1e-6)
+    assert sum(len(g) for g in goals.goals.values()) == fleet["goals_sent"]
+
+    # visits = the stand-ins' arrivals, robot by robot (one more at the end: after T)
+    by_robot = visits_by_robot(fleet["visits"])
+    for r in range(n):
+        assert fake[r][:len(by_robot[r])] == by_robot[r] and len(fake[r]) - len(by_robot[r]) <= 1
+    assert fleet["arrivals"] == len(fleet["visits"])
+    # ... and the metrics node counted exactly those (t, node) visits
+    assert visit_times_from_intervals(res["intervals"]) == {(t, v) for t, _, v in fleet["visits"]}
+
+    # cyclic decides the same whatever the timing: each robot's nodes are the offline run's
+    engine = Engine(grid, n, seed=0, steps=steps, start_nodes=start, trace=True)
+    ref = run_episode(engine, [make_policy("cyclic", grid, r, n, 0, {}) for r in range(n)])
+    offline = visits_by_robot(ref.visits)
+    for r in range(n):
+        k = min(len(offline[r]), len(by_robot[r]))
+        assert k >= len(offline[r]) - 2 and by_robot[r][:k] == offline[r][:k]
+    # AGI: finite, never below the offline run's (a real robot only loses time: at each node it
+    # waits for its pose to be seen and its decision to come), and within 15 % of it
+    assert math.isfinite(res["agi"])
+    print(f"fleet AGI {res['agi']:.3f}, offline {ref.metrics.agi:.3f} "
+          f"({100 * (res['agi'] / ref.metrics.agi - 1):+.1f} %)")
+    assert ref.metrics.agi - 0.5 <= res["agi"] <= 1.15 * ref.metrics.agi, (res["agi"], ref.metrics.agi)
+
+
+@pytest.mark.timeout(150)
+def test_silent_robot_is_left_out_and_rejoins(stack, tmp_path, peer):
+    """Robot 1 stops publishing poses for 3 s after its 2nd arrival: after pose_timeout it leaves
+    the rounds and the buffer (rounds list it absent, nobody asks it), the others go on visiting,
+    and it rejoins at its nearest node when its poses return."""
+    from std_msgs.msg import String
+
+    from patrol_msgs_py import names
+    from patrol_msgs_py.protocol import parse
+    from patrol_msgs_py.ros import qos
+
+    rounds, asked = [], []
+
+    def on_round(msg):
+        kind, body = parse(msg.data)
+        rounds.append(body["obs"])
+
+    def on_request(msg):
+        asked.append(json.loads(msg.data)["obs"]["t"])
+
+    peer.node.create_subscription(String, names.ROUND, on_round, qos.PROTOCOL)
+    peer.node.create_subscription(String, names.decision_request_topic(1), on_request, qos.PROTOCOL)
+    out, arrivals, _metrics, _fleet = start_fleet(
+        stack, tmp_path, 3, 14.0, fleet={"pose_timeout": 0.5}, fake={"faults": "1:silent:2:3.0"})
+    peer.spin_until(out.exists, 90, "the results file", stack)
+    res = read_results(out)
+    fleet = res["fleet"]
+    assert (fleet["lost"], fleet["rejoined"]) == (1, 1), fleet
+    events = {(e["robot"], e["event"]): e["t"] for e in fleet["events"]}
+    lost, back = events[(1, "lost")], events[(1, "rejoined")]
+    # 3 s of silence minus the 0.5 s timeout, in steps of 0.1 s (timer and pose-rate slack)
+    assert 20 <= back - lost <= 32, (lost, back)
+    visits = fleet["visits"]
+    assert not [v for v in visits if v[1] == 1 and lost < v[0] < back]
+    others = [v for v in visits if v[1] != 1 and lost < v[0] < back]
+    assert len(others) >= 3  # the others kept patrolling
+    assert [v for v in visits if v[1] == 1 and v[0] > back]  # and robot 1 patrols again
+    during = [o for o in rounds if lost < o["t"] < back]
+    assert during and all(o.get("absent") == [1] for o in during)
+    assert not [t for t in asked if lost < t < back]
+    assert all("absent" not in o for o in rounds if o["t"] < lost)
+
+
+@pytest.mark.timeout(150)
+def test_stalled_robot_goal_is_resent_then_dropped_and_it_decides_again(stack, tmp_path, peer):
+    """Robot 0 stops moving (it still reports its pose) after its first arrival: its next goal
+    is resent once after goal_timeout_factor x its edge's 0.9 s, then dropped, and the robot
+    decides again from its nearest node (where it stands): a new goal, a neighbour of that node."""
+    grid = load_map("grid")
+    goals = GoalLog(peer, grid, 3)
+    out, arrivals, _metrics, _fleet = start_fleet(
+        stack, tmp_path, 3, 10.0, fleet={"goal_timeout_factor": 1.5, "goal_timeout_min": 0.2},
+        fake={"faults": "0:stall:1:0"})
+    peer.spin_until(out.exists, 90, "the results file", stack)
+    fleet = read_results(out)["fleet"]
+    assert fleet["resends"] >= 1 and fleet["dropped_goals"] >= 1, fleet
+    ev = [e for e in fleet["events"] if e["robot"] == 0]
+    first_resend = next(i for i, e in enumerate(ev) if e["event"] == "resent")
+    drop = ev[first_resend + 1]
+    assert drop["event"] == "dropped_goal" and drop["node"] == ev[first_resend]["node"]
+    assert drop["t"] - ev[first_resend]["t"] >= 13  # 1.5 x 0.9 s, in steps of 0.1 s
+    # the goal log: the stalled goal twice (sent, resent), then a new goal from where it stands
+    g0 = [k for k, _, _ in goals.goals[0]]
+    stuck_at = [v for _, r, v in fleet["visits"] if r == 0][0]
+    i = g0.index(drop["node"])
+    assert g0[i + 1] == drop["node"]  # the resend: the same goal
+    assert len(g0) > i + 2 and grid.is_neighbour(stuck_at, g0[i + 2])
+    assert [v for v in fleet["visits"] if v[1] != 0]  # the others went on
+
+
+@pytest.mark.timeout(150)
+def test_bad_poses_are_dropped_and_counted(stack, tmp_path, peer):
+    """Odometry poses: NaN, another frame, and a robot outside the team (/robot_5) are dropped
+    and counted, and the run completes with the stand-ins' arrivals only."""
+    from nav_msgs.msg import Odometry
+
+    from patrol_msgs_py.ros import qos
+
+    pubs = {t: peer.node.create_publisher(Odometry, t, qos.LATEST)
+            for t in ("/robot_0/odom", "/robot_1/odom", "/robot_5/odom")}
+    grid = load_map("grid")
+    out, arrivals, _metrics, _fleet = start_fleet(
+        stack, tmp_path, 2, 8.0, fleet={"pose_type": "Odometry", "pose_topic": "odom"},
+        fake={"pose_type": "Odometry", "pose_topic": "odom"})
+    fleet_proc = next(p for p in stack.procs if p.label.startswith("fleet"))
+    wait_for(lambda: "starting the run" in fleet_proc.output(), 60, "the run to start", stack)
+
+    def odom(frame, x, y):
+        m = Odometry()
+        m.header.frame_id = frame
+        m.pose.pose.position.x, m.pose.pose.position.y = x, y
+        m.pose.pose.orientation.w = 1.0
+        return m
+
+    x, y = grid.coords[5]  # a patrol node: were these applied, they could count as visits
+    sent = 5
+    peer.spin_until(lambda: all(pubs[t].get_subscription_count() >= 1 for t in ("/robot_0/odom", "/robot_1/odom")),
+                    20, "the fleet node's pose readers", stack)
+    peer.spin(0.5)
+    for _ in range(sent):
+        pubs["/robot_0/odom"].publish(odom("map", math.nan, y))
+        pubs["/robot_1/odom"].publish(odom("odom", x, y))
+        peer.spin(0.05)
+    end = time.monotonic() + 3.0   # the fleet node finds /robot_5 by a graph scan every 2 s
+    while time.monotonic() < end:
+        pubs["/robot_5/odom"].publish(odom("map", x, y))
+        peer.spin(0.1)
+    peer.spin_until(out.exists, 60, "the results file", stack)
+    res = read_results(out)
+    dropped = res["fleet"]["dropped_poses"]
+    assert dropped["non_finite"] == sent and dropped["wrong_frame"] == sent, dropped
+    assert dropped["unknown_robot"] >= 1
+    assert res["steps"] == 80 and res["fleet"]["lost"] == 0
+    fake = stop_and_read_arrivals(stack, arrivals)
+    by_robot = visits_by_robot(res["fleet"]["visits"])
+    for r in range(2):
+        assert fake[r][:len(by_robot[r])] == by_robot[r] and len(fake[r]) - len(by_robot[r]) <= 1
+    text = fleet_proc.output()
+    assert "dropped a message on /robot_0/odom: robot 0: a value is NaN or infinite" in text
+    assert "robot 1: frame 'odom', expected 'map'" in text and "/robot_5/odom: unknown robot" in text
+
+
+@pytest.mark.timeout(150)
+def test_use_sim_time_idleness_follows_the_simulated_clock(stack, tmp_path, peer):
+    """With use_sim_time the fleet node's steps come from /clock: published here at 4x real time
+    from t = 1000 s, then held still for 1.5 s, then on again. Steps advance 4x faster than the
+    wall clock, not at all while the clock is held, and T = duration / step_duration exactly."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float32MultiArray
+
+    from patrol_msgs_py import names
+    from patrol_msgs_py.protocol import parse_idleness_label
+    from patrol_msgs_py.ros import qos
+
+    steps_seen: list[tuple[float, int, float]] = []  # (wall, step, sim time when it arrived)
+    sim = [1000.0]
+    pub_clock = peer.node.create_publisher(Clock, names.CLOCK, qos.LATEST)
+    peer.node.create_subscription(
+        Float32MultiArray, names.IDLENESS,
+        lambda m: steps_seen.append((time.monotonic(), parse_idleness_label(m.layout.dim[0].label), sim[0])),
+        qos.STEP_STREAM)
+
+    def clock_for(wall_s: float, speed: float):
+        end = time.monotonic() + wall_s
+        while time.monotonic() < end:
+            sim[0] += 0.01 * speed
+            s = int(round(sim[0] * 1e9))
+            pub_clock.publish(Clock(clock=Time(sec=s // 10**9, nanosec=s % 10**9)))
+            peer.spin(0.01)
+
+    out, arrivals, _metrics, _fleet = start_fleet(
+        stack, tmp_path, 1, 12.0, fleet={"use_sim_time": True}, fake={"use_sim_time": True})
+    fleet_proc = next(p for p in stack.procs if p.label.startswith("fleet"))
+    deadline = time.monotonic() + 60
+    while "starting the run" not in fleet_proc.output():
+        assert time.monotonic() < deadline, stack.logs()
+        clock_for(0.2, 1.0)   # real time until the run starts
+    clock_for(1.0, 4.0)
+    hold = time.monotonic()
+    clock_for(1.5, 0.0)       # the simulated clock stands still
+    held = [s for s in steps_seen if hold + 0.3 < s[0] < hold + 1.5]
+    clock_for(3.0, 4.0)
+    peer.spin_until(out.exists, 30, "the results file", stack)
+    assert not held, held[:3]
+    fast = [(w, t) for w, t, _ in steps_seen if t > 5]
+    (w0, t0), (w1, t1) = fast[0], fast[-1]
+    wall = (w1 - w0) - 1.5  # minus the hold
+    assert (t1 - t0) * STEP >= 2.5 * wall, (t1 - t0, wall)  # 4x real time, with slack for load
+    # each step arrived no earlier than the simulated clock reached it (t0 + t x 0.1 s)
+    start_sim = next(s for w, t, s in steps_seen if t == 0)
+    assert all(t * STEP <= s - start_sim + 0.2 for _, t, s in steps_seen)
+    assert read_results(out)["steps"] == 120
