@@ -25,6 +25,21 @@ def test_policy_and_command_entry_points():
     assert scripts.get("patrol") == "patrol_sim.cli:main"
 
 
+def test_every_ros_executable_has_a_console_script_and_a_wrapper():
+    """`ros2 run <pkg> <exe>` (names.EXECUTABLES) -> an installed console script of the same
+    package, and an sh wrapper in src/<pkg>/ros_executables/ that execs it."""
+    from patrol_msgs_py.names import EXECUTABLES
+
+    assert {("patrol_sim", "fleet_node"), ("patrol_sim", "fake_robots")} <= set(EXECUTABLES)
+    scripts = {ep.name: ep for ep in entry_points(group="console_scripts")}
+    for (pkg, exe), script in EXECUTABLES.items():
+        assert script in scripts and scripts[script].value.startswith(f"{pkg}."), script
+        wrapper = ROOT / "src" / pkg / "ros_executables" / exe
+        assert f'exec "$(dirname "$0")/../../bin/{script}" "$@"' in wrapper.read_text(), wrapper
+    assert scripts["patrol_fleet_node"].value == "patrol_sim.fleet_node:main"
+    assert scripts["patrol_fake_robots"].value == "patrol_sim.fake_robots_node:main"
+
+
 @pytest.mark.parametrize("pkg", ["patrol_sim", "patrol_baselines", "patrol_msgs_py"])
 def test_installed_non_editable(pkg):
     mod = __import__(pkg)

@@ -50,6 +50,8 @@ def test_install_has_ament_index_markers_and_package_xml(workspace):
         assert (share / pkg / "package.xml").is_file()
     maps = sorted(p.name for p in (workspace / "patrol_sim" / "share" / "patrol_sim" / "maps").iterdir())
     assert maps == ["grid.yaml", "irregular.yaml", "strip.yaml"]
+    launch = sorted(p.name for p in (workspace / "patrol_sim" / "share" / "patrol_sim" / "launch").glob("*.py"))
+    assert launch == ["fleet.launch.py", "patrol.launch.py"]
 
 
 def test_ros2_run_wrappers_exec_installed_console_scripts(workspace):

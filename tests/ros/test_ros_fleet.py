@@ -306,3 +306,25 @@ def test_use_sim_time_idleness_follows_the_simulated_clock(stack, tmp_path, peer
     start_sim = next(s for w, t, s in steps_seen if t == 0)
     assert all(t * STEP <= s - start_sim + 0.2 for _, t, s in steps_seen)
     assert read_results(out)["steps"] == 120
+
+
+@pytest.mark.timeout(120)
+def test_patrol_launch_world_fleet_with_stand_ins(stack, tmp_path):
+    """The one command: stand-ins, fleet node and the rest; progress, final metrics and the
+    fleet's counts; run.json with them; exit status 0."""
+    from ros_support import BIN
+
+    out = tmp_path / "out"
+    proc = stack.command("launch", [BIN / "patrol", "launch", "--world", "fleet", "--fake-robots",
+                                    "--map", "grid", "--robots", "2", "--duration", "6",
+                                    "--step-duration", "0.1", "--out", out])
+    assert proc.wait(timeout=90) == 0, proc.output()
+    text = proc.output()
+    res = read_results(out / "run.json")
+    visits = sum(len(iv) for iv in res["intervals"])  # (two robots arriving together: one visit)
+    assert res["steps"] == 60 and res["fleet"]["arrivals"] >= visits >= 6
+    assert "fleet: 6 s in steps of 0.1 s, stand-in robots" in text
+    assert f"final metrics: AGI {res['agi']:.3f}" in text
+    f = res["fleet"]
+    assert (f"fleet: {f['goals_sent']} goals sent, {f['arrivals']} arrivals, 0 resent, 0 dropped goals, "
+            "0 lost, 0 rejoined; dropped poses: non finite 0, wrong frame 0, unknown robot 0") in text

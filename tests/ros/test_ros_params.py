@@ -107,6 +107,10 @@ def _patrol(*args, timeout=120):
     (["--rate", "-2"], "--rate: must be >= 0"),
     (["--start-nodes", "1,1,2"], "start nodes must be distinct"),
     (["--map", "atlantis"], "unknown map 'atlantis'"),
+    (["--fake-robots"], "--fake-robots needs --world fleet"),
+    (["--world", "fleet", "--namespace-pattern", "/robot"], "must contain '{i}' exactly once"),
+    (["--world", "fleet", "--duration", "0.1"], "--duration 0.1 is less than one step of 0.25 s"),
+    (["--world", "fleet", "--pose-type", "Twist"], "--pose-type: invalid choice: 'Twist'"),
 ])
 def test_launch_rejects_bad_arguments_with_one_line(args, expect):
     base = {"--map": "grid", "--robots": "3", "--steps": "100"}

@@ -201,7 +201,9 @@ def test_launch_file_rviz_config_and_wrappers_are_installed():
     topics = {d["Topic"]["Value"] for d in view["Displays"] if "Topic" in d}
     assert topics == {"/patrol/markers", "/patrol/robot_poses"}
     assert view["Global Options"]["Fixed Frame"] == "map"
+    assert (launch.parent / "fleet.launch.py").is_file()
     for pkg, exe in [("patrol_sim", "sim_node"), ("patrol_sim", "metrics_node"),
+                     ("patrol_sim", "fleet_node"), ("patrol_sim", "fake_robots"),
                      ("patrol_policy", "coordinator_node"), ("patrol_policy", "policy_node")]:
         wrapper = prefix / "lib" / pkg / exe
         assert wrapper.is_file() and os.access(wrapper, os.X_OK), wrapper
