@@ -30,7 +30,7 @@ BAD = [
     ("coordinator", {"fallback": "telepathy"}, "unknown policy 'telepathy'"),
     ("metrics", {"entropy_bin": 0}, "parameter 'entropy_bin': must be at least 1"),
     ("metrics", {"output": "/proc/no/such/dir/run.json"}, "cannot write to output directory"),
-    ("metrics", {"exit_after_run": "yes"}, "parameter 'exit_after_run': expected bool"),
+    ("metrics", {"exit_after_run": 1}, "parameter 'exit_after_run': expected bool"),
     ("fleet", {"map": "atlantis"}, "unknown map 'atlantis'"),
     ("fleet", {"step_duration": 0.0}, "parameter 'step_duration': must be > 0"),
     ("fleet", {"duration": 0.2, "step_duration": 1.0}, "parameter 'duration': 0.2 s is 0 steps of 1 s"),
