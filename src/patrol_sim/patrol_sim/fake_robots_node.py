@@ -26,8 +26,8 @@ from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import pose
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.engine import EngineError, check_start_nodes, draw_start_nodes
-from patrol_sim.fleet import POSE_TYPES, nearest_node
-from patrol_sim.fleet_node import POSE_MSGS, check_namespace_pattern, check_topic, topic_in
+from patrol_sim.fleet import nearest_node
+from patrol_sim.fleet_node import POSE_MSGS, ROBOT_TOPIC_PARAMS, robot_namespaces, topic_in
 from patrol_sim.files import write_json_atomic
 from patrol_sim.kinematics import CorridorGraph, KinematicRobot, parse_faults
 from patrol_sim.maps import MapError, check_team, load_map
@@ -62,15 +62,7 @@ PARAMS = [
     ParamSpec("arrival_radius", "double", 0.5, "metres: the radius within which a goal counts as reached",
               lambda v: None if v > 0 else "must be > 0"),
     ParamSpec("faults", "string", "", "ROBOT:KIND:AFTER:SECONDS;... (KIND silent or stall)", _check_faults),
-    ParamSpec("namespace_pattern", "string", "/robot_{i}", "robot namespace; {i} = the robot's number",
-              check_namespace_pattern),
-    ParamSpec("namespace_first", "int", 0, "the number {i} of robot 0",
-              lambda v: None if v >= 0 else "must be >= 0"),
-    ParamSpec("goal_topic", "string", "goal_pose", "goal topic in each namespace", check_topic),
-    ParamSpec("pose_topic", "string", "amcl_pose", "pose topic in each namespace", check_topic),
-    ParamSpec("pose_type", "string", "PoseWithCovarianceStamped", f"one of {', '.join(POSE_TYPES)}",
-              lambda v: None if v in POSE_TYPES else f"must be one of {', '.join(POSE_TYPES)}"),
-    ParamSpec("frame_id", "string", "", "frame of poses (and expected of goals); empty = the map's"),
+    *ROBOT_TOPIC_PARAMS,
     ParamSpec("arrivals_output", "string", "", "JSON file of every arrival, written at the end; empty = none"),
 ]
 
@@ -100,7 +92,7 @@ class FakeRobotsNode(Node):
         self.arrival_count = [0] * self.n
         self.fault_until = [None] * self.n   # (kind, until seconds or inf) while failing
         self.pending_faults = list(self.faults)
-        namespaces = [p["namespace_pattern"].format(i=r + p["namespace_first"]) for r in range(self.n)]
+        namespaces = robot_namespaces(p, self.n)
         self.pub_pose = [self.create_publisher(POSE_MSGS[p["pose_type"]], topic_in(ns, p["pose_topic"]), qos.LATEST)
                          for ns in namespaces]
         self.goal_topics = [topic_in(ns, p["goal_topic"]) for ns in namespaces]

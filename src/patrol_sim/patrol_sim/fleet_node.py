@@ -43,7 +43,7 @@ from patrol_msgs_py.ros.codecs import MarkerBuilder, idleness_msg, pose, poses_m
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.fleet import POSE_TYPES, Fleet, pose_problem
 from patrol_sim.maps import MapError, check_team, load_map
-from patrol_sim.run_host import WARN_AFTER_S, RunHost
+from patrol_sim.run_host import RunHost
 
 
 def _positive(v):
@@ -67,6 +67,26 @@ def topic_in(namespace: str, name: str) -> str:
     return f"/{namespace.strip('/')}/{name}"
 
 
+# How robot i's topics are named: shared with fake_robots, which answers on the same topics.
+ROBOT_TOPIC_PARAMS = [
+    ParamSpec("namespace_pattern", "string", "/robot_{i}",
+              "robot namespace; {i} is the robot's number (Nav2's multi-robot examples: /robot{i})",
+              check_namespace_pattern),
+    ParamSpec("namespace_first", "int", 0, "the number {i} of robot 0 (1 for robot1, robot2, ...)",
+              lambda v: None if v >= 0 else "must be >= 0"),
+    ParamSpec("goal_topic", "string", "goal_pose", "goal topic in each robot's namespace", check_topic),
+    ParamSpec("pose_topic", "string", "amcl_pose", "pose topic in each robot's namespace", check_topic),
+    ParamSpec("pose_type", "string", "PoseWithCovarianceStamped", f"one of {', '.join(POSE_TYPES)}",
+              lambda v: None if v in POSE_TYPES else f"must be one of {', '.join(POSE_TYPES)}"),
+    ParamSpec("frame_id", "string", "", "frame of goals and poses; empty = the map's frame_id"),
+]
+
+
+def robot_namespaces(p: dict, robots: int) -> list[str]:
+    """Robot i's namespace from the ROBOT_TOPIC_PARAMS values."""
+    return [p["namespace_pattern"].format(i=r + p["namespace_first"]) for r in range(robots)]
+
+
 PARAMS = [
     ParamSpec("map", "string", "grid", "bundled map name or a .yaml/.graph path (coordinates in metres)",
               lambda v: None if v.strip() else "must not be empty"),
@@ -86,16 +106,7 @@ PARAMS = [
               lambda v: None if v >= 1 else "must be >= 1"),
     ParamSpec("goal_timeout_min", "double", 2.0, "seconds: the shortest time a goal is given",
               lambda v: None if v >= 0 else "must be >= 0"),
-    ParamSpec("namespace_pattern", "string", "/robot_{i}",
-              "robot namespace; {i} is the robot's number (Nav2's multi-robot examples: /robot{i})",
-              check_namespace_pattern),
-    ParamSpec("namespace_first", "int", 0, "the number {i} of robot 0 (1 for robot1, robot2, ...)",
-              lambda v: None if v >= 0 else "must be >= 0"),
-    ParamSpec("goal_topic", "string", "goal_pose", "goal topic in each robot's namespace", check_topic),
-    ParamSpec("pose_topic", "string", "amcl_pose", "pose topic in each robot's namespace", check_topic),
-    ParamSpec("pose_type", "string", "PoseWithCovarianceStamped", f"one of {', '.join(POSE_TYPES)}",
-              lambda v: None if v in POSE_TYPES else f"must be one of {', '.join(POSE_TYPES)}"),
-    ParamSpec("frame_id", "string", "", "frame of goals and poses; empty = the map's frame_id"),
+    *ROBOT_TOPIC_PARAMS,
     ParamSpec("wait_for_metrics", "bool", True,
               "do not start before a metrics node is ready (so it sees every step)"),
     ParamSpec("trace", "bool", False, "list every visit [t, robot, node] in the fleet results"),
@@ -149,7 +160,7 @@ class FleetNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, names.ROBOT_POSES, qos.LATEST)
         self.pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATEST)
         self.markers = MarkerBuilder(self.map, self.n)
-        self.namespaces = [p["namespace_pattern"].format(i=r + p["namespace_first"]) for r in range(self.n)]
+        self.namespaces = robot_namespaces(p, self.n)
         # goals: latched, so a robot whose goal subscription matches late still gets its goal
         self.pub_goal = [self.create_publisher(PoseStamped, topic_in(ns, p["goal_topic"]), qos.LATCHED)
                          for ns in self.namespaces]
@@ -170,7 +181,6 @@ class FleetNode(Node):
         self.run_published = False
         self.wall_start = self.wall_end = 0.0
         self.end_reason = ""
-        self._last_log = time.monotonic()
         self._last_viz = -math.inf
         self._viz_period = 1.0 / p["viz_rate"] if p["viz_rate"] > 0 else 0.0
         self.get_logger().info(
@@ -334,23 +344,10 @@ class FleetNode(Node):
             + ", ".join(f"{k} {v}" for k, v in c.dropped_poses.items()))
 
     def _watchdog(self):
-        now = time.monotonic()
-        if self.state == "waiting":
-            self._maybe_start()
-            if self.state == "waiting" and now - self._last_log >= WARN_AFTER_S:
-                self._last_log = now
-                self.get_logger().info(f"waiting for {', '.join(self._missing())}")
-        elif self.state == "running":
-            self.host.resend_if_unanswered()
-        elif self.state == "ended" and now - self._last_log >= 1.0:
-            self._last_log = now
-            self.host.publish_status(self._end_status())
+        self.host.watchdog(self._maybe_start, self._missing, self._end_status)
 
     def stop(self, reason: str):
-        if self.state == "running":
-            self._end("stopped")
-        elif self.state == "waiting":
-            self.get_logger().info("stopped before the run started")
+        self.host.stop(self._end)
 
 
 def main():

@@ -61,6 +61,7 @@ class RunHost:
         self.round_start = 0.0          # wall time the round was first sent
         self.latencies: list[float] = []
         self._last_warn = time.monotonic()
+        self._last_log = time.monotonic()
 
     def publish_run(self, info: RunInfo) -> None:
         self.pub_map.publish(encode_protocol(info))
@@ -156,6 +157,29 @@ class RunHost:
 
     def publish_status(self, status: SimStatus) -> None:
         self.pub_status.publish(encode_protocol(status))
+
+    def watchdog(self, maybe_start: Callable[[], None], missing: Callable[[], list[str]],
+                 end_status: Callable[[], SimStatus]) -> None:
+        """The owner's 0.1 s timer: start when everyone is there (saying whom it waits for every
+        WARN_AFTER_S), resend an unanswered round, repeat the `end` status every second."""
+        now = time.monotonic()
+        if self.state == "waiting":
+            maybe_start()
+            if self.state == "waiting" and now - self._last_log >= WARN_AFTER_S:
+                self._last_log = now
+                self.node.get_logger().info(f"waiting for {', '.join(missing())}")
+        elif self.state == "running":
+            self.resend_if_unanswered()
+        elif self.state == "ended" and now - self._last_log >= 1.0:
+            self._last_log = now
+            self.publish_status(end_status())
+
+    def stop(self, end: Callable[[str], None]) -> None:
+        """The owner's `stop`: a running run ends as "stopped"."""
+        if self.state == "running":
+            end("stopped")
+        elif self.state == "waiting":
+            self.node.get_logger().info("stopped before the run started")
 
     def timing_stats(self, steps: int, wall: float, lockstep: bool) -> dict:
         """The wall-clock figures of the `end` status: steps/s and decision-round latency."""

@@ -36,7 +36,7 @@ from patrol_msgs_py.ros.codecs import MarkerBuilder, clock_msg, idleness_msg, po
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.engine import Engine, EngineError, check_start_nodes
 from patrol_sim.maps import MapError, check_team, load_map
-from patrol_sim.run_host import WARN_AFTER_S, RunHost
+from patrol_sim.run_host import RunHost
 
 PARAMS = [
     ParamSpec("map", "string", "grid", "bundled map name or a .yaml/.graph path",
@@ -122,7 +122,6 @@ class SimNode(Node):
         self.end_reason = ""
         self._last_viz = -math.inf
         self._viz_period = 1.0 / p["viz_rate"] if p["viz_rate"] > 0 else 0.0
-        self._last_wait_log = time.monotonic()
 
         info = RunInfo(self.session, map_document(self.map), self.n, p["seed"], p["steps"],
                        list(self.engine.start_nodes), p["rate"], p["step_duration"])
@@ -263,23 +262,10 @@ class SimNode(Node):
             + (f", round latency p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms" if lat else ""))
 
     def _watchdog(self):
-        now = time.monotonic()
-        if self.state == "waiting":
-            self._maybe_start()
-            if self.state == "waiting" and now - self._last_wait_log >= WARN_AFTER_S:
-                self._last_wait_log = now
-                self.get_logger().info(f"waiting for {', '.join(self._missing())}")
-        elif self.state == "running":
-            self.host.resend_if_unanswered()
-        elif self.state == "ended" and now - self._last_wait_log >= 1.0:
-            self._last_wait_log = now
-            self.host.publish_status(self._end_status())
+        self.host.watchdog(self._maybe_start, self._missing, self._end_status)
 
     def stop(self, reason: str):
-        if self.state == "running":
-            self._end("stopped")
-        elif self.state == "waiting":
-            self.get_logger().info("stopped before the run started")
+        self.host.stop(self._end)
 
 
 def main():
