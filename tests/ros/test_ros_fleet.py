@@ -156,7 +156,7 @@ def test_silent_robot_is_left_out_and_rejoins(stack, tmp_path, peer):
     peer.node.create_subscription(String, names.ROUND, on_round, qos.PROTOCOL)
     peer.node.create_subscription(String, names.decision_request_topic(1), on_request, qos.PROTOCOL)
     out, arrivals, _metrics, _fleet = start_fleet(
-        stack, tmp_path, 3, 14.0, fleet={"pose_timeout": 0.5}, fake={"faults": "1:silent:2:3.0"})
+        stack, tmp_path, 3, 10.0, fleet={"pose_timeout": 0.5}, fake={"faults": "1:silent:2:3.0"})
     peer.spin_until(out.exists, 90, "the results file", stack)
     res = read_results(out)
     fleet = res["fleet"]
@@ -184,7 +184,7 @@ def test_stalled_robot_goal_is_resent_then_dropped_and_it_decides_again(stack, t
     grid = load_map("grid")
     goals = GoalLog(peer, grid, 3)
     out, arrivals, _metrics, _fleet = start_fleet(
-        stack, tmp_path, 3, 10.0, fleet={"goal_timeout_factor": 1.5, "goal_timeout_min": 0.2},
+        stack, tmp_path, 3, 8.0, fleet={"goal_timeout_factor": 1.5, "goal_timeout_min": 0.2},
         fake={"faults": "0:stall:1:0"})
     peer.spin_until(out.exists, 90, "the results file", stack)
     fleet = read_results(out)["fleet"]

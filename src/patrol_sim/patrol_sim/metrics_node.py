@@ -6,7 +6,10 @@ metrics implementation, so its numbers are the offline ones. Each message names 
 (layout label `t=<step>`) and must follow from the previous step (every entry 0 or one more than
 before); anything else is dropped with a log line. At the end of the run (`end` on
 /patrol/sim_status) or on SIGINT / SIGTERM it writes `output` atomically: the same JSON object as
-one `runs.jsonl` line of `patrol eval` (RunResult.record()), for the steps done.
+one `runs.jsonl` line of `patrol eval` (RunResult.record()), for the steps done; a fleet node's
+counts (goals, arrivals, faults: the `fleet` object of its `end` status) are added as "fleet".
+With `exit_after_run` it exits (status 0) once a complete run's results are written: the launch
+files make it their required node, so that a finite run ends the launch.
 """
 
 from __future__ import annotations
