@@ -33,6 +33,17 @@ BAD = [
     ("metrics", {"attack_durations": [20, 0]},
      "parameter 'attack_durations': attack durations must be integers >= 1"),
     ("metrics", {"attack_durations": [20, 20]}, "attack duration 20 given twice"),
+    ("metrics", {"exit_after_run": 1}, "parameter 'exit_after_run': expected bool"),
+    ("fleet", {"map": "atlantis"}, "unknown map 'atlantis'"),
+    ("fleet", {"step_duration": 0.0}, "parameter 'step_duration': must be > 0"),
+    ("fleet", {"duration": 0.2, "step_duration": 1.0}, "parameter 'duration': 0.2 s is 0 steps of 1 s"),
+    ("fleet", {"pose_type": "Twist"}, "parameter 'pose_type': must be one of PoseWithCovarianceStamped"),
+    ("fleet", {"namespace_pattern": "/robot"}, "parameter 'namespace_pattern': must contain '{i}' exactly once"),
+    ("fleet", {"arrival_radius": -1.0}, "parameter 'arrival_radius': must be > 0"),
+    ("fleet", {"goal_timeout_factor": 0.5}, "parameter 'goal_timeout_factor': must be >= 1"),
+    ("fake", {"faults": "1:explode:2:0"}, "kind must be silent or stall"),
+    ("fake", {"robots": 2, "faults": "2:silent:1:0"}, "robot 2 is not in 0..1"),
+    ("fake", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
 ]
 
 
@@ -99,6 +110,10 @@ def _patrol(*args, timeout=120):
     (["--rate", "-2"], "--rate: must be >= 0"),
     (["--start-nodes", "1,1,2"], "start nodes must be distinct"),
     (["--map", "atlantis"], "unknown map 'atlantis'"),
+    (["--fake-robots"], "--fake-robots needs --world fleet"),
+    (["--world", "fleet", "--namespace-pattern", "/robot"], "must contain '{i}' exactly once"),
+    (["--world", "fleet", "--duration", "0.1"], "--duration 0.1 is less than one step of 0.25 s"),
+    (["--world", "fleet", "--pose-type", "Twist"], "--pose-type: invalid choice: 'Twist'"),
 ])
 def test_launch_rejects_bad_arguments_with_one_line(args, expect):
     base = {"--map": "grid", "--robots": "3", "--steps": "100"}

@@ -169,7 +169,8 @@ def test_ros_codecs_idleness_metrics_poses(irregular):
 
 
 def test_sim_edge_geometry_follows_corridors(irregular):
-    from patrol_sim.sim_node import EdgeGeometry, percentile
+    from patrol_sim.run_host import percentile
+    from patrol_sim.sim_node import EdgeGeometry
 
     geo = EdgeGeometry(irregular)
     (u, v), edge = next((k, e) for k, e in irregular.action_edges.items() if len(e.corridor) > 2)
@@ -208,7 +209,9 @@ def test_launch_file_rviz_config_and_wrappers_are_installed():
     topics = {d["Topic"]["Value"] for d in view["Displays"] if "Topic" in d}
     assert topics == {"/patrol/markers", "/patrol/robot_poses"}
     assert view["Global Options"]["Fixed Frame"] == "map"
+    assert (launch.parent / "fleet.launch.py").is_file()
     for pkg, exe in [("patrol_sim", "sim_node"), ("patrol_sim", "metrics_node"),
+                     ("patrol_sim", "fleet_node"), ("patrol_sim", "fake_robots"),
                      ("patrol_policy", "coordinator_node"), ("patrol_policy", "policy_node")]:
         wrapper = prefix / "lib" / pkg / exe
         assert wrapper.is_file() and os.access(wrapper, os.X_OK), wrapper

@@ -9,7 +9,10 @@ before); anything else is dropped with a log line. At the end of the run (`end` 
 one `runs.jsonl` line of `patrol eval` (RunResult.record()), for the steps done, with the attack
 figures (`attacks`, patrol_sim.attacks) at the durations of parameter `attack_durations` (empty:
 the map's default ones, as `patrol eval`); the last /patrol/metrics message, state `complete` or
-`interrupted`, carries them too, as values `attack.<d>.<figure>`.
+`interrupted`, carries them too, as values `attack.<d>.<figure>`. A fleet node's counts (goals,
+arrivals, faults: the `fleet` object of its `end` status) are added as "fleet".
+With `exit_after_run` it exits (status 0) once a complete run's results are written: the launch
+files make it their required node, so that a finite run ends the launch.
 """
 
 from __future__ import annotations
@@ -52,6 +55,8 @@ PARAMS = [
     ParamSpec("attack_durations", "int_array", None,
               "attack lengths (steps) of the capture probabilities; empty = the map's default "
               "(R/2 and R, R = lap / N)", _durations_problem),
+    ParamSpec("exit_after_run", "bool", False,
+              "exit (status 0) once a complete run's results are written: a launch file ends with it"),
 ]
 
 POLICY_LABEL_GRACE_S = 3.0  # seconds to wait after the end for missing ready announcements
@@ -73,6 +78,7 @@ class MetricsNode(Node):
             except OutputError as exc:
                 raise ConfigError(f"parameter 'output': {exc}") from None
         self.period = 1.0 / p["publish_rate"] if p["publish_rate"] > 0 else 0.0
+        self.exit_after_run = p["exit_after_run"]
         self.exit_code = None
         self.drop = DropLog(self.get_logger())
         self.pub_metrics = self.create_publisher(DiagnosticArray, names.METRICS, qos.LATEST)
@@ -210,7 +216,11 @@ class MetricsNode(Node):
             result.attacks = attacks_record(
                 result.intervals, steps,
                 attack_durations_for(self.map, run.robots, self.attack_durations))
-        return result.record()
+        rec = result.record()
+        fleet = self.end.stats.get("fleet") if self.end is not None else None
+        if isinstance(fleet, dict):  # a fleet node's counts (goals, arrivals, faults)
+            rec["fleet"] = fleet
+        return rec
 
     def _write(self, state: str):
         self.done = True
@@ -233,7 +243,11 @@ class MetricsNode(Node):
             if (len(known) < self.run.robots
                     and time.monotonic() - self.end_seen_at < POLICY_LABEL_GRACE_S):
                 return
-            self._write("complete" if self.end.reason == "finished" else "interrupted")
+            complete = self.end.reason == "finished"
+            self._write("complete" if complete else "interrupted")
+            if complete and self.exit_after_run:
+                self.get_logger().info("the run is complete: exiting (exit_after_run)")
+                self.exit_code = 0
         elif time.monotonic() - self.end_seen_at >= END_GRACE_S:
             self.get_logger().warning(f"the run ended at t={self.end.t} but idleness arrived only "
                                       f"up to t={self.t}: writing what was counted")
