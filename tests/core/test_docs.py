@@ -1,7 +1,8 @@
 """The docs cannot drift from the tree or the CLI: every relative link in README.md and docs/**/*.md
 resolves (to a file or folder, and to a heading when it names an #anchor), and every `patrol …`
 command in a fenced code block of those pages parses with the real `patrol` argument parser
-(parsed only, never run). A page added under docs/ is checked without touching this file."""
+(parsed only, never run). A block fenced as ```text is a program's output (a transcript), not
+commands. A page added under docs/ is checked without touching this file."""
 
 from __future__ import annotations
 
@@ -17,21 +18,22 @@ from patrol_sim.cli import build_parser
 ROOT = Path(__file__).resolve().parents[2]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
-FENCE = re.compile(r"^\s*(```|~~~)")
+FENCE = re.compile(r"^\s*(```|~~~)\s*([\w+-]*)")
+OUTPUT_FENCES = {"text", "txt", "output"}  # transcripts: what a program printed
 LINK = re.compile(r"!?\[(?:[^\]\\]|\\.)*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
 COMMAND = re.compile(r"^(?:\S*/)?patrol$")  # patrol, .venv/bin/patrol, /abs/path/patrol
 
 
-def split_fences(text: str) -> tuple[list[str], list[list[str]]]:
-    """(lines outside fenced code blocks, the blocks' lines)."""
-    prose, blocks, block = [], [], None
+def split_fences(text: str) -> tuple[list[str], list[tuple[str, list[str]]]]:
+    """(lines outside fenced code blocks, the blocks as (info string, lines))."""
+    prose, blocks, block, tag = [], [], None, ""
     for line in text.splitlines():
-        if FENCE.match(line):
+        if m := FENCE.match(line):
             if block is None:
-                block = []
+                block, tag = [], m.group(2).lower()
             else:
-                blocks.append(block)
+                blocks.append((tag, block))
                 block = None
         elif block is None:
             prose.append(line)
@@ -85,7 +87,9 @@ def patrol_commands(text: str) -> list[list[str]]:
     """The argument lists of the `patrol` commands in the fenced code blocks of a page: lines
     joined at a trailing backslash, shell comments dropped, a leading `$ ` prompt dropped."""
     commands = []
-    for block in split_fences(text)[1]:
+    for tag, block in split_fences(text)[1]:
+        if tag in OUTPUT_FENCES:
+            continue
         joined, pending = [], ""
         for line in block:
             if line.rstrip().endswith("\\"):
@@ -175,6 +179,9 @@ def test_commands_are_joined_at_backslashes_and_comments_dropped():
             "```\n"
             "```yaml\n"
             "patrol: false\n"
+            "```\n"
+            "```text\n"
+            "patrol launch: map grid, 3 robots\n"
             "```\n")
     assert patrol_commands(page) == [["eval", "--map", "grid", "--robots", "3"], ["maps"],
                                      ["bound", "--map", "strip", "--robots", "2"]]
