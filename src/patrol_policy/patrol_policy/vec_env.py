@@ -47,29 +47,10 @@ import numpy as np
 from patrol_sim.engine import Engine
 from patrol_sim.maps import PatrolMap
 from patrol_sim.metrics import Metrics
+from patrol_sim.rewards import discounted_igi_sum, entropy_gains, visited_nodes
 
 from patrol_policy.features import (DecisionInputs, VisitMemory, decision_inputs, map_context,
                                     uses_memory)
-
-
-def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: int,
-                       gamma: float) -> float:
-    """Σ_{k=1..Δ} γ^{k-1} IGI(t0 + k) for a jump of Δ steps with no visit before its last step.
-
-    With a = mean idleness at t0, IGI(t0 + k) = a + k for k < Δ; at the last step the visited
-    nodes drop from I0 + Δ to 0, which `idle_after` (idleness at t0 + Δ after the resets) shows:
-    IGI(t0 + Δ) = a + Δ - reset, reset = (Σ(I0 + Δ) - Σ I1) / M.
-    """
-    M = idle_before.shape[0]
-    a = float(idle_before.sum()) / M
-    reset = (float(idle_before.sum()) + M * delta - float(idle_after.sum())) / M
-    if gamma == 1.0:
-        s0, s1 = float(delta), delta * (delta + 1) / 2.0
-    else:
-        gd = gamma ** delta
-        s0 = (1.0 - gd) / (1.0 - gamma)
-        s1 = (1.0 - (delta + 1) * gd + delta * gd * gamma) / (1.0 - gamma) ** 2
-    return a * s0 + s1 - gamma ** (delta - 1) * reset
 
 
 HG_CREDITS = ("telescoped", "steady")  # how the H_G reward credits a visit (module docstring)
@@ -235,19 +216,8 @@ class VecPatrolEnv:
             active = still
         return self._rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics)
 
-    @staticmethod
-    def _visits(eng, arrived) -> dict[int, list[int]]:
-        """The nodes visited at this step -> the robots that arrived there (one visit per node
-        and step, however many robots arrive)."""
-        by_node: dict[int, list[int]] = {}
-        for r in arrived:
-            v = int(eng.robot_node[r])
-            if eng.tracker.last_visit[v] == eng.t:
-                by_node.setdefault(v, []).append(int(r))
-        return by_node
-
     def _surprise_bonus(self, eng, arrived, idle0, delta, bins, acc_g, acc_steps) -> None:
-        for v, robots in self._visits(eng, arrived).items():
+        for v, robots in visited_nodes(eng, arrived).items():
             r = robots[0]  # the first robot to arrive gets the whole bonus
             b = int(idle0[v] + delta) // eng.tracker.bin_width
             n = bins.get((v, -1), 0)
@@ -261,12 +231,9 @@ class VecPatrolEnv:
     def _entropy_gain(self, eng, arrived, node_h, acc_g, acc_steps, hg_weight) -> None:
         horizon = self.steps if self.hg_credit == "telescoped" else eng.t
         scale = hg_weight * self.reward_scale * horizon
-        for v, robots in self._visits(eng, arrived).items():
-            h = eng.tracker.node_entropy(v)
-            gain = (h - node_h[v]) * scale / len(robots)  # robots arriving together share it
-            node_h[v] = h
-            for r in robots:  # at the last step of the robot's segment (acc_steps includes it)
-                acc_g[r] += self.gamma ** (acc_steps[r] - 1) * gain
+        for r, gain in entropy_gains(eng, arrived, node_h, scale).items():
+            # at the last step of the robot's segment (acc_steps includes it)
+            acc_g[r] += self.gamma ** (acc_steps[r] - 1) * gain
 
     @staticmethod
     def _rollout(parts, actions, logps, values, nxt, seg_return, seg_steps, metrics) -> Rollout:

@@ -237,8 +237,14 @@ def run_episode(engine: Engine, policies: list[Policy], policy: str = "",
     # A round at T itself would decide moves that never happen: stop there.
     while engine.advance() and not engine.done:
         decide_round(engine, policies)
+    return episode_result(engine, policy or policies[0].name, params, label)
+
+
+def episode_result(engine: Engine, policy: str, params: dict | None = None,
+                   label: str = "") -> RunResult:
+    """The result of an engine's finished run (what a `runs.jsonl` line records)."""
     return RunResult(
-        map=engine.map.name, robots=engine.num_robots, policy=policy or policies[0].name, label=label,
+        map=engine.map.name, robots=engine.num_robots, policy=policy, label=label,
         params=dict(params or {}), seed=engine.seed, steps=engine.steps,
         start_nodes=list(engine.start_nodes), order=engine.order.order, metrics=engine.metrics(),
         intervals=[list(iv) for iv in engine.tracker.intervals], decisions=engine.decisions,

@@ -1,0 +1,42 @@
+"""patrol_env: the patrol simulator as a PettingZoo environment (docs/env.md).
+
+    import patrol_env
+    env = patrol_env.env(map="strip", robots=2, steps=1000)           # AEC, any map
+    par = patrol_env.parallel_env(map="grid", robots=3, steps=1000)   # synchronous maps
+"""
+
+from __future__ import annotations
+
+from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import aec_to_parallel
+
+from patrol_env.env import ENV_NAME, PatrolEnv, agent_name, is_synchronous, observation_layout
+
+raw_env = PatrolEnv
+
+__all__ = ["ENV_NAME", "PatrolEnv", "agent_name", "env", "is_synchronous", "observation_layout",
+           "parallel_env", "raw_env"]
+
+
+def env(**kwargs) -> wrappers.OrderEnforcingWrapper:
+    """The AEC environment, wrapped as PettingZoo's own environments are (reset before use)."""
+    return wrappers.OrderEnforcingWrapper(PatrolEnv(**kwargs))
+
+
+def parallel_env(**kwargs):
+    """The parallel form, for maps whose robots always decide together (one travel time on
+    every action edge) and `order="id"`: PettingZoo's `aec_to_parallel` over the AEC env. Each
+    robot's observation is taken at the start of the round, before anyone has chosen, so the
+    buffer it shows holds no choices of this round; the actions are then applied in id order.
+    Asynchronous maps are refused: their robots decide at different times (use `env`)."""
+    aec = PatrolEnv(**kwargs)
+    if not aec.synchronous:
+        lengths = sorted({e.length for e in aec.map.action_edges.values()})
+        raise ValueError(
+            f"map '{aec.map.name}' is asynchronous (action edges of {len(lengths)} travel times, "
+            f"{lengths[0]}..{lengths[-1]}): its robots do not decide together; use "
+            f"patrol_env.env() (AEC) instead of parallel_env()")
+    if aec.order_name != "id":
+        raise ValueError("parallel_env decides simultaneously, so it takes order='id' only "
+                         f"(got order='{aec.order_name}'); use patrol_env.env() for a random order")
+    return aec_to_parallel(aec)

@@ -1,0 +1,343 @@
+"""The patrol simulator as a PettingZoo AEC environment (docs/env.md has the full reference).
+
+The environment drives the engine exactly as `run_episode` does (DESIGN.md §4): a decision
+round's action buffer starts with the travelling robots; the deciding robots join it one at a
+time in the engine's order (`DecisionOrder`: id or random from the seed), and `agent_selection`
+is the robot whose turn it is. When the last of them has chosen, the engine jumps to the next
+arrival; the robots that arrive form the next round. A round at T itself is not played (its
+moves would never happen), so an episode has exactly the decisions of `patrol eval`, and its
+final infos carry the same `runs.jsonl` record (`episode_result`).
+
+Agents are `robot_0 … robot_{N-1}`. An action is a slot k in 0..K-1 (K = the map's largest
+degree in the action graph): the k-th neighbour, in ascending patrol index, of the robot's node;
+`action_mask` marks the slots that exist at that node. Rewards are the trainer's semi-MDP
+rewards (patrol_sim.rewards): every robot gets −reward_scale·IGI(t) for every step, discounted
+by `gamma` from its own last decision, plus the optional H_G term for the visits it makes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import AECEnv
+
+from patrol_sim.engine import Engine, episode_result
+from patrol_sim.maps import PatrolMap, check_team, load_map
+from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, check_bin_width
+from patrol_sim.policy import Buffer, Observation
+from patrol_sim.rewards import discounted_igi_sum, entropy_gains
+
+AGENT_PREFIX = "robot_"
+ENV_NAME = "patrol_v0"
+
+
+def agent_name(robot: int) -> str:
+    return f"{AGENT_PREFIX}{robot}"
+
+
+def observation_layout(num_patrol: int, robots: int, max_degree: int) -> dict[str, slice]:
+    """Where each part of the flat observation vector lies (docs/env.md, "Observations")."""
+    M, N, K = num_patrol, robots, max_degree
+    sizes = [
+        ("idleness", M),         # I(v) of every patrol node at the round's time t
+        ("agent_node", M),       # one-hot: the node the agent is at (or last left)
+        ("agent_id", N),         # one-hot: which robot the agent is
+        ("robot_node", N * M),   # row r, one-hot: robot r's node (at it, or last left)
+        ("buffer_target", N * M),  # row r, one-hot: robot r's target in the buffer so far
+        ("buffer_position", N),  # robot r's place in the buffer, 1-based; 0 = not in it yet
+        ("remaining", N),        # steps until robot r arrives (0 at a node)
+        ("slot_idleness", K),    # idleness of the neighbour in action slot k (0: no such slot)
+        ("slot_claimed", K),     # 1 if another robot in the buffer heads to that neighbour
+        ("slot_travel", K),      # travel time to that neighbour (0: no such slot)
+        ("time", 1),             # t
+    ]
+    layout, at = {}, 0
+    for name, size in sizes:
+        layout[name] = slice(at, at + size)
+        at += size
+    return layout
+
+
+def _positive_int(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer (got {value!r})")
+    return int(value)
+
+
+def _finite(name: str, value, low: float, high: float = math.inf, low_open: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    v = float(value) if ok else math.nan
+    if not (math.isfinite(v) and (v > low if low_open else v >= low) and v <= high):
+        bound = f"{'>' if low_open else '>='} {low:g}" + (f" and <= {high:g}" if high < math.inf else "")
+        raise ValueError(f"{name} must be a finite number {bound} (got {value!r})")
+    return v
+
+
+def is_synchronous(patrol_map: PatrolMap) -> bool:
+    """Every action edge has the same travel time, so robots that start together (t = 0)
+    always arrive, and decide, together: every round is a full round of all N robots."""
+    return len({e.length for e in patrol_map.action_edges.values()}) <= 1
+
+
+class PatrolEnv(AECEnv):
+    """PettingZoo AEC environment over the patrol engine (docs/env.md)."""
+
+    metadata = {"name": ENV_NAME, "render_modes": ["ansi"], "is_parallelizable": False}
+
+    def __init__(self, map: str | PatrolMap = "strip", robots: int | None = None,
+                 steps: int = 1000, order: str = "id", start_nodes=None,
+                 reward_scale: float = 1.0, gamma: float = 1.0, hg_weight: float = 0.0,
+                 entropy_bin: int = DEFAULT_ENTROPY_BIN, trace: bool = False,
+                 render_mode: str | None = None):
+        super().__init__()
+        self.map = map if isinstance(map, PatrolMap) else load_map(map)
+        if robots is None:
+            if not self.map.paper_robots:
+                raise ValueError(f"map '{self.map.name}' has no default team size: give robots")
+            robots = self.map.paper_robots
+        self.num_robots = _positive_int("robots", robots)
+        check_team(self.map, self.num_robots)
+        self.steps = _positive_int("steps", steps)
+        self.reward_scale = _finite("reward_scale", reward_scale, 0.0, low_open=True)
+        self.gamma = _finite("gamma", gamma, 0.0, 1.0, low_open=True)
+        self.hg_weight = _finite("hg_weight", hg_weight, 0.0)
+        self.entropy_bin = check_bin_width(entropy_bin)
+        if render_mode not in (None, "ansi"):
+            raise ValueError(f"render_mode must be None or 'ansi' (got {render_mode!r})")
+        self.render_mode = render_mode
+        self.trace = bool(trace)
+        self.order_name = order
+        self.start_nodes = None if start_nodes is None else list(start_nodes)
+        # Check order and start nodes now, not at the first reset.
+        Engine(self.map, self.num_robots, seed=0, steps=self.steps, start_nodes=self.start_nodes,
+               order=order)
+        self.synchronous = is_synchronous(self.map)
+        self.metadata = dict(self.metadata,
+                             is_parallelizable=self.synchronous and order == "id")
+
+        M, N = self.map.num_patrol, self.num_robots
+        K = max(len(nb) for nb in self.map.neighbours)
+        self.max_degree = K
+        self.possible_agents = [agent_name(r) for r in range(N)]
+        self._robot_of = {a: r for r, a in enumerate(self.possible_agents)}
+        self.layout = observation_layout(M, N, K)
+        size = self.layout["time"].stop
+        max_travel = max(e.length for e in self.map.action_edges.values())
+        high = np.ones(size, dtype=np.float32)
+        for part in ("idleness", "slot_idleness", "time"):
+            high[self.layout[part]] = self.steps
+        for part in ("remaining", "slot_travel"):
+            high[self.layout[part]] = max_travel
+        high[self.layout["buffer_position"]] = N
+        obs_space = spaces.Dict({
+            "observation": spaces.Box(0.0, high, dtype=np.float32),
+            "action_mask": spaces.Box(0, 1, (K,), dtype=np.int8),
+        })
+        self.observation_spaces = {a: obs_space for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Discrete(K) for a in self.possible_agents}
+
+        # Per node: its neighbours by slot (-1 past its degree), travel times and mask.
+        self._slot_node = np.full((M, K), -1, dtype=np.int64)
+        self._slot_travel = np.zeros((M, K), dtype=np.float32)
+        self._slot_mask = np.zeros((M, K), dtype=np.int8)
+        for u, (nbrs, travel) in enumerate(zip(self.map.neighbours, self.map.travel)):
+            self._slot_node[u, :len(nbrs)] = nbrs
+            self._slot_travel[u, :len(nbrs)] = travel
+            self._slot_mask[u, :len(nbrs)] = 1
+        self._no_mask = np.zeros(K, dtype=np.int8)
+        self._next_seed = None
+        self.engine: Engine | None = None
+        self.result = None  # the finished episode's RunResult
+
+    # -- spaces -------------------------------------------------------------------------------
+    def observation_space(self, agent):
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent):
+        return self.action_spaces[agent]
+
+    # -- episode ------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None) -> None:
+        """A new episode with engine seed `seed` (as `patrol eval --seed`); without one, the
+        previous episode's seed + 1 (a batch's run k uses seed + k), or a fresh random seed at
+        the first reset. `options` are not used."""
+        if seed is None:
+            seed = self._next_seed if self._next_seed is not None else int(
+                np.random.SeedSequence().entropy % (2 ** 31))
+        elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer (got {seed!r})")
+        self.seed = int(seed)
+        self._next_seed = self.seed + 1
+        self.engine = Engine(self.map, self.num_robots, seed=self.seed, steps=self.steps,
+                             start_nodes=self.start_nodes, order=self.order_name,
+                             trace=self.trace, bin_width=self.entropy_bin)
+        self.result = None
+        self.agents = list(self.possible_agents)
+        self.rewards = {a: 0.0 for a in self.agents}
+        self._cumulative_rewards = {a: 0.0 for a in self.agents}
+        self.terminations = {a: False for a in self.agents}
+        self.truncations = {a: False for a in self.agents}
+        self._since = [0] * self.num_robots  # steps since each robot's last decision
+        self._node_h = np.zeros(self.map.num_patrol)  # H(v) so far, for the H_G reward
+        self._rewarded = False  # self.rewards holds non-zero entries from the last step
+        self._start_round()
+
+    def _start_round(self) -> None:
+        eng = self.engine
+        self._obs = eng.observation()
+        self._order = eng.order.arrange(eng.deciding())
+        self._turn = 0
+        self._pending = set(self._order)
+        self._buffer = eng.travelling_buffer()
+        self._claims = [0] * self.map.num_patrol  # how many buffer entries head to each node
+        self._buffer_target = [-1] * self.num_robots  # each robot's target in the buffer
+        M, L = self.map.num_patrol, self.layout
+        base = np.zeros(L["time"].stop, dtype=np.float32)
+        base[L["idleness"]] = self._obs.idleness
+        base[L["robot_node"].start + np.arange(self.num_robots) * M + np.asarray(self._obs.robot_node)] = 1.0
+        base[L["remaining"]] = self._obs.robot_remaining
+        base[L["time"]] = eng.t
+        self._base = base
+        for position, (r, g) in enumerate(self._buffer, start=1):
+            self._add_to_buffer_view(r, g, position)
+        self.agent_selection = agent_name(self._order[0])
+        self.infos = {agent_name(r): {"t": eng.t, "elapsed": self._since[r]}
+                      for r in range(self.num_robots)}
+
+    def _add_to_buffer_view(self, robot: int, target: int, position: int) -> None:
+        L, M = self.layout, self.map.num_patrol
+        self._base[L["buffer_target"].start + robot * M + target] = 1.0
+        self._base[L["buffer_position"].start + robot] = position
+        self._claims[target] += 1
+        self._buffer_target[robot] = target
+
+    def _end_episode(self) -> None:
+        eng = self.engine
+        self.result = episode_result(eng, "env")
+        record = self.result.record()
+        self._obs = eng.observation()
+        self._order, self._turn, self._pending = [], 0, set()
+        self.truncations = {a: True for a in self.agents}
+        self.infos = {agent_name(r): {"t": eng.t, "elapsed": self._since[r], "metrics": record}
+                      for r in range(self.num_robots)}
+        self.agent_selection = self.agents[0]
+
+    # -- acting -------------------------------------------------------------------------------
+    def step(self, action) -> None:
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            self._was_dead_step(action)
+            return
+        r = self._robot_of[agent]
+        node = self._obs.robot_node[r]
+        slot = self._check_action(agent, node, action)
+        target = int(self._slot_node[node, slot])
+        self.engine.assign(r, target)
+        self._buffer.append((r, target))
+        self._add_to_buffer_view(r, target, len(self._buffer))
+        self._pending.discard(r)
+        self._since[r] = 0
+        self._cumulative_rewards[agent] = 0.0
+        if self._rewarded:
+            for a in self.rewards:
+                self.rewards[a] = 0.0
+            self._rewarded = False
+        self._turn += 1
+        if self._turn < len(self._order):
+            self.agent_selection = agent_name(self._order[self._turn])
+        else:
+            self._advance()
+        if self._rewarded:
+            self._accumulate_rewards()
+
+    def _check_action(self, agent: str, node: int, action) -> int:
+        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
+            if isinstance(action, np.ndarray) and action.shape in ((), (1,)) and \
+                    np.issubdtype(action.dtype, np.integer):
+                action = int(action.reshape(()))
+            else:
+                raise ValueError(f"{agent}: action must be an integer slot, got {action!r}")
+        slot = int(action)
+        degree = len(self.map.neighbours[node])
+        if not 0 <= slot < degree:
+            raise ValueError(f"{agent}: action {slot} is masked out at node {node} "
+                             f"(it has {degree} neighbours: slots 0..{degree - 1})")
+        return slot
+
+    def _advance(self) -> None:
+        """The round is complete: jump to the next arrival and reward the steps in between."""
+        eng = self.engine
+        t0 = eng.t
+        idle0 = t0 - eng.tracker.last_visit
+        arrived = eng.advance()
+        delta = eng.t - t0
+        if delta > 0:
+            gamma = self.gamma
+            g = -self.reward_scale * discounted_igi_sum(
+                idle0, eng.t - eng.tracker.last_visit, delta, gamma)
+            since = self._since
+            for r, a in enumerate(self.possible_agents):
+                self.rewards[a] = g if gamma == 1.0 else g * gamma ** since[r]
+                since[r] += delta
+            if self.hg_weight > 0:
+                scale = self.hg_weight * self.reward_scale * self.steps
+                for r, gain in entropy_gains(eng, arrived, self._node_h, scale).items():
+                    # the visit is the last step of the jump
+                    self.rewards[agent_name(r)] += gain * gamma ** (since[r] - 1)
+            self._rewarded = True
+        if arrived and not eng.done:
+            self._start_round()
+        else:  # advance() returns no robot only at T; a round at T is not played
+            self._end_episode()
+
+    # -- observing ----------------------------------------------------------------------------
+    def observe(self, agent: str) -> dict:
+        r = self._robot_of[agent]
+        L, M = self.layout, self.map.num_patrol
+        node = self._obs.robot_node[r]
+        vec = self._base.copy()
+        vec[L["agent_node"].start + node] = 1.0
+        vec[L["agent_id"].start + r] = 1.0
+        nbrs = self.map.neighbours[node]
+        k0, c0 = L["slot_idleness"].start, L["slot_claimed"].start
+        idle = self._obs.idleness
+        claims, own = self._claims, self._buffer_target[r]
+        for k, v in enumerate(nbrs):
+            vec[k0 + k] = idle[v]
+            if claims[v] - (v == own) > 0:  # another robot in the buffer heads there
+                vec[c0 + k] = 1.0
+        vec[L["slot_travel"]] = self._slot_travel[node]
+        mask = self._slot_mask[node].copy() if r in self._pending else self._no_mask.copy()
+        return {"observation": vec, "action_mask": mask}
+
+    def policy_inputs(self) -> tuple[Observation, Buffer]:
+        """What a patrol policy plugin's `decide(obs, buffer)` gets for `agent_selection`: the
+        round's observation and the action buffer so far (as `decide_round` passes them)."""
+        return self._obs, list(self._buffer)
+
+    def action_of(self, agent: str, target: int) -> int:
+        """The action slot that sends `agent` from its node to the patrol node `target`."""
+        node = self._obs.robot_node[self._robot_of[agent]]
+        nbrs = self.map.neighbours[node]
+        if target not in nbrs:
+            raise ValueError(f"{agent}: node {target} is not a neighbour of node {node}")
+        return nbrs.index(target)
+
+    # -- rendering ----------------------------------------------------------------------------
+    def render(self) -> str | None:
+        if self.render_mode is None:
+            return None
+        if self.engine is None:
+            return "patrol env: not reset"
+        eng = self.engine
+        idle = eng.t - eng.tracker.last_visit
+        robots = ", ".join(
+            f"{agent_name(r)}@{eng.robot_node[r]}" + (f"->{g}({rem})" if g >= 0 else "")
+            for r, (g, rem) in enumerate(zip(eng.robot_target, eng.remaining())))
+        return (f"t={eng.t}/{self.steps} IGI={float(idle.mean()):.2f} "
+                f"max idleness={int(idle.max())} | {robots}")
+
+    def close(self) -> None:
+        pass

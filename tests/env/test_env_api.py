@@ -1,0 +1,219 @@
+"""The PettingZoo API (issue 23): api_test / parallel_api_test / seed tests, seeding like
+`patrol eval`, the parallel form's limits, observations and rewards on a hand-worked example,
+and bad input."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
+
+import patrol_env
+from patrol_sim.engine import draw_start_nodes
+from patrol_sim.maps import map_from_dict
+
+# api_test's advice for Box/Discrete observations: ours is PettingZoo's action-mask convention,
+# a Dict of the observation and the mask (as its classic environments have).
+DICT_OBS_WARNINGS = {
+    "Observation space for each agent probably should be gymnasium.spaces.box or gymnasium.spaces.discrete",
+    "Observation is not a NumPy array",
+}
+
+
+def ring(n=6, length=4):
+    """Every node of degree 2 and one travel time: unmasked sampling is always legal."""
+    nodes = {i: [math.cos(2 * math.pi * i / n), math.sin(2 * math.pi * i / n)] for i in range(n)}
+    return map_from_dict({"name": "ring", "nodes": nodes,
+                          "edges": [[i, (i + 1) % n, length] for i in range(n)]})
+
+
+def path3():
+    """0 -(2)- 1 -(3)- 2: the worked example of test_observation_and_rewards_by_hand."""
+    return map_from_dict({"name": "path3", "nodes": {0: [0, 0], 1: [2, 0], 2: [5, 0]},
+                          "edges": [[0, 1, 2], [1, 2, 3]]})
+
+
+def warning_messages(fn) -> set[str]:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        fn()
+    return {str(w.message) for w in caught}
+
+
+@pytest.mark.parametrize("kwargs", [
+    dict(map="strip", robots=2, steps=400),
+    dict(map="irregular", robots=4, steps=400, order="random", hg_weight=2.0, gamma=0.99),
+])
+def test_api_test(kwargs):
+    msgs = warning_messages(lambda: api_test(patrol_env.env(**kwargs), num_cycles=1000))
+    assert msgs <= DICT_OBS_WARNINGS, msgs - DICT_OBS_WARNINGS
+
+
+@pytest.mark.parametrize("kwargs", [dict(map="grid", robots=3, steps=400),
+                                    dict(map="strip", robots=2, steps=400, hg_weight=1.0)])
+def test_parallel_api_test(kwargs):
+    msgs = warning_messages(lambda: parallel_api_test(patrol_env.parallel_env(**kwargs),
+                                                      num_cycles=1000))
+    assert msgs <= DICT_OBS_WARNINGS, msgs - DICT_OBS_WARNINGS
+
+
+def test_pettingzoo_seed_tests():
+    seed_test(lambda: patrol_env.env(map="irregular", robots=4, steps=500, order="random"))
+    # parallel_seed_test samples unmasked actions: a map where every slot is legal everywhere
+    parallel_seed_test(lambda: patrol_env.parallel_env(map=ring(), robots=2, steps=500))
+
+
+def random_trajectory(env, seed, action_seed=0):
+    """Observations, rewards and infos of one episode under masked random actions."""
+    rng = np.random.default_rng(action_seed)
+    env.reset(seed=seed)
+    out = []
+    for agent in env.agent_iter():
+        obs, reward, term, trunc, info = env.last()
+        out.append((agent, obs["observation"].tobytes(), obs["action_mask"].tobytes(), reward,
+                    repr(info)))
+        env.step(None if term or trunc else int(rng.choice(np.flatnonzero(obs["action_mask"]))))
+    return out
+
+
+def test_same_seed_same_trajectory_and_seeds_like_patrol_eval():
+    a = patrol_env.env(map="irregular", robots=4, steps=800, order="random")
+    b = patrol_env.env(map="irregular", robots=4, steps=800, order="random")
+    assert random_trajectory(a, 21) == random_trajectory(b, 21)
+    assert random_trajectory(a, 21) != random_trajectory(a, 22)
+    # start nodes are patrol eval's (drawn from the seed), and differ between seeds
+    starts = {}
+    for seed in range(8):
+        a.reset(seed=seed)
+        starts[seed] = list(a.unwrapped.engine.start_nodes)
+        assert starts[seed] == draw_start_nodes(20, 4, seed)
+    assert len({tuple(s) for s in starts.values()}) > 1
+    # a reset without a seed continues the batch: run k uses seed + k
+    a.reset(seed=40)
+    a.reset()
+    assert a.unwrapped.engine.seed == 41
+
+
+def test_observation_and_rewards_by_hand():
+    env = patrol_env.env(map=path3(), robots=2, steps=9, start_nodes=[0, 2], gamma=0.5)
+    raw = env.unwrapped
+    L = raw.layout
+    env.reset(seed=0)
+    assert raw.max_degree == 2 and env.agent_selection == "robot_0"
+
+    def parts(obs):
+        v = obs["observation"]
+        return {k: v[s].tolist() for k, s in L.items()} | {"mask": obs["action_mask"].tolist()}
+
+    p = parts(env.observe("robot_0"))
+    assert p["idleness"] == [0, 0, 0] and p["agent_node"] == [1, 0, 0] and p["agent_id"] == [1, 0]
+    assert p["robot_node"] == [1, 0, 0, 0, 0, 1] and p["buffer_target"] == [0] * 6
+    assert p["slot_travel"] == [2, 0] and p["slot_claimed"] == [0, 0] and p["mask"] == [1, 0]
+    env.step(0)  # robot_0: 0 -> 1, arrives at t = 2
+    p = parts(env.observe("robot_1"))
+    assert env.agent_selection == "robot_1"
+    assert p["buffer_target"] == [0, 1, 0, 0, 0, 0] and p["buffer_position"] == [1, 0]
+    assert p["slot_claimed"] == [1, 0] and p["slot_travel"] == [3, 0] and p["mask"] == [1, 0]
+    assert parts(env.observe("robot_0"))["mask"] == [0, 0]  # it has chosen
+    env.step(0)  # robot_1: 2 -> 1, arrives at t = 3
+    # t = 2: IGI(1) = 1, IGI(2) = (2 + 0 + 2) / 3; discounted from t = 0 with gamma = 0.5
+    assert env.agent_selection == "robot_0"
+    obs, reward, term, trunc, info = env.last()
+    assert reward == pytest.approx(-(1 + 0.5 * 4 / 3)) and info == {"t": 2, "elapsed": 2}
+    p = parts(obs)
+    assert p["idleness"] == [2, 0, 2] and p["time"] == [2] and p["remaining"] == [0, 1]
+    assert p["robot_node"] == [0, 1, 0, 0, 0, 1] and p["buffer_target"] == [0, 0, 0, 0, 1, 0]
+    assert p["buffer_position"] == [0, 1] and p["slot_idleness"] == [2, 2]
+    assert p["slot_travel"] == [2, 3] and p["slot_claimed"] == [0, 0] and p["mask"] == [1, 1]
+    env.step(1)  # robot_0: 1 -> 2, arrives at t = 5; robot_1 arrives at 1 at t = 3
+    # t = 3: IGI(3) = (3 + 0 + 3) / 3 = 2 (node 1 visited again); robot_1's third step
+    assert env.agent_selection == "robot_1"
+    assert env.last()[1] == pytest.approx(-(1 + 0.5 * 4 / 3 + 0.25 * 2))
+    assert env.unwrapped.rewards["robot_0"] == pytest.approx(-2)  # 1 step since its decision
+
+
+def test_episode_end_truncates_every_agent_with_the_record():
+    env = patrol_env.env(map=path3(), robots=2, steps=4, start_nodes=[0, 2])
+    env.reset(seed=0)
+    seen = []
+    for agent in env.agent_iter():
+        obs, reward, term, trunc, info = env.last()
+        if trunc:
+            assert not term and "metrics" in info and info["t"] == 4
+            seen.append(agent)
+            env.step(None)
+        else:
+            env.step(int(np.flatnonzero(obs["action_mask"])[0]))
+    assert seen == ["robot_0", "robot_1"] and env.agents == []
+    rec = env.unwrapped.result.record()
+    assert rec["steps"] == 4 and rec["start_nodes"] == [0, 2] and rec["robots"] == 2
+
+
+def test_hg_reward_adds_up_to_the_runs_entropy():
+    """gamma = 1: summed over robots, the returns are scale · T · (λ · H_G − N · AGI)."""
+    lam, scale, T = 3.0, 0.01, 1200
+    env = patrol_env.env(map="irregular", robots=4, steps=T, hg_weight=lam, reward_scale=scale)
+    total = sum(reward for _, _, _, reward, _ in random_trajectory(env, 5, action_seed=1))
+    rec = env.unwrapped.result.record()
+    assert rec["entropy"] > 0
+    assert total == pytest.approx(scale * T * (lam * rec["entropy"] - 4 * rec["agi"]), rel=1e-9)
+
+
+def test_parallel_form_refuses_asynchronous_maps_and_random_order():
+    with pytest.raises(ValueError, match="irregular' is asynchronous.*patrol_env.env"):
+        patrol_env.parallel_env(map="irregular", robots=4)
+    with pytest.raises(ValueError, match="order='id' only"):
+        patrol_env.parallel_env(map="grid", robots=3, order="random")
+    assert patrol_env.is_synchronous(patrol_env.raw_env(map="strip").map)
+
+
+def test_parallel_round_is_the_aec_round_in_id_order():
+    """Same seed and actions: the parallel form gives the AEC form's run and rewards."""
+    par = patrol_env.parallel_env(map="grid", robots=3, steps=300)
+    aec = patrol_env.raw_env(map="grid", robots=3, steps=300)
+    rng = np.random.default_rng(3)
+    obs, _ = par.reset(seed=9)
+    aec.reset(seed=9)
+    par_returns = dict.fromkeys(par.possible_agents, 0.0)
+    while par.agents:
+        actions = {a: int(rng.choice(np.flatnonzero(obs[a]["action_mask"]))) for a in par.agents}
+        for a in par.agents:
+            assert aec.agent_selection == a
+            aec.step(actions[a])
+        obs, rew, term, trunc, infos = par.step(actions)
+        for a, r in rew.items():
+            par_returns[a] += r
+            assert r == pytest.approx(aec.rewards[a])
+    assert infos["robot_0"]["metrics"] == aec.result.record()
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    (dict(map="nowhere"), "unknown map 'nowhere'"),
+    (dict(map="strip", robots=30), "fewer patrol nodes \\(24\\) than robots \\(30\\)"),
+    (dict(map="strip", steps=0), "steps must be a positive integer"),
+    (dict(map="strip", order="sorted"), "order must be one of id, random"),
+    (dict(map="strip", gamma=1.5), "gamma must be a finite number > 0 and <= 1"),
+    (dict(map="strip", hg_weight=-1), "hg_weight must be a finite number >= 0"),
+    (dict(map="strip", start_nodes=[3, 3]), "start nodes must be distinct"),
+    (dict(map=path3()), "no default team size"),
+])
+def test_bad_arguments_are_one_line_errors(kwargs, message):
+    with pytest.raises(ValueError, match=message) as err:
+        patrol_env.env(**kwargs)
+    assert "\n" not in str(err.value)
+
+
+def test_masked_or_malformed_action_is_refused():
+    env = patrol_env.env(map="strip", robots=2, steps=100, start_nodes=[0, 5])
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="robot_0: action 1 is masked out at node 0"):
+        env.step(1)
+    with pytest.raises(ValueError, match="action must be an integer slot"):
+        env.step(0.5)
+    env.step(np.int64(0))  # numpy integers are actions
+    assert env.agent_selection == "robot_1"
+    with pytest.raises(AssertionError, match="reset\\(\\) needs to be called before step"):
+        patrol_env.env(map="strip").step(0)  # PettingZoo's order-enforcing wrapper
