@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ["patrol_msgs_py", "patrol_sim", "patrol_baselines", "patrol_policy"]
+PACKAGES = ["patrol_msgs_py", "patrol_sim", "patrol_baselines", "patrol_policy", "patrol_env"]
 VENV = Path(sys.prefix)
 
 
@@ -25,7 +25,7 @@ def test_policy_and_command_entry_points():
     assert scripts.get("patrol") == "patrol_sim.cli:main"
 
 
-@pytest.mark.parametrize("pkg", ["patrol_sim", "patrol_baselines", "patrol_msgs_py"])
+@pytest.mark.parametrize("pkg", ["patrol_sim", "patrol_baselines", "patrol_msgs_py", "patrol_env"])
 def test_installed_non_editable(pkg):
     mod = __import__(pkg)
     path = Path(mod.__file__).resolve()
@@ -35,6 +35,18 @@ def test_installed_non_editable(pkg):
     dist = distribution(pkg)
     direct = dist.read_text("direct_url.json") or ""
     assert '"editable": true' not in direct
+
+
+def test_pettingzoo_and_gymnasium_are_the_env_packages_own_dependencies():
+    """Only patrol_env needs them (issue 23); it needs neither torch nor ROS."""
+    def requires(pkg):
+        return {r.split(";")[0].split(">")[0].split("=")[0].split("<")[0].strip().lower()
+                for r in distribution(pkg).requires or []}
+
+    assert {"pettingzoo", "gymnasium", "patrol_sim"} <= requires("patrol_env")
+    assert not requires("patrol_env") & {"torch", "rclpy"}
+    for pkg in ("patrol_msgs_py", "patrol_sim", "patrol_baselines", "patrol_policy"):
+        assert not requires(pkg) & {"pettingzoo", "gymnasium"}, pkg
 
 
 def test_bundled_maps_are_package_data():

@@ -215,5 +215,5 @@ def test_masked_or_malformed_action_is_refused():
         env.step(0.5)
     env.step(np.int64(0))  # numpy integers are actions
     assert env.agent_selection == "robot_1"
-    with pytest.raises(AssertionError, match="reset\\(\\) needs to be called before step"):
-        patrol_env.env(map="strip").step(0)  # PettingZoo's order-enforcing wrapper
+    with pytest.raises(RuntimeError, match="call reset\\(\\) before step\\(\\)"):
+        patrol_env.env(map="strip").step(0)

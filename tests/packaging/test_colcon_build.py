@@ -1,4 +1,4 @@
-"""The four packages build with colcon as ament_python packages, in the layout `ros2 run` uses."""
+"""The five packages build with colcon as ament_python packages, in the layout `ros2 run` uses."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-PACKAGES = ["patrol_msgs_py", "patrol_sim", "patrol_baselines", "patrol_policy"]
+PACKAGES = ["patrol_msgs_py", "patrol_sim", "patrol_baselines", "patrol_policy", "patrol_env"]
 COLCON = Path(sys.executable).with_name("colcon")
 
 
@@ -35,7 +35,7 @@ def workspace(tmp_path_factory) -> Path:
     return ws / "install"
 
 
-def test_colcon_finds_four_ament_python_packages():
+def test_colcon_finds_five_ament_python_packages():
     out = subprocess.run([str(COLCON), "list", "--base-paths", str(REPO / "src")],
                          capture_output=True, text=True, timeout=60, check=True).stdout
     found = {line.split()[0]: line.split()[-1] for line in out.splitlines() if line.strip()}
@@ -73,3 +73,21 @@ def test_colcon_installed_cli_runs_from_any_directory(workspace, tmp_path):
     rows = {line.split()[0]: line.split()[1:] for line in out.stdout.splitlines()[1:]}
     assert rows["grid"][:3] == ["25", "37", "25"]
     assert rows["irregular"][:3] == ["34", "39", "20"]
+
+
+def test_colcon_installed_env_runs_an_episode(workspace, tmp_path):
+    """patrol_env from the colcon install space (pettingzoo and gymnasium from the venv)."""
+    site = [str(p) for p in sorted(workspace.glob("*/lib/python3*/site-packages"))]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(site))
+    code = ("import patrol_env, numpy as np\n"
+            "e = patrol_env.env(map='strip', robots=2, steps=200)\n"
+            "e.reset(seed=0)\n"
+            "for a in e.agent_iter():\n"
+            "    o, r, term, trunc, info = e.last()\n"
+            "    e.step(None if term or trunc else int(np.flatnonzero(o['action_mask'])[0]))\n"
+            "print(patrol_env.__file__, info['metrics']['steps'])\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    path, steps = out.stdout.split()
+    assert path.startswith(str(workspace / "patrol_env")) and steps == "200"

@@ -7,7 +7,6 @@
 
 from __future__ import annotations
 
-from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import aec_to_parallel
 
 from patrol_env.env import ENV_NAME, PatrolEnv, agent_name, is_synchronous, observation_layout
@@ -18,9 +17,11 @@ __all__ = ["ENV_NAME", "PatrolEnv", "agent_name", "env", "is_synchronous", "obse
            "parallel_env", "raw_env"]
 
 
-def env(**kwargs) -> wrappers.OrderEnforcingWrapper:
-    """The AEC environment, wrapped as PettingZoo's own environments are (reset before use)."""
-    return wrappers.OrderEnforcingWrapper(PatrolEnv(**kwargs))
+def env(**kwargs) -> PatrolEnv:
+    """The AEC environment (reset before use). It checks the order of calls itself, so it is
+    not wrapped in PettingZoo's OrderEnforcingWrapper, whose attribute forwarding would double
+    the cost of a step (benchmarks/bench_env.py)."""
+    return PatrolEnv(**kwargs)
 
 
 def parallel_env(**kwargs):

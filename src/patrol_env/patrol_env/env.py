@@ -147,6 +147,11 @@ class PatrolEnv(AECEnv):
             self._slot_travel[u, :len(nbrs)] = travel
             self._slot_mask[u, :len(nbrs)] = 1
         self._no_mask = np.zeros(K, dtype=np.int8)
+        # Offsets into the vector, so that building an observation is a few item writes.
+        self._M, self._names = M, self.possible_agents
+        self._zeros = np.zeros(size, dtype=np.float32)
+        self._at = {k: sl.start for k, sl in self.layout.items()}
+        self._robot_node_rows = self._at["robot_node"] + np.arange(N) * M
         self._next_seed = None
         self.engine: Engine | None = None
         self.result = None  # the finished episode's RunResult
@@ -182,34 +187,33 @@ class PatrolEnv(AECEnv):
         self._since = [0] * self.num_robots  # steps since each robot's last decision
         self._node_h = np.zeros(self.map.num_patrol)  # H(v) so far, for the H_G reward
         self._rewarded = False  # self.rewards holds non-zero entries from the last step
+        self.infos = {}
         self._start_round()
 
     def _start_round(self) -> None:
-        eng = self.engine
-        self._obs = eng.observation()
-        self._order = eng.order.arrange(eng.deciding())
+        eng, at, names = self.engine, self._at, self._names
+        obs = self._obs = eng.observation()
+        self._idle = obs.idleness.tolist()
+        order = self._order = eng.order.arrange(eng.deciding())
         self._turn = 0
-        self._pending = set(self._order)
+        self._pending = set(order)
         self._buffer = eng.travelling_buffer()
-        self._claims = [0] * self.map.num_patrol  # how many buffer entries head to each node
+        self._claims = [0] * self._M  # how many buffer entries head to each node
         self._buffer_target = [-1] * self.num_robots  # each robot's target in the buffer
-        M, L = self.map.num_patrol, self.layout
-        base = np.zeros(L["time"].stop, dtype=np.float32)
-        base[L["idleness"]] = self._obs.idleness
-        base[L["robot_node"].start + np.arange(self.num_robots) * M + np.asarray(self._obs.robot_node)] = 1.0
-        base[L["remaining"]] = self._obs.robot_remaining
-        base[L["time"]] = eng.t
-        self._base = base
+        base = self._base = self._zeros.copy()
+        base[at["idleness"]:at["idleness"] + self._M] = obs.idleness
+        base[self._robot_node_rows + obs.robot_node] = 1.0
+        base[at["remaining"]:at["remaining"] + self.num_robots] = obs.robot_remaining
+        base[at["time"]] = eng.t
         for position, (r, g) in enumerate(self._buffer, start=1):
             self._add_to_buffer_view(r, g, position)
-        self.agent_selection = agent_name(self._order[0])
-        self.infos = {agent_name(r): {"t": eng.t, "elapsed": self._since[r]}
-                      for r in range(self.num_robots)}
+        self.agent_selection = names[order[0]]
+        for r in order:  # a robot's info is its decision's: set when its round starts
+            self.infos[names[r]] = {"t": eng.t, "elapsed": self._since[r]}
 
     def _add_to_buffer_view(self, robot: int, target: int, position: int) -> None:
-        L, M = self.layout, self.map.num_patrol
-        self._base[L["buffer_target"].start + robot * M + target] = 1.0
-        self._base[L["buffer_position"].start + robot] = position
+        self._base[self._at["buffer_target"] + robot * self._M + target] = 1.0
+        self._base[self._at["buffer_position"] + robot] = position
         self._claims[target] += 1
         self._buffer_target[robot] = target
 
@@ -226,6 +230,8 @@ class PatrolEnv(AECEnv):
 
     # -- acting -------------------------------------------------------------------------------
     def step(self, action) -> None:
+        if self.engine is None:
+            raise RuntimeError("call reset() before step()")
         agent = self.agent_selection
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
@@ -246,25 +252,24 @@ class PatrolEnv(AECEnv):
             self._rewarded = False
         self._turn += 1
         if self._turn < len(self._order):
-            self.agent_selection = agent_name(self._order[self._turn])
+            self.agent_selection = self._names[self._order[self._turn]]
         else:
             self._advance()
         if self._rewarded:
             self._accumulate_rewards()
 
     def _check_action(self, agent: str, node: int, action) -> int:
-        if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-            if isinstance(action, np.ndarray) and action.shape in ((), (1,)) and \
-                    np.issubdtype(action.dtype, np.integer):
-                action = int(action.reshape(()))
-            else:
+        if type(action) is not int:  # the common case first: a step costs microseconds
+            if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
+                action = action.reshape(())[()]
+            if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
                 raise ValueError(f"{agent}: action must be an integer slot, got {action!r}")
-        slot = int(action)
+            action = int(action)
         degree = len(self.map.neighbours[node])
-        if not 0 <= slot < degree:
-            raise ValueError(f"{agent}: action {slot} is masked out at node {node} "
+        if not 0 <= action < degree:
+            raise ValueError(f"{agent}: action {action} is masked out at node {node} "
                              f"(it has {degree} neighbours: slots 0..{degree - 1})")
-        return slot
+        return action
 
     def _advance(self) -> None:
         """The round is complete: jump to the next arrival and reward the steps in between."""
@@ -285,7 +290,7 @@ class PatrolEnv(AECEnv):
                 scale = self.hg_weight * self.reward_scale * self.steps
                 for r, gain in entropy_gains(eng, arrived, self._node_h, scale).items():
                     # the visit is the last step of the jump
-                    self.rewards[agent_name(r)] += gain * gamma ** (since[r] - 1)
+                    self.rewards[self._names[r]] += gain * gamma ** (since[r] - 1)
             self._rewarded = True
         if arrived and not eng.done:
             self._start_round()
@@ -294,23 +299,23 @@ class PatrolEnv(AECEnv):
 
     # -- observing ----------------------------------------------------------------------------
     def observe(self, agent: str) -> dict:
+        if self.engine is None:
+            raise RuntimeError("call reset() before observe()")
         r = self._robot_of[agent]
-        L, M = self.layout, self.map.num_patrol
+        at = self._at
         node = self._obs.robot_node[r]
         vec = self._base.copy()
-        vec[L["agent_node"].start + node] = 1.0
-        vec[L["agent_id"].start + r] = 1.0
-        nbrs = self.map.neighbours[node]
-        k0, c0 = L["slot_idleness"].start, L["slot_claimed"].start
-        idle = self._obs.idleness
+        vec[at["agent_node"] + node] = 1.0
+        vec[at["agent_id"] + r] = 1.0
+        k0, c0, idle = at["slot_idleness"], at["slot_claimed"], self._idle
         claims, own = self._claims, self._buffer_target[r]
-        for k, v in enumerate(nbrs):
+        for k, v in enumerate(self.map.neighbours[node]):
             vec[k0 + k] = idle[v]
             if claims[v] - (v == own) > 0:  # another robot in the buffer heads there
                 vec[c0 + k] = 1.0
-        vec[L["slot_travel"]] = self._slot_travel[node]
-        mask = self._slot_mask[node].copy() if r in self._pending else self._no_mask.copy()
-        return {"observation": vec, "action_mask": mask}
+        vec[at["slot_travel"]:at["slot_travel"] + self.max_degree] = self._slot_travel[node]
+        mask = self._slot_mask[node] if r in self._pending else self._no_mask
+        return {"observation": vec, "action_mask": mask.copy()}
 
     def policy_inputs(self) -> tuple[Observation, Buffer]:
         """What a patrol policy plugin's `decide(obs, buffer)` gets for `agent_selection`: the

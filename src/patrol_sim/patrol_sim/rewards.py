@@ -21,8 +21,9 @@ def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: i
     IGI(t0 + Δ) = a + Δ - reset, reset = (Σ(I0 + Δ) - Σ I1) / M.
     """
     M = idle_before.shape[0]
-    a = float(idle_before.sum()) / M
-    reset = (float(idle_before.sum()) + M * delta - float(idle_after.sum())) / M
+    total = float(idle_before.sum())
+    a = total / M
+    reset = (total + M * delta - float(idle_after.sum())) / M
     if gamma == 1.0:
         s0, s1 = float(delta), delta * (delta + 1) / 2.0
     else:

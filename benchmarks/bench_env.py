@@ -1,0 +1,90 @@
+"""PettingZoo environment speed (issue 23): env steps per second on grid with 3 robots, and
+the engine's own loop (`evaluation.run_one`) with the same policy in the same process; target:
+the env's cost per decision at most 3x the engine's.
+
+    .venv/bin/python benchmarks/bench_env.py [--runs 20] [--steps 5000] [--policy greedy]
+
+Both loops run the same greedy instances (built as `patrol eval` builds them) on the same seeds
+and must give the same AGI. The env loop is what a learner's rollout does: `env.last()` (which
+builds the agent's observation dict), the plugin's decision from `policy_inputs()`, `step()`.
+"Env overhead" is the env loop's cost minus the engine loop's, per decision.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import patrol_env
+from patrol_sim.evaluation import resolve_policies, run_one
+from patrol_sim.maps import load_map
+
+
+def engine_loop(m, robots, spec, seeds, steps):
+    t0 = time.perf_counter()
+    agi, decisions = [], 0
+    for s in seeds:
+        r = run_one(m, robots, spec, s, steps)
+        agi.append(r.metrics.agi)
+        decisions += r.decisions
+    return time.perf_counter() - t0, decisions, agi
+
+
+def env_loop(env, spec, seeds):
+    raw = env.unwrapped
+    t0 = time.perf_counter()
+    agi, decisions = [], 0
+    for s in seeds:
+        env.reset(seed=s)
+        plugins = spec.build(raw.map, raw.num_robots, s)
+        for agent in env.agent_iter():
+            obs, reward, term, trunc, info = env.last()
+            if term or trunc:
+                env.step(None)
+                continue
+            o, buffer = raw.policy_inputs()
+            env.step(raw.action_of(agent, plugins[raw._robot_of[agent]].decide(o, buffer)))
+            decisions += 1
+        agi.append(raw.result.metrics.agi)
+    return time.perf_counter() - t0, decisions, agi
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--map", default="grid")
+    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--policy", default="greedy")
+    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--repeat", type=int, default=5, help="alternating repeats; medians reported")
+    args = ap.parse_args()
+    m = load_map(args.map)
+    spec = resolve_policies([args.policy])[0]
+    seeds = list(range(args.runs))
+    envs = {"patrol_env.env()": patrol_env.env(map=m, robots=args.robots, steps=args.steps)}
+    per_dec = {"engine (run_one)": []} | {k: [] for k in envs}
+    ratios = {k: [] for k in envs}
+    for _ in range(args.repeat):  # alternate, so load changes hit every loop alike
+        secs, n, agi_ref = engine_loop(m, args.robots, spec, seeds, args.steps)
+        eng = secs / n
+        per_dec["engine (run_one)"].append(eng)
+        for name, env in envs.items():
+            secs, n_env, agi = env_loop(env, spec, seeds)
+            assert n_env == n and agi == agi_ref, f"{name} and the engine disagree"
+            per_dec[name].append(secs / n_env)
+            ratios[name].append(secs / n_env / eng)
+    print(f"{args.map}, {args.robots} robots, {args.policy}, {args.runs} runs x T = {args.steps}: "
+          f"{n} decisions per pass; medians of {args.repeat} alternating passes")
+    print(f"{'loop':<20} {'us/decision':>12} {'decisions/s':>12} {'x engine':>9} {'env overhead':>13}")
+    eng = statistics.median(per_dec["engine (run_one)"])
+    for name, values in per_dec.items():
+        cost = statistics.median(values)
+        ratio = f"{statistics.median(ratios[name]):.2f}" if name in ratios else "1.00"
+        spread = (f" ({min(ratios[name]):.2f}-{max(ratios[name]):.2f})" if name in ratios else "")
+        overhead = f"{(cost - eng) * 1e6:.1f} us" if name in ratios else "-"
+        print(f"{name:<20} {cost * 1e6:>12.1f} {1 / cost:>12.0f} {ratio:>9}{spread} {overhead:>8}")
+
+
+if __name__ == "__main__":
+    main()
