@@ -274,7 +274,7 @@ def plot_curve(rows, summary, path):
     ax.set_xlabel("decisions (env steps)")
     ax.set_ylabel("AGI (steps; lower is better)")
     ax.set_title(f"IPPO on {summary['map']}, {summary['robots']} robots (patrol_env)")
-    ax.set_yscale("log")
+    ax.set_ylim(0, None)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
