@@ -199,6 +199,7 @@ def test_parallel_round_is_the_aec_round_in_id_order():
     (dict(map="strip", hg_weight=-1), "hg_weight must be a finite number >= 0"),
     (dict(map="strip", start_nodes=[3, 3]), "start nodes must be distinct"),
     (dict(map=path3()), "no default team size"),
+    (dict(map="strip", attack_durations=[0]), "attack durations must be integers >= 1"),
 ])
 def test_bad_arguments_are_one_line_errors(kwargs, message):
     with pytest.raises(ValueError, match=message) as err:

@@ -39,6 +39,7 @@ def test_plugin_through_env_matches_patrol_eval(policy, map_name, robots, order,
     assert set(final) == set(env.possible_agents)
     for agent, info in final.items():
         assert same_record(info["metrics"], ref) == [], agent
+    assert ref["attacks"] and final["robot_0"]["metrics"]["attacks"] == ref["attacks"]
     assert steps == ref["decisions"]
     # gamma = 1, reward_scale = 1: every robot's return is -Σ_t IGI(t) = -T · AGI
     for agent, ret in returns.items():
@@ -53,6 +54,16 @@ def test_greedy_read_off_the_observation_vector_matches_patrol_eval(map_name, ro
     env = patrol_env.env(map=m, robots=robots, steps=STEPS)
     final, _, _ = play_with_plugin(env, "greedy", 7, view="vector")
     ref = run_one(m, robots, resolve_policies(["greedy"])[0], 7, STEPS).record()
+    assert same_record(final["robot_0"]["metrics"], ref) == []
+
+
+def test_attack_durations_are_patrol_eval_s():
+    """Given durations reach the record as `patrol eval --attack-durations` gives them."""
+    m = load_map("irregular")
+    env = patrol_env.env(map=m, robots=4, steps=STEPS, attack_durations=[40, 5])
+    final, _, _ = play_with_plugin(env, "cbls", 1)
+    ref = run_one(m, 4, resolve_policies(["cbls"])[0], 1, STEPS, attack_durations=[5, 40]).record()
+    assert sorted(final["robot_0"]["metrics"]["attacks"]) == ["40", "5"]
     assert same_record(final["robot_0"]["metrics"], ref) == []
 
 

@@ -6,7 +6,7 @@ time in the engine's order (`DecisionOrder`: id or random from the seed), and `a
 is the robot whose turn it is. When the last of them has chosen, the engine jumps to the next
 arrival; the robots that arrive form the next round. A round at T itself is not played (its
 moves would never happen), so an episode has exactly the decisions of `patrol eval`, and its
-final infos carry the same `runs.jsonl` record (`episode_result`).
+final infos carry the same `runs.jsonl` record (`episode_result`, `add_attacks`).
 
 Agents are `robot_0 … robot_{N-1}`. An action is a slot k in 0..K-1 (K = the map's largest
 degree in the action graph): the k-th neighbour, in ascending patrol index, of the robot's node;
@@ -24,6 +24,7 @@ from gymnasium import spaces
 from pettingzoo import AECEnv
 
 from patrol_sim.engine import Engine, episode_result
+from patrol_sim.evaluation import add_attacks, attack_durations_for
 from patrol_sim.maps import PatrolMap, check_team, load_map
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, check_bin_width
 from patrol_sim.policy import Buffer, Observation
@@ -90,7 +91,7 @@ class PatrolEnv(AECEnv):
                  steps: int = 1000, order: str = "id", start_nodes=None,
                  reward_scale: float = 1.0, gamma: float = 1.0, hg_weight: float = 0.0,
                  entropy_bin: int = DEFAULT_ENTROPY_BIN, trace: bool = False,
-                 render_mode: str | None = None):
+                 attack_durations=None, render_mode: str | None = None):
         super().__init__()
         self.map = map if isinstance(map, PatrolMap) else load_map(map)
         if robots is None:
@@ -113,6 +114,8 @@ class PatrolEnv(AECEnv):
         # Check order and start nodes now, not at the first reset.
         Engine(self.map, self.num_robots, seed=0, steps=self.steps, start_nodes=self.start_nodes,
                order=order)
+        # the attack durations of the final record: patrol eval's default (docs/attacks.md)
+        self.attack_durations = attack_durations_for(self.map, self.num_robots, attack_durations)
         self.synchronous = is_synchronous(self.map)
         self.metadata = dict(self.metadata,
                              is_parallelizable=self.synchronous and order == "id")
@@ -219,7 +222,7 @@ class PatrolEnv(AECEnv):
 
     def _end_episode(self) -> None:
         eng = self.engine
-        self.result = episode_result(eng, "env")
+        self.result = add_attacks(episode_result(eng, "env"), self.attack_durations)
         record = self.result.record()
         self._obs = eng.observation()
         self._order, self._turn, self._pending = [], 0, set()

@@ -64,8 +64,12 @@ def run_one(patrol_map: PatrolMap, robots: int, spec: PolicySpec, seed: int, ste
                     order=order, trace=trace, bin_width=bin_width)
     result = run_episode(engine, spec.build(patrol_map, robots, seed), spec.name, spec.params,
                          spec.label)
-    result.attacks = attacks_record(result.intervals, steps,
-                                    attack_durations_for(patrol_map, robots, attack_durations))
+    return add_attacks(result, attack_durations_for(patrol_map, robots, attack_durations))
+
+
+def add_attacks(result: RunResult, durations: list[int]) -> RunResult:
+    """A finished run's attack figures, as `patrol eval` records them (also the env's)."""
+    result.attacks = attacks_record(result.intervals, result.steps, durations)
     return result
 
 
