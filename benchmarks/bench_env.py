@@ -2,12 +2,15 @@
 the engine's own loop (`evaluation.run_one`) with the same policy in the same process; target:
 the env's cost per decision at most 3x the engine's.
 
-    .venv/bin/python benchmarks/bench_env.py [--runs 20] [--steps 5000] [--policy greedy]
+    .venv/bin/python benchmarks/bench_env.py [--runs 10] [--steps 5000] [--repeat 9] [--policy greedy]
 
 Both loops run the same greedy instances (built as `patrol eval` builds them) on the same seeds
 and must give the same AGI. The env loop is what a learner's rollout does: `env.last()` (which
 builds the agent's observation dict), the plugin's decision from `policy_inputs()`, `step()`.
-"Env overhead" is the env loop's cost minus the engine loop's, per decision.
+"Env overhead" is the env loop's cost minus the engine loop's, per decision. Costs are this
+process's CPU time (`time.process_time`), so that other work on a shared machine disturbs
+them less; passes alternate between the loops and the medians are reported, with the range of
+the per-pass ratios.
 """
 
 from __future__ import annotations
@@ -22,18 +25,18 @@ from patrol_sim.maps import load_map
 
 
 def engine_loop(m, robots, spec, seeds, steps):
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     agi, decisions = [], 0
     for s in seeds:
         r = run_one(m, robots, spec, s, steps)
         agi.append(r.metrics.agi)
         decisions += r.decisions
-    return time.perf_counter() - t0, decisions, agi
+    return time.process_time() - t0, decisions, agi
 
 
 def env_loop(env, spec, seeds):
     raw = env.unwrapped
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     agi, decisions = [], 0
     for s in seeds:
         env.reset(seed=s)
@@ -47,7 +50,7 @@ def env_loop(env, spec, seeds):
             env.step(raw.action_of(agent, plugins[raw._robot_of[agent]].decide(o, buffer)))
             decisions += 1
         agi.append(raw.result.metrics.agi)
-    return time.perf_counter() - t0, decisions, agi
+    return time.process_time() - t0, decisions, agi
 
 
 def main() -> None:
@@ -55,9 +58,9 @@ def main() -> None:
     ap.add_argument("--map", default="grid")
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--policy", default="greedy")
-    ap.add_argument("--runs", type=int, default=20)
+    ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--repeat", type=int, default=5, help="alternating repeats; medians reported")
+    ap.add_argument("--repeat", type=int, default=9, help="alternating passes; medians reported")
     args = ap.parse_args()
     m = load_map(args.map)
     spec = resolve_policies([args.policy])[0]

@@ -141,12 +141,10 @@ class PatrolEnv(AECEnv):
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(K) for a in self.possible_agents}
 
-        # Per node: its neighbours by slot (-1 past its degree), travel times and mask.
-        self._slot_node = np.full((M, K), -1, dtype=np.int64)
+        # Per node: the travel times of its slots and its mask.
         self._slot_travel = np.zeros((M, K), dtype=np.float32)
         self._slot_mask = np.zeros((M, K), dtype=np.int8)
         for u, (nbrs, travel) in enumerate(zip(self.map.neighbours, self.map.travel)):
-            self._slot_node[u, :len(nbrs)] = nbrs
             self._slot_travel[u, :len(nbrs)] = travel
             self._slot_mask[u, :len(nbrs)] = 1
         self._no_mask = np.zeros(K, dtype=np.int8)
@@ -241,8 +239,8 @@ class PatrolEnv(AECEnv):
             return
         r = self._robot_of[agent]
         node = self._obs.robot_node[r]
-        slot = self._check_action(agent, node, action)
-        target = int(self._slot_node[node, slot])
+        nbrs = self.map.neighbours[node]
+        target = nbrs[self._check_action(agent, node, nbrs, action)]
         self.engine.assign(r, target)
         self._buffer.append((r, target))
         self._add_to_buffer_view(r, target, len(self._buffer))
@@ -261,14 +259,14 @@ class PatrolEnv(AECEnv):
         if self._rewarded:
             self._accumulate_rewards()
 
-    def _check_action(self, agent: str, node: int, action) -> int:
+    def _check_action(self, agent: str, node: int, nbrs: list[int], action) -> int:
         if type(action) is not int:  # the common case first: a step costs microseconds
             if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
                 action = action.reshape(())[()]
             if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
                 raise ValueError(f"{agent}: action must be an integer slot, got {action!r}")
             action = int(action)
-        degree = len(self.map.neighbours[node])
+        degree = len(nbrs)
         if not 0 <= action < degree:
             raise ValueError(f"{agent}: action {action} is masked out at node {node} "
                              f"(it has {degree} neighbours: slots 0..{degree - 1})")
