@@ -143,6 +143,13 @@ def test_episode_end_truncates_every_agent_with_the_record():
         obs, reward, term, trunc, info = env.last()
         if trunc:
             assert not term and "metrics" in info and info["t"] == 4
+            # what a finished agent observes is the state at T, with nothing left to choose
+            eng, L = env.unwrapped.engine, env.unwrapped.layout
+            vec = obs["observation"]
+            assert vec[L["time"]].tolist() == [4] and not obs["action_mask"].any()
+            assert vec[L["idleness"]].tolist() == (4 - eng.tracker.last_visit).tolist()
+            rows = vec[L["robot_node"]].reshape(2, 3)
+            assert rows.argmax(axis=1).tolist() == eng.robot_node and rows.sum() == 2
             seen.append(agent)
             env.step(None)
         else:

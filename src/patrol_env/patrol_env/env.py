@@ -192,12 +192,21 @@ class PatrolEnv(AECEnv):
         self._start_round()
 
     def _start_round(self) -> None:
-        eng, at, names = self.engine, self._at, self._names
-        obs = self._obs = eng.observation()
-        self._idle = obs.idleness.tolist()
+        eng, names = self.engine, self._names
         order = self._order = eng.order.arrange(eng.deciding())
         self._turn = 0
         self._pending = set(order)
+        self._build_view()
+        self.agent_selection = names[order[0]]
+        for r in order:  # a robot's info is its decision's: set when its round starts
+            self.infos[names[r]] = {"t": eng.t, "elapsed": self._since[r]}
+
+    def _build_view(self) -> None:
+        """The round's Observation, its buffer head (the travelling robots) and the part of
+        the observation vector that every agent of the round shares."""
+        eng, at = self.engine, self._at
+        obs = self._obs = eng.observation()
+        self._idle = obs.idleness.tolist()
         self._buffer = eng.travelling_buffer()
         self._claims = [0] * self._M  # how many buffer entries head to each node
         self._buffer_target = [-1] * self.num_robots  # each robot's target in the buffer
@@ -208,9 +217,6 @@ class PatrolEnv(AECEnv):
         base[at["time"]] = eng.t
         for position, (r, g) in enumerate(self._buffer, start=1):
             self._add_to_buffer_view(r, g, position)
-        self.agent_selection = names[order[0]]
-        for r in order:  # a robot's info is its decision's: set when its round starts
-            self.infos[names[r]] = {"t": eng.t, "elapsed": self._since[r]}
 
     def _add_to_buffer_view(self, robot: int, target: int, position: int) -> None:
         self._base[self._at["buffer_target"] + robot * self._M + target] = 1.0
@@ -222,8 +228,8 @@ class PatrolEnv(AECEnv):
         eng = self.engine
         self.result = add_attacks(episode_result(eng, "env"), self.attack_durations)
         record = self.result.record()
-        self._obs = eng.observation()
         self._order, self._turn, self._pending = [], 0, set()
+        self._build_view()  # the state at T: what a truncated agent observes
         self.truncations = {a: True for a in self.agents}
         self.infos = {agent_name(r): {"t": eng.t, "elapsed": self._since[r], "metrics": record}
                       for r in range(self.num_robots)}
