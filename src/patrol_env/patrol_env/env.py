@@ -28,7 +28,7 @@ from patrol_sim.evaluation import add_attacks, attack_durations_for
 from patrol_sim.maps import PatrolMap, check_team, load_map
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, check_bin_width
 from patrol_sim.policy import Buffer, Observation
-from patrol_sim.rewards import discounted_igi_sum, entropy_gains
+from patrol_sim.rewards import discounted_igi_sum_of_totals, entropy_gains
 
 AGENT_PREFIX = "robot_"
 ENV_NAME = "patrol_v0"
@@ -206,12 +206,13 @@ class PatrolEnv(AECEnv):
         the observation vector that every agent of the round shares."""
         eng, at = self.engine, self._at
         obs = self._obs = eng.observation()
-        self._idle = obs.idleness.tolist()
+        idle = eng.t - obs.last_visit
+        self._idle = idle.tolist()
         self._buffer = eng.travelling_buffer()
         self._claims = [0] * self._M  # how many buffer entries head to each node
         self._buffer_target = [-1] * self.num_robots  # each robot's target in the buffer
         base = self._base = self._zeros.copy()
-        base[at["idleness"]:at["idleness"] + self._M] = obs.idleness
+        base[at["idleness"]:at["idleness"] + self._M] = idle
         base[self._robot_node_rows + obs.robot_node] = 1.0
         base[at["remaining"]:at["remaining"] + self.num_robots] = obs.robot_remaining
         base[at["time"]] = eng.t
@@ -280,15 +281,15 @@ class PatrolEnv(AECEnv):
 
     def _advance(self) -> None:
         """The round is complete: jump to the next arrival and reward the steps in between."""
-        eng = self.engine
+        eng, M = self.engine, self._M
         t0 = eng.t
-        idle0 = t0 - eng.tracker.last_visit
+        total0 = M * t0 - int(eng.tracker.last_visit.sum())  # Σ_v I(v) = M t − Σ_v last visit
         arrived = eng.advance()
         delta = eng.t - t0
         if delta > 0:
             gamma = self.gamma
-            g = -self.reward_scale * discounted_igi_sum(
-                idle0, eng.t - eng.tracker.last_visit, delta, gamma)
+            total1 = M * eng.t - int(eng.tracker.last_visit.sum())
+            g = -self.reward_scale * discounted_igi_sum_of_totals(total0, total1, M, delta, gamma)
             since = self._since
             for r, a in enumerate(self.possible_agents):
                 self.rewards[a] = g if gamma == 1.0 else g * gamma ** since[r]
@@ -316,11 +317,11 @@ class PatrolEnv(AECEnv):
         vec[at["agent_id"] + r] = 1.0
         k0, c0, idle = at["slot_idleness"], at["slot_claimed"], self._idle
         claims, own = self._claims, self._buffer_target[r]
+        vec[at["slot_travel"]:at["slot_travel"] + self.max_degree] = self._slot_travel[node]
         for k, v in enumerate(self.map.neighbours[node]):
             vec[k0 + k] = idle[v]
             if claims[v] - (v == own) > 0:  # another robot in the buffer heads there
                 vec[c0 + k] = 1.0
-        vec[at["slot_travel"]:at["slot_travel"] + self.max_degree] = self._slot_travel[node]
         mask = self._slot_mask[node] if r in self._pending else self._no_mask
         return {"observation": vec, "action_mask": mask.copy()}
 

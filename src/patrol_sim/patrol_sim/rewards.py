@@ -14,16 +14,23 @@ import numpy as np
 
 def discounted_igi_sum(idle_before: np.ndarray, idle_after: np.ndarray, delta: int,
                        gamma: float) -> float:
-    """Σ_{k=1..Δ} γ^{k-1} IGI(t0 + k) for a jump of Δ steps with no visit before its last step.
+    """Σ_{k=1..Δ} γ^{k-1} IGI(t0 + k) for a jump of Δ steps with no visit before its last step,
+    from the idleness vectors before the jump and at its end (after the resets)."""
+    return discounted_igi_sum_of_totals(float(idle_before.sum()), float(idle_after.sum()),
+                                        idle_before.shape[0], delta, gamma)
+
+
+def discounted_igi_sum_of_totals(total_before: float, total_after: float, num_nodes: int,
+                                 delta: int, gamma: float) -> float:
+    """The same from the idleness totals Σ_v I(v) before and after the jump.
 
     With a = mean idleness at t0, IGI(t0 + k) = a + k for k < Δ; at the last step the visited
-    nodes drop from I0 + Δ to 0, which `idle_after` (idleness at t0 + Δ after the resets) shows:
+    nodes drop from I0 + Δ to 0, which the total after the resets shows:
     IGI(t0 + Δ) = a + Δ - reset, reset = (Σ(I0 + Δ) - Σ I1) / M.
     """
-    M = idle_before.shape[0]
-    total = float(idle_before.sum())
-    a = total / M
-    reset = (total + M * delta - float(idle_after.sum())) / M
+    M = num_nodes
+    a = total_before / M
+    reset = (total_before + M * delta - total_after) / M
     if gamma == 1.0:
         s0, s1 = float(delta), delta * (delta + 1) / 2.0
     else:
