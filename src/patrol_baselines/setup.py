@@ -16,7 +16,8 @@ setup(
     zip_safe=False,
     maintainer="patrol developers",
     maintainer_email="patrol@example.org",
-    description="Classic patrol strategies: random, greedy, cbls, cyclic.",
+    description="Classic patrol strategies: random, greedy, cbls, cyclic and patrolling_sim's "
+                "cr, hcr, hpcc, msp, gbs, sebs, dtag, plus a uniform Markov walk.",
     license="Apache-2.0",
     entry_points={
         "patrol.policies": [
@@ -24,6 +25,16 @@ setup(
             "greedy = patrol_baselines.greedy:GreedyPolicy",
             "cbls = patrol_baselines.cbls:CBLSPolicy",
             "cyclic = patrol_baselines.cyclic:CyclicPolicy",
+            # patrolling_sim's CGG (cyclic algorithm on a TSP tour) is what `cyclic` does
+            "cgg = patrol_baselines.cyclic:CyclicPolicy",
+            "cr = patrol_baselines.conscientious:ConscientiousReactivePolicy",
+            "hcr = patrol_baselines.conscientious:HeuristicConscientiousReactivePolicy",
+            "hpcc = patrol_baselines.hpcc:HPCCPolicy",
+            "msp = patrol_baselines.msp:MSPPolicy",
+            "gbs = patrol_baselines.bayesian:GBSPolicy",
+            "sebs = patrol_baselines.bayesian:SEBSPolicy",
+            "dtag = patrol_baselines.dtag:DTAGreedyPolicy",
+            "markov = patrol_baselines.markov:MarkovPolicy",
         ],
     },
 )

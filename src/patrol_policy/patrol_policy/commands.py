@@ -14,6 +14,8 @@ from patrol_sim.commands import any_int, nonnegative_int, positive_int
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random")
+# patrolling_sim's strategies (cyclic is its CGG) and the uniform Markov walk: docs/strategies.md
+FIELD_STRATEGIES = ("cyclic", "cr", "hcr", "hpcc", "msp", "gbs", "sebs", "dtag", "markov")
 
 
 def _float_list(text: str) -> list[float]:
@@ -221,7 +223,8 @@ def _markdown(header, rows) -> str:
 
 # -- patrol reproduce -----------------------------------------------------------------------
 def reproduce_command(sub, name):
-    p = sub.add_parser(name, help="the paper's protocol: gat_mat, cbls, greedy, random on the three maps")
+    p = sub.add_parser(name, help="the paper's protocol on the three maps: gat_mat, cbls, greedy, random "
+                       "and the field's strategies (cyclic, cr, hcr, hpcc, msp, gbs, sebs, dtag, markov)")
     p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
     p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
@@ -243,7 +246,7 @@ def _run_reproduce(args):
 
     out = prepare_output_dir(args.out)
     gat = "gat_mat" if args.temperature is None else f"gat_mat:temperature={args.temperature:g}"
-    specs = resolve_policies([gat, *REPRODUCE_POLICIES[1:]])
+    specs = resolve_policies([gat, *REPRODUCE_POLICIES[1:], *FIELD_STRATEGIES])
     maps = [(load_map(n), r) for n, r in PAPER_MAPS]
     gat_used = {}  # fail before the work: every bundled model must load
     for m, r in maps:
@@ -251,7 +254,7 @@ def _run_reproduce(args):
         gat_used[m.name] = {"model": str(policy.model_path), "temperature": policy.temperature,
                             "targets": "exclusive" if policy.exclusive else "shared"}
     total = args.runs * len(specs) * len(maps)
-    summaries, md = {}, [f"# gat_mat vs classic strategies ({args.runs} runs, T = {args.steps}, "
+    summaries, md = {}, [f"# gat_mat vs the classic and the field's strategies ({args.runs} runs, T = {args.steps}, "
                          f"random start nodes, seeds {args.seed}..{args.seed + args.runs - 1})\n"]
     with StagedFiles(out) as staged, tqdm(total=total, desc="reproduce", unit="run",
                                           disable=args.no_progress or None, file=sys.stderr,

@@ -67,9 +67,11 @@ def _local_search(dist, tour: list[int]) -> list[int]:
     return tour
 
 
-def _short_cycle(m: PatrolMap, dist) -> list[int]:
-    """A short Hamiltonian cycle of the metric closure (node order, not closed)."""
-    n = m.num_patrol
+def _short_cycle(dist) -> list[int]:
+    """A short Hamiltonian cycle of the metric `dist` (an n x n matrix; node order, not closed)."""
+    n = len(dist)
+    if n <= 3:
+        return list(range(n))  # every order is the same cycle
     metric = nx.Graph()
     for a in range(n):
         for b in range(a + 1, n):
@@ -86,19 +88,33 @@ def _short_cycle(m: PatrolMap, dist) -> list[int]:
     return best
 
 
+def closed_walk(graph: nx.Graph, nodes) -> list[int]:
+    """A short closed walk over the edges of `graph` (weighted, connected on `nodes`' component)
+    through every node of `nodes`: [w0, ..., wk] with wk == w0 == min(nodes).
+
+    The tour is found on the shortest-path metric of `graph` and expanded along its shortest
+    paths, so a walk of an induced subgraph never leaves it. A single node gives [v, v]."""
+    nodes = sorted(int(v) for v in nodes)
+    if len(nodes) == 1:
+        return [nodes[0], nodes[0]]
+    lengths = {a: nx.single_source_dijkstra_path_length(graph, a, weight="weight") for a in nodes}
+    dist = np.array([[lengths[a][b] for b in nodes] for a in nodes], dtype=np.int64)
+    cycle = [nodes[i] for i in _short_cycle(dist)]
+    # Start the walk at the lowest node so that it does not depend on the heuristic's start.
+    k = cycle.index(nodes[0])
+    cycle = cycle[k:] + cycle[:k] + [cycle[k]]
+    walk = [cycle[0]]
+    for a, b in zip(cycle, cycle[1:]):
+        walk.extend(nx.dijkstra_path(graph, a, b, weight="weight")[1:])
+    return walk
+
+
 def patrol_walk(m: PatrolMap) -> list[int]:
     """A closed walk over action edges visiting every patrol node: [w0, …, wk] with wk == w0."""
     cached = m.__dict__.get("_patrol_walk")
     if cached is not None:
         return list(cached)
-    g = m.action_graph
-    cycle = _short_cycle(m, m.distances)
-    # Start the walk at the lowest index so that it does not depend on the heuristic's start.
-    k = cycle.index(min(cycle))
-    cycle = cycle[k:] + cycle[:k] + [cycle[k]]
-    walk = [cycle[0]]
-    for a, b in zip(cycle, cycle[1:]):
-        walk.extend(nx.dijkstra_path(g, a, b, weight="weight")[1:])
+    walk = closed_walk(m.action_graph, range(m.num_patrol))
     m.__dict__["_patrol_walk"] = tuple(walk)
     return walk
 

@@ -1,0 +1,73 @@
+"""`cr` and `hcr`: the conscientious reactive agents of patrolling_sim.
+
+Sources: Machado, Ramalho, Zucker and Drogoul, "Multi-agent patrolling: an empirical analysis of
+alternative architectures" (MABS 2002) for Conscientious Reactive; Portugal and Rocha, "MSP
+algorithm: multi-robot patrolling based on territory allocation using balanced graph
+partitioning" (SAC 2010) and "Multi-robot patrolling algorithms: examining performance and
+scalability" (Advanced Robotics 2013) for the heuristic variant; patrolling_sim's
+`Conscientious_Reactive_Agent.cpp` and `algorithms.cpp` (`conscientious_reactive`,
+`heuristic_conscientious_reactive`), whose decision rules these follow.
+
+Both move to an adjacent node, one action edge per decision, as the simulator's decision model
+asks, and neither reads the action buffer (patrolling_sim's agents share no intentions).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from patrol_sim.policy import Policy
+
+from patrol_baselines._common import pick_best
+
+
+class ConscientiousReactivePolicy(Policy):
+    """`cr`: go to the neighbour this robot itself visited longest ago.
+
+    Reads only the robot's own memory: the times of its own visits (every node counts as seen at
+    t = 0, when all idleness is 0), kept in the instance and updated at each of its decisions
+    from `obs.t` and its own node. The shared idleness, the other robots and the buffer are not
+    read. Ties are broken uniformly at random from the robot's stream.
+    """
+
+    name = "cr"
+    params = {}
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.own_last_visit = np.zeros(self.map.num_patrol, dtype=np.int64)
+
+    def decide(self, obs, buffer):
+        node = obs.robot_node[self.robot_id]
+        self.own_last_visit[node] = obs.t  # it is here now: its own visit
+        cand = self.map.neighbours[node]
+        return pick_best(cand, [obs.t - int(self.own_last_visit[v]) for v in cand], self.rng)
+
+
+def hcr_scores(idleness: list[float], lengths: list[int]) -> list[float]:
+    """patrolling_sim's heuristic decision value per neighbour: normalised idleness I / max I
+    (0 when every neighbour's idleness is 0) plus normalised nearness (d_max - d) / d_max."""
+    top_idle = max(idleness)
+    top_len = max(lengths)
+    return [(i / top_idle if top_idle > 0 else 0.0) + (top_len - d) / top_len
+            for i, d in zip(idleness, lengths)]
+
+
+class HeuristicConscientiousReactivePolicy(Policy):
+    """`hcr`: trade a neighbour's idleness against the length of the edge to it.
+
+    Reads the shared idleness (patrolling_sim's HCR robots broadcast their arrivals, so every
+    robot knows every node's idleness) and the action-edge lengths; not the buffer. Picks the
+    neighbour of largest `hcr_scores` (idleness over the neighbours' largest plus nearness over
+    the longest edge); ties uniformly at random.
+    """
+
+    name = "hcr"
+    params = {}
+
+    def decide(self, obs, buffer):
+        node = obs.robot_node[self.robot_id]
+        cand = self.map.neighbours[node]
+        idle = obs.idleness
+        scores = hcr_scores([float(idle[v]) for v in cand], self.map.travel[node])
+        return pick_best(cand, scores, self.rng)

@@ -1,0 +1,130 @@
+"""`markov`: a random walk on the action graph whose stationary distribution is uniform.
+
+Source: the Metropolis-Hastings construction (Metropolis et al. 1953, Hastings 1970) as used for
+robotic surveillance with Markov chains (Patel, Agharkar and Bullo, "Robotic surveillance and
+Markov chains with minimal weighted Kemeny constant", IEEE TAC 2015; Duan, George and Bullo,
+"Markov chains with maximum return time entropy for robotic surveillance", IEEE TAC 2020).
+
+With the uniform target and the proposal "a uniformly random neighbour", Metropolis-Hastings
+gives P(i, j) = min(1/d_i, 1/d_j) for each neighbour j (d the action-graph degree) and keeps the
+rest, P(i, i) = 1 - sum_j P(i, j), as a rejection: stay. That matrix is symmetric, hence doubly
+stochastic, and its stationary distribution is exactly uniform (`metropolis_hastings_matrix`).
+
+The simulator has no "stay" action, so a rejection cannot be carried out. Two ways are offered:
+
+- `variant=laziness_free` (default): the laziness-free chain. The MH moves are rescaled
+  symmetrically, W(i, j) = x_i P(i, j) x_j, until every row sums to 1 with a zero diagonal
+  (symmetric Sinkhorn scaling). W is then symmetric and stochastic, so its stationary
+  distribution is still exactly uniform, and no step stays. Such a W exists only when the action
+  graph admits it: no walk without stays can visit a dead end as often as its neighbour (every
+  visit to the dead end is followed by one to the neighbour, which is also entered from
+  elsewhere), nor both sides of a bipartite graph with sides of unequal size uniformly (visits
+  alternate sides). Where the scaling does not converge, this variant falls back to `resample`
+  and `laziness_free_matrix` says so; `stationary_distribution` gives what the walk then does.
+- `variant=resample`: a rejected proposal is drawn again until one is accepted, i.e. the jump
+  chain P(i, j) / (1 - P(i, i)). Its stationary distribution is proportional to 1 - P(i, i),
+  uniform only on regular graphs.
+
+Reads the map and the robot's own node; not the idleness and not the buffer. One action edge per
+decision, drawn from the robot's own stream.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from patrol_sim.policy import Param, Policy
+
+VARIANTS = ("laziness_free", "resample")
+_SCALING_TOL = 1e-12
+_SCALING_ITERATIONS = 20000
+
+
+def metropolis_hastings_matrix(m) -> np.ndarray:
+    """(M, M) MH transition matrix for the uniform target, rejections on the diagonal."""
+    n = m.num_patrol
+    deg = [len(nb) for nb in m.neighbours]
+    p = np.zeros((n, n))
+    for i, nbrs in enumerate(m.neighbours):
+        for j in nbrs:
+            p[i, j] = min(1.0 / deg[i], 1.0 / deg[j])
+        p[i, i] = 1.0 - p[i].sum()
+    return p
+
+
+def resample_matrix(m) -> np.ndarray:
+    """The MH chain with every rejection drawn again: rows of the off-diagonal part, normalised."""
+    p = metropolis_hastings_matrix(m)
+    np.fill_diagonal(p, 0.0)
+    return p / p.sum(axis=1, keepdims=True)
+
+
+def laziness_free_matrix(m) -> tuple[np.ndarray, bool]:
+    """(matrix, exact): the zero-diagonal symmetric stochastic rescaling of the MH moves when the
+    map admits one (exact True), else `resample_matrix` (exact False)."""
+    base = metropolis_hastings_matrix(m)
+    np.fill_diagonal(base, 0.0)
+    x = np.ones(len(base))
+    for _ in range(_SCALING_ITERATIONS):
+        x = np.sqrt(x / (base @ x))
+        w = x[:, None] * base * x[None, :]
+        if np.abs(w.sum(axis=1) - 1.0).max() < _SCALING_TOL:
+            # An edge whose weight vanished in the limit would make the walk reducible.
+            if (w[base > 0] > 1e-9).all() and _irreducible(w):
+                w = (w + w.T) / 2  # symmetric to the last bit, so uniform is stationary exactly
+                return w / w.sum(axis=1, keepdims=True), True
+            break
+        if not np.isfinite(x).all() or x.min() < 1e-150:
+            break
+    return resample_matrix(m), False
+
+
+def _irreducible(w: np.ndarray) -> bool:
+    n = len(w)
+    seen, stack = {0}, [0]
+    while stack:
+        i = stack.pop()
+        for j in np.nonzero(w[i] > 1e-9)[0]:
+            if int(j) not in seen:
+                seen.add(int(j))
+                stack.append(int(j))
+    return len(seen) == n
+
+
+def transition_matrix(m, variant: str) -> np.ndarray:
+    """The walk's matrix for a variant (cached on the map)."""
+    cache = m.__dict__.setdefault("_markov_matrices", {})
+    if variant not in cache:
+        cache[variant] = (laziness_free_matrix(m)[0] if variant == "laziness_free"
+                          else resample_matrix(m))
+    return cache[variant]
+
+
+def stationary_distribution(p: np.ndarray) -> np.ndarray:
+    """The stationary distribution of an irreducible stochastic matrix (left eigenvector of 1)."""
+    n = len(p)
+    a = np.vstack([p.T - np.eye(n), np.ones(n)])
+    b = np.zeros(n + 1)
+    b[-1] = 1.0
+    return np.linalg.lstsq(a, b, rcond=None)[0]
+
+
+class MarkovPolicy(Policy):
+    name = "markov"
+    params = {
+        "variant": Param(str, "laziness_free", "how MH's rejections are carried out without a "
+                         "stay action: laziness_free or resample", lambda v: v in VARIANTS,
+                         " or ".join(VARIANTS)),
+    }
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        p = transition_matrix(self.map, self.p.variant)
+        # per node: its neighbours and the cumulative probabilities of moving to each
+        self._cumulative = [np.cumsum([p[i, j] for j in nbrs]) for i, nbrs in enumerate(self.map.neighbours)]
+
+    def decide(self, obs, buffer):
+        node = obs.robot_node[self.robot_id]
+        cum = self._cumulative[node]
+        k = int(np.searchsorted(cum, self.rng.random() * cum[-1], side="right"))
+        return self.map.neighbours[node][min(k, len(cum) - 1)]
