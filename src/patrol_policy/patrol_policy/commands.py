@@ -215,6 +215,24 @@ def _table_rows(summary) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+def _capture_columns(summary) -> list[tuple[str, str, str]]:
+    """The random-start and timing attackers' columns at each duration (random_worst stays in
+    summary.json, to keep the table readable)."""
+    from patrol_sim.evaluation import attack_columns
+
+    return [c for c in attack_columns(summary) if c[2] in ("random", "timing")]
+
+
+def _capture_rows(summary, rows) -> tuple[list[str], list[tuple]]:
+    """`rows` with the capture columns appended, and the headers of those columns."""
+    from patrol_sim.evaluation import attack_cell
+
+    cols = _capture_columns(summary)
+    out = [(*row, *(attack_cell(e, d, key) for _, d, key in cols))
+           for row, e in zip(rows, summary["policies"].values())]
+    return [c[0] for c in cols], out
+
+
 def _markdown(header, rows) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -238,7 +256,7 @@ def reproduce_command(sub, name):
 def _run_reproduce(args):
     from tqdm import tqdm
 
-    from patrol_sim.evaluation import format_table, resolve_policies, summarize
+    from patrol_sim.evaluation import format_attack_table, format_table, resolve_policies, summarize
     from patrol_sim.files import StagedFiles, prepare_output_dir
     from patrol_sim.maps import load_map
     from patrol_sim.plots import metric_boxplot
@@ -271,6 +289,7 @@ def _run_reproduce(args):
             print(f"\nmap {m.name}, {robots} robots, T = {args.steps}, {args.runs} runs "
                   f"(ideal cyclic AGI {ideal:.2f})", file=sys.stderr if not args.no_progress else sys.stdout)
             print(format_table(summary))
+            print(format_attack_table(summary))
             title = f"{m.name}, N = {robots}"
             metric_boxplot({k: [x.metrics.agi for x in v] for k, v in results.items()},
                            f"{title}: average global idleness", "AGI (steps)",
@@ -284,7 +303,8 @@ def _run_reproduce(args):
                       f"gat_mat: model `{Path(gat_used[m.name]['model']).name}`, temperature "
                       f"{gat_used[m.name]['temperature']:g}, targets {gat_used[m.name]['targets']}"
                       f"\n\n")
-            md.append(_markdown(("policy", "AGI", "H_G", "worst idleness"), _table_rows(summary)))
+            headers, rows = _capture_rows(summary, _table_rows(summary))
+            md.append(_markdown(("policy", "AGI", "H_G", "worst idleness", *headers), rows))
         staged.write_text("results.md", "".join(md))
         staged.write_text("summary.json", json.dumps(summaries, indent=2) + "\n")
     print(f"results in {out}")
