@@ -231,8 +231,20 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
     for name in ("strip", "grid", "irregular"):
         assert f"## {name}" in md
         assert (rep / f"{name}_agi.png").is_file() and (rep / f"{name}_entropy.png").is_file()
-    for policy in ("gat_mat", "cbls", "greedy", "random"):
+    for policy in ("gat_mat", "cbls", "greedy", "random", "cyclic", "cr", "hcr", "hpcc", "msp",
+                   "gbs", "sebs", "dtag", "markov"):
         assert f"| {policy} |" in md
+    # the two attackers at the map's two default durations, per map
+    summary = json.loads((rep / "summary.json").read_text())
+    for name in ("strip", "grid", "irregular"):
+        section = md.split(f"## {name}")[1].split("##")[0]
+        durations = summary[name]["inputs"]["attack_durations"]
+        assert len(durations) == 2
+        header = next(line for line in section.splitlines() if line.startswith("| policy"))
+        assert header.count("| random d=") == 2 and header.count("| timing d=") == 2
+        for d in durations:
+            assert f"timing d={d}" in header
+        assert "random worst" not in header
     # each map's section names the model and temperature gat_mat ran with: the calibrated one
     summary = json.loads((rep / "summary.json").read_text())
     for name, robots in (("strip", 2), ("grid", 3), ("irregular", 4)):
