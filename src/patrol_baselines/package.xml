@@ -3,7 +3,7 @@
 <package format="3">
   <name>patrol_baselines</name>
   <version>0.1.0</version>
-  <description>Classic multi-robot patrol strategies (random, greedy, CBLS, cyclic) as patrol policy plugins.</description>
+  <description>Classic multi-robot patrol strategies (random, greedy, CBLS, cyclic, softmax) as patrol policy plugins.</description>
   <maintainer email="patrol@example.org">patrol developers</maintainer>
   <license>Apache-2.0</license>
 

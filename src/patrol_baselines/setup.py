@@ -16,7 +16,7 @@ setup(
     zip_safe=False,
     maintainer="patrol developers",
     maintainer_email="patrol@example.org",
-    description="Classic patrol strategies: random, greedy, cbls, cyclic.",
+    description="Classic patrol strategies: random, greedy, cbls, cyclic, softmax.",
     license="Apache-2.0",
     entry_points={
         "patrol.policies": [
@@ -24,6 +24,7 @@ setup(
             "greedy = patrol_baselines.greedy:GreedyPolicy",
             "cbls = patrol_baselines.cbls:CBLSPolicy",
             "cyclic = patrol_baselines.cyclic:CyclicPolicy",
+            "softmax = patrol_baselines.softmax:SoftmaxPolicy",
         ],
     },
 )

@@ -130,7 +130,7 @@ def test_training_with_the_rule_records_its_probabilities_and_guards_resume(tmp_
                     feature_set="history", exclusive_targets=True)
     tr = Trainer(cfg)
     assert tr.net.cfg.exclusive_targets
-    ro = tr.collect()
+    ro = tr.collect()[0].rollout  # one map: one part
     with torch.no_grad():
         logits, _ = tr.net(InputTensors.from_numpy(ro.inputs), tr.graph)
     # the update's log-probabilities are those the rollout sampled with: the rule is in both

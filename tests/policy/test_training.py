@@ -68,14 +68,14 @@ def test_rollouts_record_what_the_torch_network_gives_for_the_current_weights():
         np.testing.assert_allclose(ro.logp, logp.squeeze(-1).numpy(), atol=1e-4)
         np.testing.assert_allclose(ro.value, value.numpy(), atol=1e-4)
 
-    ro = tr.collect()
-    check(ro)
-    tr.update(ro)
-    check(tr.collect())
+    parts = tr.collect()
+    check(parts[0].rollout)  # one map: one part
+    tr.update(parts)
+    check(tr.collect()[0].rollout)
     with torch.no_grad():
         tr.net.value_head[2].bias.add_(3.0)  # the critic only: the actor's numbers stay
         tr.net.q_final.weight.mul_(-1.0)  # the actor: every logit changes
-    check(tr.collect())
+    check(tr.collect()[0].rollout)
 
 
 def test_resume_continues_where_it_stopped(tmp_path):

@@ -74,9 +74,9 @@ def test_training_draws_lambda_per_episode_stores_the_range_and_guards_resume(tm
     tr = Trainer(cfg)
     assert tr.net.cfg.weight_input
     F = FEATURE_SETS["history"]
-    drawn = np.unique(tr.collect().inputs.x[:, 0, F])
+    drawn = np.unique(tr.collect()[0].rollout.inputs.x[:, 0, F])
     assert len(drawn) == 4 and np.all((drawn >= np.float32(0.2)) & (drawn <= np.float32(0.4)))
-    again = np.unique(Trainer(cfg).collect().inputs.x[:, 0, F])
+    again = np.unique(Trainer(cfg).collect()[0].rollout.inputs.x[:, 0, F])
     np.testing.assert_array_equal(again, drawn)  # seeded: the same λ for the same episodes
     out = tmp_path / "cond.pt"
     Trainer(cfg).train(out, progress=False)

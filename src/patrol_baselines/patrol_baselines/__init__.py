@@ -1,1 +1,1 @@
-"""Classic patrol strategies as `patrol.policies` plugins: random, greedy, cbls, cyclic."""
+"""Classic patrol strategies as `patrol.policies` plugins: random, greedy, cbls, cyclic, softmax."""

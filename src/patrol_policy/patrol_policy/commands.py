@@ -53,10 +53,27 @@ def train_command(sub, name):
     from patrol_policy.ppo import PPOConfig
     from patrol_policy.vec_env import HG_CREDITS
 
+    from patrol_sim.generator import FAMILIES
+
     d = PPOConfig()
     p = sub.add_parser(name, help="train a gat_mat model with PPO")
-    p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
-    p.add_argument("--robots", type=positive_int, required=True, help="team size N")
+    p.add_argument("--map", help="bundled map name or a .yaml/.graph path (or a distribution: "
+                   "--families / --maps-dir)")
+    p.add_argument("--robots", type=_range("--robots"), required=True, metavar="N|A-B",
+                   help="team size N, or a range: each episode draws its N in A..min(B, M // 2)")
+    p.add_argument("--families", type=_families(FAMILIES), default=None,
+                   help=f"train over generated maps of these families (comma-separated: "
+                        f"{', '.join(FAMILIES)}); each episode draws its own map")
+    p.add_argument("--nodes", type=_range("--nodes"), default=(d.nodes_min, d.nodes_max),
+                   metavar="A-B", help=f"patrol nodes of the generated maps (default "
+                                       f"{d.nodes_min}-{d.nodes_max})")
+    p.add_argument("--map-pool", type=positive_int, default=d.map_pool,
+                   help=f"generated maps per family that episodes draw from (default {d.map_pool})")
+    p.add_argument("--maps-dir", default="", metavar="DIR",
+                   help="train over every .yaml/.graph map in DIR; each episode draws one")
+    p.add_argument("--init", default="", metavar="MODEL.pt|NAME",
+                   help="start from these weights (a model file, or a bundled model's name such "
+                        "as universal); the network's shape is the model's")
     p.add_argument("--episodes", type=positive_int, default=d.episodes,
                    help=f"training episodes in total (default {d.episodes})")
     p.add_argument("--steps", type=positive_int, default=d.steps,
@@ -134,6 +151,61 @@ def train_command(sub, name):
     p.set_defaults(run=_run_train)
 
 
+def _range(flag: str):
+    def parse(text: str) -> tuple[int, int]:
+        from patrol_policy.distribution import parse_range
+
+        try:
+            return parse_range(text, flag)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix(f"{flag}: ")) from None
+    return parse
+
+
+def _families(known):
+    def parse(text: str) -> str:
+        names = [f.strip() for f in text.split(",") if f.strip()]
+        for f in names:
+            if f not in known:
+                raise argparse.ArgumentTypeError(f"unknown family '{f}' (families: "
+                                                 f"{', '.join(known)})")
+        if not names or len(set(names)) != len(names):
+            raise argparse.ArgumentTypeError(f"expected distinct comma-separated families, "
+                                             f"got '{text}'")
+        return ",".join(names)
+    return parse
+
+
+# the network's shape: with --init it is the model's, and a flag left at its default takes it
+_SHAPE_FLAGS = (("features", "feature_set"), ("d_model", "d_model"),
+                ("gat_blocks", "gat_blocks"), ("global_blocks", "global_blocks"),
+                ("critic_time", "critic_time"))
+
+
+def _init_shape(args, defaults) -> dict:
+    """The network fields of PPOConfig from the --init model; a shape flag given with another
+    value than the model's is an error."""
+    from patrol_policy.checkpoint import read_checkpoint
+    from patrol_policy.plugin import bundled_model_named, is_model_name
+
+    path = bundled_model_named(args.init) if is_model_name(args.init) else Path(args.init)
+    net = read_checkpoint(path)["net"]
+    shape = {"heads": net["heads"], "d_ff": net["d_ff"], "tanh_clip": net["tanh_clip"],
+             "exclusive_targets": net["exclusive_targets"]}
+    for flag, key in _SHAPE_FLAGS:
+        given = getattr(args, flag)
+        if given != getattr(defaults, key) and given != net[key]:
+            raise CLIError(f"--{flag.replace('_', '-')} {given} differs from the --init model's "
+                           f"{key} {net[key]!r}; leave it out to train the model's network")
+        shape[key] = net[key]
+    if args.targets == "exclusive" and not net["exclusive_targets"]:
+        raise CLIError("--targets exclusive: the --init model was trained with shared targets")
+    if bool(net["weight_input"]) != bool(args.hg_weight_max):
+        raise CLIError("--init model is " + ("" if net["weight_input"] else "not ")
+                       + "weight-conditioned; give --hg-weight-max accordingly")
+    return {"init": str(path), **shape}
+
+
 def _run_train(args):
     from patrol_policy.ppo import PPOConfig, Trainer
 
@@ -142,7 +214,20 @@ def _run_train(args):
         raise CLIError(f"--out must be a .pt file, got '{args.out}'")
     if out.exists() and out.is_dir():
         raise CLIError(f"--out '{args.out}' is a directory")
-    cfg = PPOConfig(map=args.map, robots=args.robots, seed=args.seed, episodes=args.episodes,
+    sources = [f for f, v in (("--map", args.map), ("--families", args.families),
+                              ("--maps-dir", args.maps_dir)) if v]
+    if len(sources) != 1:
+        raise CLIError("give one of --map, --families, --maps-dir"
+                       + (f" (got {' and '.join(sources)})" if sources else ""))
+    if args.init and args.resume:
+        raise CLIError("--init starts a training and --resume continues one: give one of them")
+    robots, robots_max = args.robots
+    init = _init_shape(args, PPOConfig()) if args.init else {}
+    cfg = PPOConfig(map=args.map or "", robots=robots,
+                    robots_max=robots_max if robots_max > robots else 0,
+                    families=args.families or "", nodes_min=args.nodes[0], nodes_max=args.nodes[1],
+                    maps_dir=args.maps_dir, map_pool=args.map_pool,
+                    seed=args.seed, episodes=args.episodes,
                     num_envs=args.envs, steps=args.steps, rollout_steps=args.rollout_steps,
                     feature_set=args.features, gat_blocks=args.gat_blocks, d_model=args.d_model,
                     critic_time=args.critic_time, global_blocks=args.global_blocks, lr=args.lr,
@@ -153,6 +238,10 @@ def _run_train(args):
                     exclusive_targets=args.targets == "exclusive", update_epochs=args.epochs,
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
+    if init:
+        from dataclasses import replace
+
+        cfg = replace(cfg, **init)
     if args.default_hg_weight is not None:
         if not args.hg_weight_max:
             raise CLIError("--default-hg-weight is for weight-conditioned trainings "

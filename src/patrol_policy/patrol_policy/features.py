@@ -9,8 +9,8 @@ One decision of robot n is described by
 Scales (documented, map-derived, no learned size depends on M or N):
 - coordinates: (xy - min) / largest extent of the map, so they lie in [0, 1];
 - idleness and travel times: divided by the ideal revisit interval, lap / N, where lap is the
-  length of the shared closed walk (`patrol_sim.tour.patrol_walk`); values near 1 mean "about
-  as long as an ideal team takes to come back";
+  length of the shared closed walk (`patrol_sim.tour.ideal_revisit_interval`); values near 1
+  mean "about as long as an ideal team takes to come back";
 - ETA of other robots is capped at ETA_CAP intervals (also when there is no other robot).
 
 The `history` feature set adds, per node m, what visiting m next would do to H(v_m) (H_G's term
@@ -65,6 +65,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from patrol_sim.maps import PatrolMap
+from patrol_sim.tour import ideal_revisit_interval
 
 FEATURE_SETS = {"paper": 5, "extended": 7, "history": 8, "spread": 9, "lookahead": 11, "visits": 9}
 ETA_CAP = 3.0
@@ -174,12 +175,6 @@ class MapContext:
     gat_mask: np.ndarray  # (M, D + 1)
 
 
-def _walk_length(m: PatrolMap) -> int:
-    from patrol_sim.tour import patrol_walk, walk_length
-
-    return int(walk_length(m, patrol_walk(m)))
-
-
 _contexts: dict[tuple[int, int], tuple[PatrolMap, MapContext]] = {}
 
 
@@ -201,8 +196,7 @@ def _build_context(m: PatrolMap, robots: int) -> MapContext:
     lo = xy.min(axis=0)
     extent = float(max((xy.max(axis=0) - lo).max(), 1e-9))
     coords = ((xy - lo) / extent).astype(np.float32)
-    lap = _walk_length(m)
-    scale = max(lap / robots, 1.0)
+    scale = ideal_revisit_interval(m, robots)
     D = max(len(n) for n in m.neighbours)
     nbr_idx = np.zeros((M, D), dtype=np.int64)
     nbr_mask = np.zeros((M, D), dtype=bool)

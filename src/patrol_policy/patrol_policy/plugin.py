@@ -1,7 +1,8 @@
 """The `gat_mat` policy plugin: the learned strategy for one robot.
 
 `model` picks the weights: empty (default) = the bundled model trained for this map name and
-team size (models/<map>_n<N>.pt), or a path to a model file from `patrol train`. `temperature`
+team size (models/<map>_n<N>.pt), a bundled model's name (`grid_n3`; `universal` once that
+ships), or a path to a model file from `patrol train` (a name has no folder and no .pt). `temperature`
 divides the logits (lower = more efficient, higher = less predictable); 0 (the default) means
 the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
 --default-temperature` after calibration on held-out seeds), or 1 for a model without one. The action is drawn
@@ -23,6 +24,7 @@ value.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +46,26 @@ def bundled_models() -> list[str]:
     return sorted(p.stem for p in MODELS_DIR.glob("*.pt")) if MODELS_DIR.is_dir() else []
 
 
+def is_model_name(model: str) -> bool:
+    """A bare name (no folder, no .pt): a bundled model's, e.g. `universal` or `grid_n3`."""
+    return bool(model) and "/" not in model and os.sep not in model and not model.endswith(".pt")
+
+
+def bundled_model_named(name: str) -> Path:
+    """The bundled model file of that name; PolicyError (one line) when none is bundled."""
+    path = MODELS_DIR / f"{name}.pt"
+    if not path.is_file():
+        have = ", ".join(bundled_models()) or "none"
+        raise PolicyError(f"gat_mat: no bundled model named '{name}' (bundled: {have}); give a "
+                          f"model file (.pt) instead")
+    return path
+
+
 def resolve_model_path(model: str, map_name: str, robots: int) -> Path:
+    """`model` as gat_mat takes it: a bundled model's name, a model file, or empty for the
+    bundled model of this map and team."""
+    if is_model_name(model):
+        return bundled_model_named(model)
     if model:
         return Path(model).expanduser()
     path = bundled_model_path(map_name, robots)
@@ -123,7 +144,8 @@ def model_hg_weight(meta: dict, net, requested: float) -> float | None:
 class GatMatPolicy(Policy):
     name = "gat_mat"
     params = {
-        "model": Param(str, "", "model file; empty = the bundled model for this map and team size"),
+        "model": Param(str, "", "model file or bundled model name; empty = the bundled model "
+                       "for this map and team size"),
         "temperature": Param(float, 0.0, "divides the logits: < 1 more efficient, > 1 less "
                              "predictable; 0 = the model's calibrated one (1 if it has none)",
                              check=lambda v: v >= 0, check_doc="non-negative"),

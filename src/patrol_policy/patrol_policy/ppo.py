@@ -22,6 +22,15 @@
 - Weight-conditioned training (`hg_weight_max` > `hg_weight`): every episode draws its λ
   uniformly from [hg_weight, hg_weight_max] and the network reads it (features.py), so one
   model covers the range and `gat_mat`'s `hg_weight` picks the operating point at run time.
+- Distribution training (`families` or `maps_dir`, and/or `robots_max` > `robots`): every
+  rollout episode draws its own map and team (distribution.py, from the seed and the episode's
+  index, so a resume draws the same). The network has no size of M or N in it, but one forward
+  pass shares one map's graph, so episodes on the same (map, N) act together and the update
+  splits each minibatch by map, runs one forward per map and takes the loss over the whole
+  minibatch: every gradient step mixes maps and team sizes. Rewards are scaled per map (the
+  map's own time scale), so returns are O(1) on every map. The log adds, per family (or map
+  file), the mean AGI of its episodes and that AGI over the map's ideal revisit interval.
+- `init`: the weights start from a model file (fine-tuning); the architecture is the model's.
 Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
 nothing and are left out of the loss.
 """
@@ -45,6 +54,7 @@ from threadpoolctl import threadpool_limits
 from patrol_sim.maps import check_team, load_map
 
 from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from patrol_policy.distribution import MapDistribution
 from patrol_policy.fast_forward import NumpyGatMat
 from patrol_policy.features import check_feature_set, map_context
 from patrol_policy.network import GatMatNet, GraphTensors, InputTensors, NetConfig
@@ -109,10 +119,39 @@ class PPOConfig:
     stop_after: int = 0  # stop (and save) after this many episodes, the lr schedule still
     # running to `episodes`: reruns a training that `max_minutes` stopped exactly; 0 = no stop
     threads: int = 1  # small tensors: more threads mostly add contention on a shared CPU
+    # distribution training (distribution.py): generated families (comma-separated) with
+    # nodes_min..nodes_max patrol nodes, or every map file of maps_dir, instead of `map`; and
+    # teams of robots..robots_max (0 = `robots` only)
+    families: str = ""
+    nodes_min: int = 10
+    nodes_max: int = 40
+    maps_dir: str = ""
+    robots_max: int = 0
+    map_pool: int = 64  # generated maps per family that episodes draw from
+    init: str = ""  # model file the weights start from (fine-tuning); "" = random weights
 
     @property
     def weight_conditioned(self) -> bool:
         return self.hg_weight_max > 0
+
+    @property
+    def distributed(self) -> bool:
+        """Episodes draw their map and team (else every episode runs `map` with `robots`)."""
+        return bool(self.families or self.maps_dir) or self.robots_max > self.robots
+
+    def distribution(self) -> MapDistribution:
+        fams = tuple(f.strip() for f in self.families.split(",") if f.strip())
+        return MapDistribution(self.seed, self.robots, self.robots_max, fams, self.nodes_min,
+                               self.nodes_max, self.maps_dir,
+                               "" if fams or self.maps_dir else self.map, self.map_pool)
+
+    def describe(self) -> str:
+        """What it trains on, in words: the map (and team), or the distribution."""
+        team = (f"N = {self.robots}" if self.robots_max <= self.robots
+                else f"N = {self.robots}..{self.robots_max}")
+        if self.families:
+            return f"{self.families} ({self.nodes_min}..{self.nodes_max} nodes), {team}"
+        return f"{self.maps_dir or self.map}, {team}"
 
     def net_config(self) -> NetConfig:
         return NetConfig(self.feature_set, self.d_model, self.heads, self.gat_blocks, self.d_ff,
@@ -158,6 +197,17 @@ class PPOConfig:
         return cls(**{k: v for k, v in d.items() if k in known})
 
 
+@dataclass
+class RolloutPart:
+    """The decisions of a rollout's episodes on one (map, team): the rollout and what the update
+    and the log need of that map."""
+
+    label: str  # family or map (the log's columns)
+    time_scale: float  # the map's ideal revisit interval for that team
+    graph: GraphTensors
+    rollout: Rollout
+
+
 def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
     # masked slots: p = 0 and log p = -inf; zero log p there first so no 0 * inf reaches the
     # gradient
@@ -196,23 +246,31 @@ class Trainer:
     def __init__(self, cfg: PPOConfig, resume: str | None = None):
         self.cfg = cfg.check()
         torch.set_num_threads(cfg.threads)
-        self.map = load_map(cfg.map)
-        check_team(self.map, cfg.robots)
-        ctx = self.ctx = map_context(self.map, cfg.robots)
-        self.time_scale = ctx.time_scale
-        self.reward_scale = max(1.0 - cfg.gamma, 1e-3) / ctx.time_scale
-        self.env = VecPatrolEnv(self.map, cfg.robots, cfg.steps, cfg.feature_set, cfg.gamma,
-                                self.reward_scale, cfg.order, cfg.hg_bonus, cfg.hg_weight,
-                                cfg.hg_credit, cfg.weight_conditioned)
-        longest = max(e.length for e in self.map.action_edges.values())
+        self.labels: tuple[str, ...] = ()  # the log's families (distribution training)
+        if cfg.distributed:
+            self.dist = cfg.distribution()
+            self.labels = self.dist.labels
+            self.map = None
+            longest, where = self.dist.longest_edge, "the distribution's maps"
+        else:
+            self.dist = None
+            self.map = load_map(cfg.map)
+            check_team(self.map, cfg.robots)
+            ctx = self.ctx = map_context(self.map, cfg.robots)
+            self.time_scale = ctx.time_scale
+            self.env = self._env(self.map, cfg.robots)
+            self.graph = GraphTensors.from_context(ctx)
+            longest, where = max(e.length for e in self.map.action_edges.values()), self.map.name
         if 0 < cfg.rollout_steps < 4 * longest:  # shorter ones would hold few full transitions
             raise ValueError(f"rollout_steps must be 0 or at least 4 × the longest edge of "
-                             f"{self.map.name} ({4 * longest} steps), got {cfg.rollout_steps}")
-        self.batch: EpisodeBatch | None = None  # episodes in progress (rollout_steps > 0)
+                             f"{where} ({4 * longest} steps), got {cfg.rollout_steps}")
+        # episodes in progress (rollout_steps > 0): (env, batch, label) per (map, N) group
+        self.batch: list[tuple[VecPatrolEnv, EpisodeBatch, str]] | None = None
         self.chunk = 0  # rollouts taken from them so far
-        self.graph = GraphTensors.from_context(ctx)
         torch.manual_seed(cfg.seed)
         self.net = GatMatNet(cfg.net_config())
+        if cfg.init:
+            self._load_init(cfg.init)
         self.target = copy.deepcopy(self.net)
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -228,6 +286,26 @@ class Trainer:
         if resume:
             self._resume(resume)
 
+    def _env(self, m, robots: int) -> VecPatrolEnv:
+        cfg = self.cfg
+        # rewards in units of the map's time scale: returns are O(1) on every map
+        reward_scale = max(1.0 - cfg.gamma, 1e-3) / map_context(m, robots).time_scale
+        return VecPatrolEnv(m, robots, cfg.steps, cfg.feature_set, cfg.gamma, reward_scale,
+                            cfg.order, cfg.hg_bonus, cfg.hg_weight, cfg.hg_credit,
+                            cfg.weight_conditioned)
+
+    def _load_init(self, path: str) -> None:
+        data = read_checkpoint(path)
+        if data["net"] != self.net.cfg.as_dict():
+            theirs = data["net"]
+            diff = next(k for k in self.net.cfg.as_dict() if theirs.get(k) != getattr(self.net.cfg, k))
+            raise CheckpointError(f"cannot start from '{path}': its network has {diff}="
+                                  f"{theirs.get(diff)!r}, this training {getattr(self.net.cfg, diff)!r}")
+        try:
+            self.net.load_state_dict(data["weights"])
+        except (RuntimeError, KeyError) as exc:
+            raise CheckpointError(f"cannot start from '{path}': {str(exc).splitlines()[0][:120]}") from None
+
     # -- state ---------------------------------------------------------------------------------
     def _resume(self, path: str) -> None:
         data = read_checkpoint(path)
@@ -236,7 +314,8 @@ class Trainer:
             raise CheckpointError(f"model file '{path}' has no trainer state to resume from")
         old = PPOConfig.from_dict(st["config"])
         for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
-                    "critic_time", "global_blocks", "weight_conditioned", "exclusive_targets"):
+                    "critic_time", "global_blocks", "weight_conditioned", "exclusive_targets",
+                    "families", "nodes_min", "nodes_max", "maps_dir", "robots_max", "map_pool"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
@@ -254,12 +333,17 @@ class Trainer:
         self.history = list(st.get("history", []))
 
     def save(self, path, extra_meta: dict | None = None) -> None:
-        meta = {"map": self.map.name, "robots": self.cfg.robots,
+        meta = {"map": self.map.name if self.map is not None else self.cfg.describe(),
+                "robots": self.cfg.robots,
                 "feature_set": self.cfg.feature_set, "episodes": self.episodes_done,
                 "steps": self.cfg.steps, "seed": self.cfg.seed, "wall_s": round(self.wall_s, 1),
                 "torch": str(torch.__version__), **(extra_meta or {})}
         if self.cfg.weight_conditioned:
             meta["hg_weight_range"] = [self.cfg.hg_weight, self.cfg.hg_weight_max]
+        if self.cfg.distributed:
+            meta["distribution"] = self.cfg.describe()
+        if self.cfg.init:
+            meta["init"] = self.cfg.init
         state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
                  "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
                  "update": self.update_index, "episodes": self.episodes_done,
@@ -267,7 +351,7 @@ class Trainer:
         save_checkpoint(path, self.net, meta, state)
 
     # -- acting --------------------------------------------------------------------------------
-    def act(self, inp_np):
+    def act(self, inp_np, ctx=None):
         """Sample one action per decision of a batch; their log-probabilities and values.
 
         Through the numpy mirror of the network (fast_forward.py) with the current weights: a
@@ -275,7 +359,7 @@ class Trainer:
         per-operator dispatch at that size, was two thirds of a rollout
         (benchmarks/bench_rollout.py). Its numbers equal the torch network's to float rounding
         (log-probabilities within ~2e-6), which the update's ratios do not notice."""
-        fast, ctx = self._numpy_net(), self.ctx
+        fast, ctx = self._numpy_net(), ctx or self.ctx
         h = fast.encode(inp_np.x, ctx.gat_idx, ctx.gat_mask)
         logits = fast.logits(h, inp_np.own, inp_np.buf_target, inp_np.buf_feat, inp_np.buf_len,
                              ctx.nbr_idx, ctx.nbr_mask)
@@ -295,7 +379,9 @@ class Trainer:
             self._fast = (version, NumpyGatMat(self.net))
         return self._fast[1]
 
-    def collect(self) -> Rollout:
+    def collect(self) -> list["RolloutPart"]:
+        """One rollout: a part per (map, team) group of this batch's episodes (one part when
+        every episode runs the one map)."""
         base = 1_000_000 + 100_003 * self.cfg.seed + self.episodes_done
         seeds = [base + k for k in range(self.cfg.num_envs)]
         weights = None
@@ -306,12 +392,33 @@ class Trainer:
         # numpy's BLAS on one thread: at 16 decisions a call a second thread gains nothing and
         # spins on the core that a second training (or torch) is using
         with threadpool_limits(limits=1, user_api="blas"):
-            if not self.chunked:
-                return self.env.run(seeds, self.act, weights)
             if not self.in_progress:
-                self.batch, self.chunk = self.env.start(seeds, weights), 0
+                self.batch, self.chunk = self._start(seeds, weights), 0
             self.chunk += 1
-            return self.env.run_until(self.batch, self.chunk * self.cfg.rollout_steps, self.act)
+            stop = self.chunk * self.cfg.rollout_steps if self.chunked else self.cfg.steps
+            parts = []
+            for env, batch, label in self.batch:
+                ctx = env.ctx
+                ro = env.run_until(batch, stop, lambda inp, ctx=ctx: self.act(inp, ctx))
+                graph = self.graph if self.dist is None else GraphTensors.from_context(ctx)
+                parts.append(RolloutPart(label, ctx.time_scale, graph, ro))
+            return parts
+
+    def _start(self, seeds, weights) -> list:
+        """The batch's episodes at t = 0, grouped by (map, team) in the order of first draw."""
+        if self.dist is None:
+            return [(self.env, self.env.start(seeds, weights), self.map.name)]
+        groups: dict[tuple[int, int], list[int]] = {}
+        draws = [self.dist.draw(self.episodes_done + k) for k in range(len(seeds))]
+        for k, d in enumerate(draws):
+            groups.setdefault((id(d.map), d.robots), []).append(k)
+        out = []
+        for ks in groups.values():
+            d = draws[ks[0]]
+            env = self._env(d.map, d.robots)
+            out.append((env, env.start([seeds[k] for k in ks],
+                                       None if weights is None else weights[ks]), d.label))
+        return out
 
     @property
     def chunked(self) -> bool:
@@ -321,33 +428,37 @@ class Trainer:
     def in_progress(self) -> bool:
         """Episodes are half run: the trainer stops and saves only between episodes, so a
         resumed training equals an unbroken one."""
-        return self.batch is not None and not self.batch.done
+        return self.batch is not None and not all(b.done for _, b, _ in self.batch)
 
     def updates_per_batch(self) -> int:
         return math.ceil(self.cfg.steps / self.cfg.rollout_steps) if self.chunked else 1
 
     # -- learning ------------------------------------------------------------------------------
     @torch.inference_mode()
-    def _target_values(self, inp: InputTensors) -> np.ndarray:
+    def _target_values(self, inp: InputTensors, graph: GraphTensors) -> np.ndarray:
         out = []
         n = inp.x.shape[0]
         for s in range(0, n, 4096):
             sub = inp.index(slice(s, s + 4096))
-            h = self.target.encode(sub.x, self.graph)
+            h = self.target.encode(sub.x, graph)
             out.append(self.target.value(h, sub.own, sub.time))
         return torch.cat(out).numpy().astype(np.float64)
 
-    def update(self, ro: Rollout) -> dict:
+    def update(self, parts: list["RolloutPart"]) -> dict:
         cfg = self.cfg
-        inp = InputTensors.from_numpy(ro.inputs)
-        v_old = ro.value.astype(np.float64)
-        v_targ = self._target_values(inp)
-        adv, y, valid = semi_mdp_targets(ro, v_old, v_targ, cfg.gamma, cfg.gae_lambda)
+        inps = [InputTensors.from_numpy(p.rollout.inputs) for p in parts]
+        # each part's targets over its own robots' chains, then all parts end to end
+        targets = [semi_mdp_targets(p.rollout, p.rollout.value.astype(np.float64),
+                                    self._target_values(inp, p.graph), cfg.gamma, cfg.gae_lambda)
+                   for p, inp in zip(parts, inps)]
+        adv, y, valid = (np.concatenate([t[k] for t in targets]) for k in range(3))
+        v_old = np.concatenate([p.rollout.value for p in parts]).astype(np.float64)
+        starts = np.cumsum([0] + [len(p.rollout) for p in parts])
         idx = np.flatnonzero(valid)
         adv_t = torch.from_numpy(adv.astype(np.float32))
         y_t = torch.from_numpy(y.astype(np.float32))
-        act_t = torch.from_numpy(ro.action)
-        logp_old = torch.from_numpy(ro.logp)
+        act_t = torch.from_numpy(np.concatenate([p.rollout.action for p in parts]))
+        logp_old = torch.from_numpy(np.concatenate([p.rollout.logp for p in parts]))
         self.net.train()
         stats = {"policy_loss": [], "value_loss": [], "policy_entropy": [], "approx_kl": [],
                  "clip_fraction": []}
@@ -356,11 +467,21 @@ class Trainer:
         for _ in range(cfg.update_epochs):
             perm = rng.permutation(idx)
             for s in range(0, len(perm), mb_size):
-                mb = torch.from_numpy(perm[s:s + mb_size])
-                sub = inp.index(mb)
-                logits, value = self.net(sub, self.graph)
-                logp_all = torch.log_softmax(logits, -1)
-                new_logp = logp_all.gather(1, act_t[mb][:, None]).squeeze(-1)
+                mb_np = perm[s:s + mb_size]
+                # one forward per map (a pass shares one graph), the loss over them all
+                part_of = np.searchsorted(starts, mb_np, side="right") - 1
+                by_part = [(k, mb_np[part_of == k]) for k in range(len(parts))]
+                by_part = [(k, rows) for k, rows in by_part if len(rows)]
+                mb = torch.from_numpy(np.concatenate([rows for _, rows in by_part]))
+                new_logp, value, ent = [], [], []
+                for k, rows in by_part:
+                    logits, v = self.net(inps[k].index(torch.from_numpy(rows - starts[k])),
+                                         parts[k].graph)
+                    logp_all = torch.log_softmax(logits, -1)
+                    new_logp.append(logp_all.gather(1, act_t[rows][:, None]).squeeze(-1))
+                    value.append(v)
+                    ent.append(masked_entropy(logits))
+                new_logp, value, ent = torch.cat(new_logp), torch.cat(value), torch.cat(ent).mean()
                 log_ratio = new_logp - logp_old[mb]
                 ratio = log_ratio.exp()
                 a = adv_t[mb]
@@ -369,7 +490,6 @@ class Trainer:
                 pg_loss = torch.max(-a * ratio,
                                     -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
                 v_loss = 0.5 * F.mse_loss(value, y_t[mb])
-                ent = masked_entropy(logits).mean()
                 loss = pg_loss + cfg.vf_coef * v_loss - self.ent_coef * ent
                 self.opt.zero_grad()
                 loss.backward()
@@ -393,6 +513,33 @@ class Trainer:
             self.ent_coef = adapt_ent_coef(self.ent_coef, out["policy_entropy"], cfg)
         return out
 
+    @property
+    def log_columns(self) -> tuple[str, ...]:
+        """The log's columns: with a distribution, also the mean AGI of each family's episodes
+        and that AGI over their maps' ideal revisit intervals (comparable across sizes)."""
+        if not self.labels:
+            return LOG_COLUMNS
+        extra = ["agi_norm"]
+        for label in self.labels:
+            extra += [f"agi:{label}", f"agi_norm:{label}"]
+        return LOG_COLUMNS + tuple(extra)
+
+    def _family_stats(self, parts: list[RolloutPart]) -> dict:
+        if not self.labels:
+            return {}
+        agi: dict[str, list[float]] = {k: [] for k in self.labels}
+        norm: dict[str, list[float]] = {k: [] for k in self.labels}
+        for p in parts:
+            for m in p.rollout.episodes:
+                agi[p.label].append(m.agi)
+                norm[p.label].append(m.agi / p.time_scale)
+        out = {"agi_norm": (float(np.mean(sum(norm.values(), []))) if any(norm.values())
+                            else math.nan)}
+        for k in self.labels:
+            out[f"agi:{k}"] = float(np.mean(agi[k])) if agi[k] else math.nan
+            out[f"agi_norm:{k}"] = float(np.mean(norm[k])) if norm[k] else math.nan
+        return out
+
     def train(self, out_path, progress: bool = True, save_every: int = 10, log=None) -> dict:
         """Train until `episodes` episodes; writes MODEL.pt, MODEL.csv, MODEL.png beside it."""
         from tqdm import tqdm
@@ -406,7 +553,7 @@ class Trainer:
                    desc="train", disable=not progress, file=sys.stderr, dynamic_ncols=True)
         if self.history and not csv_path.exists():
             for row in self.history:  # resumed into a new file: its log starts with the old updates
-                _append_csv(csv_path, row)
+                _append_csv(csv_path, row, self.log_columns)
         try:
             last_save = self.update_index
             while self.episodes_done < cfg.episodes or self.in_progress:
@@ -420,31 +567,36 @@ class Trainer:
                     frac = 1.0 - self.update_index / max(total_updates, 1)
                     for g in self.opt.param_groups:
                         g["lr"] = cfg.lr * max(frac, 0.05)
-                ro = self.collect()
+                parts = self.collect()
                 t_roll = time.perf_counter()
-                stats = self.update(ro)
+                stats = self.update(parts)
                 t_upd = time.perf_counter()
                 self.update_index += 1
-                self.episodes_done += len(ro.episodes)
+                # none finished in a rollout from the middle of the episodes
+                finished = [m for p in parts for m in p.rollout.episodes]
+                self.episodes_done += len(finished)
                 self.wall_s += t_upd - start
-                finished = ro.episodes  # none in a rollout from the middle of the episodes
                 row = {"update": self.update_index, "episodes": self.episodes_done,
                        "wall_s": round(self.wall_s, 2), "lr": self.opt.param_groups[0]["lr"],
                        "agi": float(np.mean([m.agi for m in finished])) if finished else math.nan,
                        "entropy_hg": (float(np.mean([m.entropy for m in finished]))
                                       if finished else math.nan),
-                       **stats, "decisions": len(ro), "rollout_s": round(t_roll - start, 3),
-                       "update_s": round(t_upd - t_roll, 3)}
+                       **stats, "decisions": sum(len(p.rollout) for p in parts),
+                       "rollout_s": round(t_roll - start, 3),
+                       "update_s": round(t_upd - t_roll, 3), **self._family_stats(parts)}
                 self.history.append(row)
-                _append_csv(csv_path, row)
+                _append_csv(csv_path, row, self.log_columns)
                 if tb is not None:
                     for k, v in row.items():
                         if k not in ("update", "episodes"):
                             tb.add_scalar(k, v, self.episodes_done)
-                bar.update(len(ro.episodes))
+                bar.update(len(finished))
                 if finished:
+                    families = " ".join(f"{k} {row[f'agi_norm:{k}']:.2f}" for k in self.labels
+                                        if math.isfinite(row[f"agi_norm:{k}"]))
                     bar.set_postfix_str(f"AGI {row['agi']:.1f} H_G {row['entropy_hg']:.1f} "
-                                        f"ent {row['policy_entropy']:.3f}")
+                                        f"ent {row['policy_entropy']:.3f}"
+                                        + (f" | AGI/R {families}" if families else ""))
                 if log is not None:
                     log(row)
                 if self.update_index - last_save >= save_every and not self.in_progress:
@@ -455,16 +607,16 @@ class Trainer:
             if tb is not None:
                 tb.close()
         self.save(out_path)
-        plot_learning_curve(self.history, out_path.with_suffix(".png"),
-                            f"{self.map.name}, N = {cfg.robots}")
+        plot_learning_curve(self.history, out_path.with_suffix(".png"), cfg.describe(),
+                            self.labels)
         finished = [r for r in self.history if math.isfinite(r["agi"])]
         return finished[-1] if finished else {}
 
 
-def _append_csv(path: Path, row: dict) -> None:
+def _append_csv(path: Path, row: dict, columns=LOG_COLUMNS) -> None:
     new = not path.exists()
     with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
         if new:
             w.writeheader()
         w.writerow(row)
@@ -478,7 +630,9 @@ def _tensorboard(logdir: Path):
     return SummaryWriter(str(logdir))
 
 
-def plot_learning_curve(history: list[dict], path, title: str) -> None:
+def plot_learning_curve(history: list[dict], path, title: str, families=()) -> None:
+    """AGI, H_G and policy entropy over episodes; with families, the first panel shows each
+    family's AGI over its maps' ideal revisit intervals instead of the AGI."""
     if not history:
         return
     import matplotlib
@@ -487,11 +641,17 @@ def plot_learning_curve(history: list[dict], path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    for ax, key, label in zip(axes, ("agi", "entropy_hg", "policy_entropy"),
-                              ("AGI (training episodes)", "H_G (training episodes)",
-                               "policy entropy (nats)")):
-        rows = [r for r in history if math.isfinite(r[key])]  # AGI only where episodes ended
-        ax.plot([r["episodes"] for r in rows], [r[key] for r in rows], linewidth=1)
+    first = ("agi", "AGI (training episodes)")
+    if families:
+        first = ("agi_norm", "AGI / ideal revisit interval, per family")
+    for ax, key, label in zip(axes, (first[0], "entropy_hg", "policy_entropy"),
+                              (first[1], "H_G (training episodes)", "policy entropy (nats)")):
+        for fam in (families if key == "agi_norm" else (None,)):
+            k = key if fam is None else f"agi_norm:{fam}"
+            rows = [r for r in history if math.isfinite(r.get(k, math.nan))]  # where episodes ended
+            ax.plot([r["episodes"] for r in rows], [r[k] for r in rows], linewidth=1, label=fam)
+        if key == "agi_norm":
+            ax.legend(fontsize=7)
         ax.set_xlabel("episodes")
         ax.set_title(label, fontsize=10)
         ax.grid(alpha=0.3)

@@ -1,4 +1,4 @@
-"""The core's `patrol` subcommands: maps, map draw, bound, eval."""
+"""The core's `patrol` subcommands: maps, map draw, map generate, bound, eval."""
 
 from __future__ import annotations
 
@@ -87,15 +87,54 @@ def _run_maps(args):
         print("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
 
 
-# -- patrol map draw ------------------------------------------------------------------------
+# -- patrol map draw / generate -------------------------------------------------------------
 def map_command(sub, name):
-    p = sub.add_parser(name, help="map tools (draw)")
+    from patrol_sim.generator import FAMILIES, MAX_NODES, MIN_NODES
+
+    p = sub.add_parser(name, help="map tools (draw, generate)")
     msub = p.add_subparsers(dest="map_command", metavar="ACTION", parser_class=type(p))
     d = msub.add_parser("draw", help="draw a map to a PNG file")
     d.add_argument("map", help="bundled map name or a .yaml/.graph path")
     d.add_argument("--out", required=True, help="PNG file to write")
     d.set_defaults(run=_run_map_draw)
+    g = msub.add_parser("generate", help="generate a map of a family (docs/generator.md)")
+    g.add_argument("--family", required=True, choices=FAMILIES)
+    g.add_argument("--nodes", type=node_count, required=True,
+                   help=f"patrol nodes, {MIN_NODES}..{MAX_NODES} (waypoints come on top)")
+    g.add_argument("--seed", type=non_negative_int, default=0)
+    g.add_argument("--out", required=True, help="map file to write (.yaml)")
+    g.set_defaults(run=_run_map_generate)
     p.set_defaults(run=lambda a: (p.print_help(), 2)[1])
+
+
+def node_count(text: str) -> int:
+    from patrol_sim.generator import MAX_NODES, MIN_NODES
+
+    v = any_int(text)
+    if not MIN_NODES <= v <= MAX_NODES:
+        raise argparse.ArgumentTypeError(f"must be in {MIN_NODES}..{MAX_NODES}, got {v}")
+    return v
+
+
+def _run_map_generate(args):
+    from pathlib import Path
+
+    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.generator import generate_map
+    from patrol_sim.maps import map_from_dict, map_yaml
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise CLIError(f"--out must be a .yaml file, got '{args.out}'")
+    prepare_output_dir(out.parent if str(out.parent) else ".")
+    data = generate_map(args.family, args.nodes, args.seed)
+    with StagedFiles(out.parent) as staged:
+        staged.write_text(out.name, map_yaml(data))
+    m = map_from_dict(data)
+    print(f"wrote {out}: {m.name}, {m.num_patrol} patrol nodes, "
+          f"{len(m.nodes) - m.num_patrol} waypoints, {m.num_action_edges} action edges, "
+          f"travel times {min(e.length for e in m.action_edges.values())}.."
+          f"{max(e.length for e in m.action_edges.values())} steps")
 
 
 def _run_map_draw(args):

@@ -54,6 +54,7 @@ class PatrolMap:
     edges: list[tuple[int, int, int]]  # corridor edges (id, id, length)
     source: str = "<memory>"
     paper_robots: int | None = None
+    description: str = ""
     patrol_ids: list[int] = field(init=False)
     index_of: dict[int, int] = field(init=False)
     neighbours: list[list[int]] = field(init=False)
@@ -259,6 +260,9 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
     paper_robots = data.get("paper_robots")
     if paper_robots is not None and (not _is_int(paper_robots) or paper_robots < 1):
         fail("'paper_robots' must be a positive integer")
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        fail("'description' must be a string")
 
     raw_nodes = data["nodes"]
     if not isinstance(raw_nodes, dict) or not raw_nodes:
@@ -318,7 +322,8 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
         fail("no patrol nodes")
     if sum(n.patrol for n in nodes.values()) < 2:
         fail("a map needs at least two patrol nodes")
-    m = PatrolMap(name, frame_id, nodes, edges, source=source, paper_robots=paper_robots)
+    m = PatrolMap(name, frame_id, nodes, edges, source=source, paper_robots=paper_robots,
+                  description=description)
     for a in range(m.num_patrol):
         if not m.neighbours[a]:
             fail(f"patrol node {m.patrol_ids[a]} is isolated in the action graph")
@@ -326,6 +331,35 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
         parts = nx.number_connected_components(m.action_graph)
         fail(f"action graph is disconnected ({parts} components)")
     return m
+
+
+def map_to_dict(m: PatrolMap) -> dict:
+    """The map document of `m` (DESIGN.md §3): what `map_from_dict` reads back to an equal map.
+    Every edge carries its length, waypoints their `patrol: false`."""
+    data: dict = {"name": m.name}
+    if m.description:
+        data["description"] = m.description
+    data["frame_id"] = m.frame_id
+    if m.paper_robots is not None:
+        data["paper_robots"] = m.paper_robots
+    data["nodes"] = {nid: ([*n.xy] if n.patrol else {"xy": [*n.xy], "patrol": False})
+                     for nid, n in sorted(m.nodes.items())}
+    data["edges"] = [[u, v, w] for u, v, w in m.edges]
+    return data
+
+
+def map_yaml(data: dict) -> str:
+    """A map document as YAML, one node or edge per line (each in flow style, written by
+    PyYAML so that numbers read back as they were)."""
+    def flow(x) -> str:
+        return yaml.safe_dump(x, default_flow_style=True, sort_keys=False, width=1000).strip().removesuffix("...").strip()
+
+    head = {k: v for k, v in data.items() if k not in ("nodes", "edges")}
+    lines = [yaml.safe_dump(head, sort_keys=False, width=1000).rstrip("\n"), "nodes:"]
+    lines += [f"  {nid}: {flow(spec)}" for nid, spec in data["nodes"].items()]
+    lines.append("edges:")
+    lines += [f"  - {flow(list(e))}" for e in data["edges"]]
+    return "\n".join(lines) + "\n"
 
 
 def check_team(m: PatrolMap, robots: int) -> None:

@@ -107,6 +107,14 @@ def walk_length(m: PatrolMap, walk: list[int]) -> int:
     return sum(m.travel_time(a, b) for a, b in zip(walk, walk[1:]))
 
 
+def ideal_revisit_interval(m: PatrolMap, robots: int) -> float:
+    """lap / N (at least 1 step): how long N robots equally spaced on the shared walk take to
+    come back to a node. The map's time scale: gat_mat's features divide idleness and travel
+    times by it, and the softmax baseline its temperature, so that one number means the same
+    on every map and team."""
+    return max(walk_length(m, patrol_walk(m)) / int(robots), 1.0)
+
+
 def ideal_cyclic_metrics(m: PatrolMap, robots: int, steps: int,
                          bin_width: int = DEFAULT_ENTROPY_BIN) -> Metrics:
     """Metrics of `robots` robots spaced equally (in time, rounded to whole steps) on the shared
