@@ -216,27 +216,49 @@ _DIRECTIONS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 def _tree(b: _Builder, nodes: int, rng) -> None:
     ids = [b.node(0.0, 0.0)]
     free = {0: list(range(4))}  # node -> compass directions still open
+    segments: list[tuple[float, float, float, float]] = []
     while len(ids) < nodes:
         open_nodes = [v for v in ids if free[v]]
         # favour recent nodes: long corridors rather than a star
         weights = np.linspace(1.0, 3.0, len(open_nodes))
-        parent = open_nodes[int(rng.choice(len(open_nodes), p=weights / weights.sum()))]
-        d = free[parent].pop(int(rng.integers(len(free[parent]))))
-        step = _uniform_int(rng, 3, 25)
-        (x, y), (dx, dy) = b.xy[parent], _DIRECTIONS[d]
-        child = b.node(x + dx * step, y + dy * step)
+        for attempt in range(30):  # a branch that would cross or touch another is redrawn
+            parent = open_nodes[int(rng.choice(len(open_nodes), p=weights / weights.sum()))]
+            d = free[parent][int(rng.integers(len(free[parent])))]
+            step = _uniform_int(rng, 3, 25)
+            (x, y), (dx, dy) = b.xy[parent], _DIRECTIONS[d]
+            seg = (x, y, x + dx * step, y + dy * step)
+            if attempt == 29 or not any(_too_close(seg, other) for other in segments):
+                break
+        free[parent].remove(d)
+        child = b.node(seg[2], seg[3])
         b.edge(parent, child, step)
+        segments.append(seg)
         free[child] = [k for k in range(4) if k != (d + 2) % 4]
         ids.append(child)
+
+
+def _too_close(a, b, gap: float = 2.0) -> bool:
+    """Whether axis-aligned segment a (starting at a node of segment b's tree) comes within
+    `gap` of segment b anywhere but at a's start."""
+    ax0, ay0, ax1, ay1 = a
+    # a without its first `gap` steps, so that a branch may leave a node on b
+    length = abs(ax1 - ax0) + abs(ay1 - ay0)
+    f = min(1.0, gap / length)
+    sx, sy = ax0 + (ax1 - ax0) * f, ay0 + (ay1 - ay0) * f
+    bx0, by0, bx1, by1 = b
+    # distance between two axis-aligned boxes (segments are degenerate boxes)
+    dx = max(0.0, max(min(sx, ax1), min(bx0, bx1)) - min(max(sx, ax1), max(bx0, bx1)))
+    dy = max(0.0, max(min(sy, ay1), min(by0, by1)) - min(max(sy, ay1), max(by0, by1)))
+    return math.hypot(dx, dy) < gap
 
 
 # -- random geometric ---------------------------------------------------------------------------
 def _geometric(b: _Builder, nodes: int, rng) -> None:
     radius = rng.uniform(14.0, 30.0)
-    degree = rng.uniform(3.5, 6.0)  # expected neighbours per node
+    degree = rng.uniform(3.0, 5.0)  # expected neighbours per node
     side = math.sqrt(nodes * math.pi * radius ** 2 / degree)
     for _ in range(1000):
-        pts = rng.uniform(0.0, side, (nodes, 2))
+        pts = _spread_points(rng, nodes, side, radius / 5.0)
         d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
         g = nx.Graph()
         g.add_nodes_from(range(nodes))
@@ -250,6 +272,21 @@ def _geometric(b: _Builder, nodes: int, rng) -> None:
     ids = [b.node(x, y) for x, y in pts]
     for i, j in sorted(g.edges):
         b.edge(ids[i], ids[j])
+
+
+def _spread_points(rng, count: int, side: float, gap: float) -> np.ndarray:
+    """Points uniform in a square, none within `gap` of another (dart throwing; the gap gives
+    way after many misses, so a crowded square still fills)."""
+    pts: list[tuple[float, float]] = []
+    misses = 0
+    while len(pts) < count:
+        p = rng.uniform(0.0, side, 2)
+        if all(math.hypot(p[0] - q[0], p[1] - q[1]) >= gap for q in pts) or misses > 200:
+            pts.append((float(p[0]), float(p[1])))
+            misses = 0
+        else:
+            misses += 1
+    return np.asarray(pts)
 
 
 _BUILDERS = {"office": _office, "grid": _grid, "ring": _ring, "tree": _tree,
