@@ -1,7 +1,12 @@
-"""Cost of one gat_mat decision on grid (target: at most 5 ms), next to greedy's in the same
-process and to the torch forward of the same network.
+"""Cost of one gat_mat decision (target: at most 5 ms, on the largest reference map too),
+next to greedy's in the same process and to the torch forward of the same network.
 
-    .venv/bin/python benchmarks/bench_inference.py [--decisions 2000] [--model PATH]
+    .venv/bin/python benchmarks/bench_inference.py [--decisions 2000] [--model PATH|NAME]
+        [--map grid --robots 3]
+
+On a map without a bundled model give --model (a file, or a bundled name such as grid_n3: one
+network runs on any map), e.g. --map ../shared/reference/patrolling_sim_maps/cumberland.graph
+--robots 4 --model grid_n3.
 
 Prints wall and CPU milliseconds per decision (the machine is shared: CPU time is the steadier
 figure).
@@ -48,13 +53,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--decisions", type=int, default=2000)
     ap.add_argument("--model", default="")
+    ap.add_argument("--map", default="grid")
+    ap.add_argument("--robots", type=int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    m = load_map("grid")
-    states = collect_states(m, 3, args.decisions)
+    m = load_map(args.map)
+    n = args.robots
+    states = collect_states(m, n, args.decisions)
     params = {"model": args.model} if args.model else {}
-    gat = [make_policy("gat_mat", m, r, 3, 0, params) for r in range(3)]
-    greedy = [make_policy("greedy", m, r, 3, 0) for r in range(3)]
+    gat = [make_policy("gat_mat", m, r, n, 0, params) for r in range(n)]
+    greedy = [make_policy("greedy", m, r, n, 0) for r in range(n)]
 
     from patrol_policy.features import decision_inputs, observation_decision
     from patrol_policy.network import InputTensors
@@ -63,7 +71,7 @@ def main():
         p = gat[r]
         if p.memory is not None:  # `history` / `spread` features: the robot's visit memory
             p.memory.update(obs.last_visit)
-        inp = decision_inputs(p.ctx, p.feature_set, 3,
+        inp = decision_inputs(p.ctx, p.feature_set, n,
                               [observation_decision(obs, r, buffer, p.memory)])
         with torch.inference_mode():
             t = InputTensors.from_numpy(inp)
@@ -74,7 +82,8 @@ def main():
     rows = [("gat_mat (plugin, numpy path)", time_it(lambda o, b, r: gat[r].decide(o, b), states)),
             ("gat_mat (torch forward)", time_it(torch_decide, states[: max(200, len(states) // 5)])),
             ("greedy", time_it(lambda o, b, r: greedy[r].decide(o, b), states))]
-    print(f"grid, 3 robots, {len(states)} decisions; target: gat_mat <= 5 ms per decision")
+    print(f"{m.name} ({m.num_patrol} patrol nodes), {n} robots, {len(states)} decisions, model "
+          f"{gat[0].model_path.name}; target: gat_mat <= 5 ms per decision")
     for name, (wall, cpu) in rows:
         print(f"  {name:30s} {wall:8.3f} ms wall  {cpu:8.3f} ms CPU per decision")
     print(f"  gat_mat / greedy (CPU): {rows[0][1][1] / max(rows[2][1][1], 1e-9):.0f}x; "

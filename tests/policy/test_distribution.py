@@ -113,12 +113,25 @@ def test_one_part_update_is_the_whole_minibatch_loss():
         assert (a - b).abs().max().item() < 1e-5
 
 
-@pytest.mark.parametrize("steps, rollout_steps", [(100, 0), (320, 160)])
-def test_a_split_distribution_training_equals_one_run(tmp_path, steps, rollout_steps):
+def test_episodes_share_draws_in_groups_of_envs_per_map():
+    tr = Trainer(PPOConfig(**{**SMALL, "num_envs": 8, "envs_per_map": 4, "map_pool": 8}))
+    parts = tr.collect()
+    assert len(parts) <= 2 and all(len(p.rollout.episodes) % 4 == 0 for p in parts)
+    d = tr.dist
+    assert [(p.label, p.rollout.inputs.x.shape[1]) for p in parts][0] == \
+        (d.draw(0).label, d.draw(0).map.num_patrol)
+    with pytest.raises(ValueError, match="envs_per_map"):
+        PPOConfig(**{**SMALL, "num_envs": 6, "envs_per_map": 4}).check()
+
+
+@pytest.mark.parametrize("steps, rollout_steps, envs_per_map", [(100, 0, 1), (320, 160, 1),
+                                                                (100, 0, 2)])
+def test_a_split_distribution_training_equals_one_run(tmp_path, steps, rollout_steps,
+                                                      envs_per_map):
     """Also with updates inside the episodes (rollout_steps: at least 4 × the generator's
-    longest edge, 40 steps)."""
+    longest edge, 40 steps) and with episodes sharing draws."""
     cfg = dict(SMALL, episodes=12 if not rollout_steps else 8, steps=steps,
-               rollout_steps=rollout_steps)
+               rollout_steps=rollout_steps, envs_per_map=envs_per_map)
     full = tmp_path / "full.pt"
     Trainer(PPOConfig(**cfg)).train(full, progress=False)
     part = tmp_path / "part.pt"

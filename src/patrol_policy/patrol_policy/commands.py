@@ -69,6 +69,10 @@ def train_command(sub, name):
                                        f"{d.nodes_min}-{d.nodes_max})")
     p.add_argument("--map-pool", type=positive_int, default=d.map_pool,
                    help=f"generated maps per family that episodes draw from (default {d.map_pool})")
+    p.add_argument("--envs-per-map", type=positive_int, default=d.envs_per_map, metavar="G",
+                   help="each G consecutive episodes of a batch share one drawn map and team, "
+                        "so they act in one batch (G divides --envs; default 1: every episode "
+                        "draws its own)")
     p.add_argument("--maps-dir", default="", metavar="DIR",
                    help="train over every .yaml/.graph map in DIR; each episode draws one")
     p.add_argument("--init", default="", metavar="MODEL.pt|NAME",
@@ -227,6 +231,7 @@ def _run_train(args):
                     robots_max=robots_max if robots_max > robots else 0,
                     families=args.families or "", nodes_min=args.nodes[0], nodes_max=args.nodes[1],
                     maps_dir=args.maps_dir, map_pool=args.map_pool,
+                    envs_per_map=args.envs_per_map,
                     seed=args.seed, episodes=args.episodes,
                     num_envs=args.envs, steps=args.steps, rollout_steps=args.rollout_steps,
                     feature_set=args.features, gat_blocks=args.gat_blocks, d_model=args.d_model,

@@ -24,7 +24,8 @@
   model covers the range and `gat_mat`'s `hg_weight` picks the operating point at run time.
 - Distribution training (`families` or `maps_dir`, and/or `robots_max` > `robots`): every
   rollout episode draws its own map and team (distribution.py, from the seed and the episode's
-  index, so a resume draws the same). The network has no size of M or N in it, but one forward
+  index, so a resume draws the same); with `envs_per_map` = g, each g consecutive episodes
+  share one draw, so acting batches g episodes per forward pass instead of one. The network has no size of M or N in it, but one forward
   pass shares one map's graph, so episodes on the same (map, N) act together and the update
   splits each minibatch by map, runs one forward per map and takes the loss over the whole
   minibatch: every gradient step mixes maps and team sizes. Rewards are scaled per map (the
@@ -128,6 +129,7 @@ class PPOConfig:
     maps_dir: str = ""
     robots_max: int = 0
     map_pool: int = 64  # generated maps per family that episodes draw from
+    envs_per_map: int = 1  # consecutive episodes that share one draw (acting batched over them)
     init: str = ""  # model file the weights start from (fine-tuning); "" = random weights
 
     @property
@@ -168,6 +170,9 @@ class PPOConfig:
             raise ValueError(f"d_model {self.d_model} is not a multiple of heads {self.heads}")
         if self.global_blocks < 0:
             raise ValueError(f"global_blocks must not be negative (got {self.global_blocks})")
+        if self.envs_per_map < 1 or self.num_envs % self.envs_per_map:
+            raise ValueError(f"envs_per_map must divide the {self.num_envs} episodes of a batch "
+                             f"(got {self.envs_per_map})")
         if self.rollout_steps < 0:
             raise ValueError(f"rollout_steps must not be negative (got {self.rollout_steps})")
         if not 0.0 < self.gamma <= 1.0:
@@ -315,7 +320,8 @@ class Trainer:
         old = PPOConfig.from_dict(st["config"])
         for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
                     "critic_time", "global_blocks", "weight_conditioned", "exclusive_targets",
-                    "families", "nodes_min", "nodes_max", "maps_dir", "robots_max", "map_pool"):
+                    "families", "nodes_min", "nodes_max", "maps_dir", "robots_max", "map_pool",
+                    "envs_per_map"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
@@ -409,7 +415,10 @@ class Trainer:
         if self.dist is None:
             return [(self.env, self.env.start(seeds, weights), self.map.name)]
         groups: dict[tuple[int, int], list[int]] = {}
-        draws = [self.dist.draw(self.episodes_done + k) for k in range(len(seeds))]
+        # episode i runs draw i // envs_per_map: batches start at multiples of num_envs, which
+        # envs_per_map divides, so a resume groups the episodes as an unbroken training did
+        g = self.cfg.envs_per_map
+        draws = [self.dist.draw((self.episodes_done + k) // g) for k in range(len(seeds))]
         for k, d in enumerate(draws):
             groups.setdefault((id(d.map), d.robots), []).append(k)
         out = []
