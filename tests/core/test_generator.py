@@ -123,3 +123,19 @@ def test_out_must_be_a_yaml_file(patrol, tmp_path):
     proc = patrol("map", "generate", "--family", "tree", "--nodes", "12", "--out", tmp_path / "m.txt")
     assert proc.returncode == 2 and "--out must be a .yaml file" in proc.stderr
     assert not (tmp_path / "m.txt").exists()
+
+
+@pytest.mark.parametrize("spec", ["strip", "grid", "irregular",
+                                  "tests/data/patrolling_sim_maps/DIAG_labs.graph"])
+def test_the_yaml_writer_round_trips_every_map(spec, tmp_path):
+    """map_to_dict / map_yaml write any map (bundled, imported .graph) as a file that loads
+    back to the same map."""
+    from pathlib import Path
+
+    m = load_map(Path(__file__).resolve().parents[2] / spec if spec.endswith(".graph") else spec)
+    path = tmp_path / "copy.yaml"
+    path.write_text(map_yaml(map_to_dict(m)))
+    back = load_map(path)
+    assert map_to_dict(back) == map_to_dict(m)
+    assert back.neighbours == m.neighbours and back.travel == m.travel
+    assert back.paper_robots == m.paper_robots and back.coords.tolist() == m.coords.tolist()

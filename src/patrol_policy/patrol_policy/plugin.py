@@ -2,11 +2,11 @@
 
 `model` picks the weights: empty (default) = the bundled model trained for this map name and
 team size (models/<map>_n<N>.pt), a bundled model's name (`grid_n3`; `universal` once that
-ships), or a path to a model file from `patrol train` (a name has no folder and no .pt). `temperature`
-divides the logits (lower = more efficient, higher = less predictable); 0 (the default) means
-the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
---default-temperature` after calibration on held-out seeds), or 1 for a model without one. The action is drawn
-from the robot's own random stream, so a run is deterministic given the seed.
+ships), or a path to a model file from `patrol train` (a name has no folder and no .pt).
+`temperature` divides the logits (lower = more efficient, higher = less predictable); 0 (the
+default) means the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
+--default-temperature` after calibration on held-out seeds), or 1 for a model without one. The
+action is drawn from the robot's own random stream, so a run is deterministic given the seed.
 
 `targets` is the decoder's rule for nodes other robots are heading to: "exclusive" masks every
 neighbour that a robot earlier in the action buffer (travelling, or deciding before this one in

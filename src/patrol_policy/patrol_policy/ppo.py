@@ -25,12 +25,12 @@
 - Distribution training (`families` or `maps_dir`, and/or `robots_max` > `robots`): every
   rollout episode draws its own map and team (distribution.py, from the seed and the episode's
   index, so a resume draws the same); with `envs_per_map` = g, each g consecutive episodes
-  share one draw, so acting batches g episodes per forward pass instead of one. The network has no size of M or N in it, but one forward
-  pass shares one map's graph, so episodes on the same (map, N) act together and the update
-  splits each minibatch by map, runs one forward per map and takes the loss over the whole
-  minibatch: every gradient step mixes maps and team sizes. Rewards are scaled per map (the
-  map's own time scale), so returns are O(1) on every map. The log adds, per family (or map
-  file), the mean AGI of its episodes and that AGI over the map's ideal revisit interval.
+  share one draw. The network has no size of M or N in it, but one forward pass shares one
+  map's graph, so episodes on the same (map, N) act together and the update splits each
+  minibatch by map, runs one forward per map and takes the loss over the whole minibatch:
+  every gradient step mixes maps and team sizes. Rewards are scaled per map (the map's own
+  time scale), so returns are O(1) on every map. The log adds, per family (or map file), the
+  mean AGI of its episodes and that AGI over the map's ideal revisit interval.
 - `init`: the weights start from a model file (fine-tuning); the architecture is the model's.
 Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
 nothing and are left out of the loss.
@@ -301,15 +301,16 @@ class Trainer:
 
     def _load_init(self, path: str) -> None:
         data = read_checkpoint(path)
-        if data["net"] != self.net.cfg.as_dict():
-            theirs = data["net"]
-            diff = next(k for k in self.net.cfg.as_dict() if theirs.get(k) != getattr(self.net.cfg, k))
-            raise CheckpointError(f"cannot start from '{path}': its network has {diff}="
-                                  f"{theirs.get(diff)!r}, this training {getattr(self.net.cfg, diff)!r}")
+        ours, theirs = self.net.cfg.as_dict(), data["net"]
+        if theirs != ours:
+            k = next(k for k in ours if theirs.get(k) != ours[k])
+            raise CheckpointError(f"cannot start from '{path}': its network has {k}="
+                                  f"{theirs.get(k)!r}, this training {ours[k]!r}")
         try:
             self.net.load_state_dict(data["weights"])
         except (RuntimeError, KeyError) as exc:
-            raise CheckpointError(f"cannot start from '{path}': {str(exc).splitlines()[0][:120]}") from None
+            first = str(exc).splitlines()[0][:120]
+            raise CheckpointError(f"cannot start from '{path}': {first}") from None
 
     # -- state ---------------------------------------------------------------------------------
     def _resume(self, path: str) -> None:

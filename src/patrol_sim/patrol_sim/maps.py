@@ -352,7 +352,8 @@ def map_yaml(data: dict) -> str:
     """A map document as YAML, one node or edge per line (each in flow style, written by
     PyYAML so that numbers read back as they were)."""
     def flow(x) -> str:
-        return yaml.safe_dump(x, default_flow_style=True, sort_keys=False, width=1000).strip().removesuffix("...").strip()
+        text = yaml.safe_dump(x, default_flow_style=True, sort_keys=False, width=1000)
+        return text.strip().removesuffix("...").strip()
 
     head = {k: v for k, v in data.items() if k not in ("nodes", "edges")}
     lines = [yaml.safe_dump(head, sort_keys=False, width=1000).rstrip("\n"), "nodes:"]
