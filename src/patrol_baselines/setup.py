@@ -16,7 +16,7 @@ setup(
     zip_safe=False,
     maintainer="patrol developers",
     maintainer_email="patrol@example.org",
-    description="Classic patrol strategies: random, greedy, cbls, cyclic and patrolling_sim's "
+    description="Classic patrol strategies: random, greedy, cbls, cyclic, softmax and patrolling_sim's "
                 "cr, hcr, hpcc, msp, gbs, sebs, dtag, plus a uniform Markov walk.",
     license="Apache-2.0",
     entry_points={
@@ -35,6 +35,7 @@ setup(
             "sebs = patrol_baselines.bayesian:SEBSPolicy",
             "dtag = patrol_baselines.dtag:DTAGreedyPolicy",
             "markov = patrol_baselines.markov:MarkovPolicy",
+            "softmax = patrol_baselines.softmax:SoftmaxPolicy",
         ],
     },
 )

@@ -1,2 +1,2 @@
 """Classic patrol strategies as `patrol.policies` plugins: random, greedy, cbls, cyclic (alias cgg),
-and the field's strategies of patrolling_sim: cr, hcr, hpcc, msp, gbs, sebs, dtag; markov."""
+softmax, and the field's strategies of patrolling_sim: cr, hcr, hpcc, msp, gbs, sebs, dtag; markov."""

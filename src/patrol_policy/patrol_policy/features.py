@@ -9,8 +9,8 @@ One decision of robot n is described by
 Scales (documented, map-derived, no learned size depends on M or N):
 - coordinates: (xy - min) / largest extent of the map, so they lie in [0, 1];
 - idleness and travel times: divided by the ideal revisit interval, lap / N, where lap is the
-  length of the shared closed walk (`patrol_sim.tour.patrol_walk`); values near 1 mean "about
-  as long as an ideal team takes to come back";
+  length of the shared closed walk (`patrol_sim.tour.ideal_revisit_interval`); values near 1
+  mean "about as long as an ideal team takes to come back";
 - ETA of other robots is capped at ETA_CAP intervals (also when there is no other robot).
 
 The `history` feature set adds, per node m, what visiting m next would do to H(v_m) (H_G's term

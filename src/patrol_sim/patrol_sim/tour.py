@@ -124,9 +124,11 @@ def walk_length(m: PatrolMap, walk: list[int]) -> int:
 
 
 def ideal_revisit_interval(m: PatrolMap, robots: int) -> float:
-    """R = lap / N (at least 1): how long N robots equally spaced on the shared walk take to come
-    back to a node. The learned policy's time scale and the default attack durations."""
-    return max(walk_length(m, patrol_walk(m)) / robots, 1.0)
+    """R = lap / N (at least 1 step): how long N robots equally spaced on the shared walk take to
+    come back to a node. The map's time scale: gat_mat's features divide idleness and travel
+    times by it, the softmax baseline its temperature, and the default attack durations are R/2
+    and R, so that one number means the same on every map and team."""
+    return max(walk_length(m, patrol_walk(m)) / int(robots), 1.0)
 
 
 def ideal_cyclic_metrics(m: PatrolMap, robots: int, steps: int,
