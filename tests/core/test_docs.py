@@ -20,6 +20,7 @@ PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 FENCE = re.compile(r"^\s*(```|~~~)\s*([\w+-]*)")
 OUTPUT_FENCES = {"text", "txt", "output"}  # transcripts: what a program printed
+PROMPT = re.compile(r"^\s*\$\s+")
 LINK = re.compile(r"!?\[(?:[^\]\\]|\\.)*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 HEADING = re.compile(r"^(#{1,6})\s+(.*?)\s*#*\s*$")
 COMMAND = re.compile(r"^(?:\S*/)?patrol$")  # patrol, .venv/bin/patrol, /abs/path/patrol
@@ -85,7 +86,8 @@ def link_problem(page: Path, target: str) -> str | None:
 
 def patrol_commands(text: str) -> list[list[str]]:
     """The argument lists of the `patrol` commands in the fenced code blocks of a page: lines
-    joined at a trailing backslash, shell comments dropped, a leading `$ ` prompt dropped."""
+    joined at a trailing backslash, shell comments dropped, a leading `$ ` prompt dropped (in a
+    block with prompts only the prompted lines are commands; the others are their output)."""
     commands = []
     for tag, block in split_fences(text)[1]:
         if tag in OUTPUT_FENCES:
@@ -99,8 +101,11 @@ def patrol_commands(text: str) -> list[list[str]]:
             pending = ""
         if pending:
             joined.append(pending)
+        prompted = any(PROMPT.match(line) for line in joined)
         for line in joined:
-            line = re.sub(r"^\s*\$\s+", "", line)
+            if prompted and not PROMPT.match(line):
+                continue  # a console session: the lines without a prompt are output
+            line = PROMPT.sub("", line)
             try:
                 words = shlex.split(line, comments=True)
             except ValueError:
@@ -174,7 +179,6 @@ def test_commands_are_joined_at_backslashes_and_comments_dropped():
             "patrol eval --map grid \\\n"
             "    --robots 3   # a comment\n"
             ".venv/bin/patrol maps\n"
-            "$ patrol bound --map strip --robots 2\n"
             "ros2 run patrol_sim sim_node\n"
             "```\n"
             "```yaml\n"
@@ -182,6 +186,10 @@ def test_commands_are_joined_at_backslashes_and_comments_dropped():
             "```\n"
             "```text\n"
             "patrol launch: map grid, 3 robots\n"
+            "```\n"
+            "```\n"
+            "$ patrol bound --map strip --robots 2\n"
+            "patrol bound: 38.45 (an output line, not a command)\n"
             "```\n")
     assert patrol_commands(page) == [["eval", "--map", "grid", "--robots", "3"], ["maps"],
                                      ["bound", "--map", "strip", "--robots", "2"]]
