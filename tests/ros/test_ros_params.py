@@ -54,6 +54,11 @@ def _error_lines(text: str) -> list[str]:
 @pytest.mark.timeout(180)
 def test_bad_parameters_exit_2_with_one_line(stack):
     procs = [(stack.node(kind, **params), expect) for kind, params, expect in BAD]
+    for proc, expect in procs:
+        _check_refused(proc, expect)
+    # Those refused at start-up are gone before the ones that need a run to be refused join the
+    # domain: some thirty participants discovering each other at once on two loaded cores could
+    # keep a late node from matching the sim's run description within the deadline.
     # robot_id out of range: only the run description (robots: 3) can tell
     late = [(stack.node("policy", robot_id=5, __ns="/robot_5"),
              "'robot_id': 5 is out of range for a team of 3 robots")]
@@ -64,18 +69,23 @@ def test_bad_parameters_exit_2_with_one_line(stack):
                                 **{"gat_mat.targets": "sometimes"}),
                      "parameter 'targets': 'sometimes' is not '', shared or exclusive"))
     stack.node("sim", map="grid", robots=3, wait_for_metrics=False)
-    for proc, expect in procs + late:
-        try:
-            rc = proc.wait(timeout=90)
-        except subprocess.TimeoutExpired:  # say where it is stuck (the nodes dump their stacks)
-            proc.signal(signal.SIGUSR1)
-            time.sleep(1.0)
-            pytest.fail(f"{proc.argv}: still running after 90 s; its output:\n{proc.output()}")
-        text = proc.output()
-        errors = _error_lines(text)
-        assert rc == 2, f"{proc.argv}: rc {rc}\n{text}"
-        assert len(errors) == 1 and expect in errors[0], f"{proc.argv}:\n{text}"
-        assert "Traceback" not in text
+    for proc, expect in late:
+        _check_refused(proc, expect)
+
+
+def _check_refused(proc, expect: str) -> None:
+    """The node exits with status 2 and exactly one [ERROR] line, which says `expect`."""
+    try:
+        rc = proc.wait(timeout=90)
+    except subprocess.TimeoutExpired:  # say where it is stuck (the nodes dump their stacks)
+        proc.signal(signal.SIGUSR1)
+        time.sleep(1.0)
+        pytest.fail(f"{proc.argv}: still running after 90 s; its output:\n{proc.output()}")
+    text = proc.output()
+    errors = _error_lines(text)
+    assert rc == 2, f"{proc.argv}: rc {rc}\n{text}"
+    assert len(errors) == 1 and expect in errors[0], f"{proc.argv}:\n{text}"
+    assert "Traceback" not in text
 
 
 @pytest.mark.timeout(120)
