@@ -196,6 +196,82 @@ def test_sebs_state_factor_and_intentions_from_the_buffer():
     assert pol.decide(obs, [(0, 1)]) == 1
 
 
+# -- interference (hcr, gbs, hpcc): no two robots on one edge, one direction, at one time -------
+@pytest.mark.parametrize("name", ["hcr", "gbs"])
+def test_interference_skips_an_edge_another_robot_takes_from_here(name):
+    m = star_map()  # from 0: node 1 at length 1, node 2 at 4, node 3 at 2
+    params = {"g2": "10"} if name == "gbs" else {}
+    # idleness 1:8, 2:1, 3:6. hcr by hand: 1: 1 + 0.75, 3: 0.75 + 0.5 = 1.25, 2: 0.125 + 0.
+    # gbs gains I/w: 1: 8, 3: 3, 2: 0.25. Both: 1 first, 3 next.
+    idle = [0, 8, 1, 6]
+    pol = make_policy(name, m, 0, 2, seed=0, params=params)
+    pure = make_policy(name, m, 0, 2, seed=0, params={**params, "interference": "false"})
+    alone = obs_for(m, 20, idle, [0, 2], [-1, 3], [0, 1])
+    assert pol.decide(alone, [(1, 3)]) == 1  # robot 1 left node 2: no interference
+    # robot 1 decided before it in this round, at node 0, for node 1: the next best is 3
+    together = obs_for(m, 20, idle, [0, 0])
+    assert pol.decide(together, [(1, 1)]) == 3 and pure.decide(together, [(1, 1)]) == 1
+    # robot 1 left node 0 for node 1 earlier and is still on that edge (0 -> 1 has length 1, so
+    # use 0 -> 3: robot 1 is one step along its two): 3 is skipped when it would be chosen
+    idle2 = [0, 1, 0, 8]  # hcr: 1: 0.125 + 0.75, 3: 1 + 0.5 -> 3; gbs: 1: 1, 3: 4 -> 3
+    on_edge = obs_for(m, 21, idle2, [0, 0], [-1, 3], [0, 1])
+    assert pure.decide(on_edge, [(1, 3)]) == 3 and pol.decide(on_edge, [(1, 3)]) == 1
+    # its own entry is no interference
+    assert pol.decide(together, [(0, 1)]) == 1
+
+
+def test_interference_keeps_the_only_way_out():
+    m = map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [2, 0]}, "edges": [[0, 1], [1, 2]]})
+    for name in ("hcr", "gbs", "hpcc"):
+        pol = make_policy(name, m, 0, 2, seed=0)
+        assert pol.decide(obs_for(m, 5, [0, 3, 5], [0, 0]), [(1, 1)]) == 1  # a dead end
+
+
+def test_hpcc_interference_takes_the_best_goal_reached_by_another_edge():
+    m = ring_map([1] * 8)
+    idle = [0, 1, 1, 1, 40, 3, 3, 3]
+    # alone its goal is 4 by 7, 6, 5 (the idler side; see the pathfinder test above)
+    pure = make_policy("hpcc", m, 0, 2, seed=0, params={"interference": "false"})
+    together = obs_for(m, 10, idle, [0, 0])
+    assert pure.decide(together, [(1, 7)]) == 7 and pure.goal == 4
+    # robot 1 leaves 0 for 7 now: goal values 4: 1, 7: 3/40 + 0.75, 1: 1/40 + 0.75, ...; the
+    # pathfinder reaches 4, 5, 6, 7 through 7, so the best goal left is 1 (3 is less near)
+    pol = make_policy("hpcc", m, 0, 2, seed=0)
+    assert pol.decide(together, [(1, 7)]) == 1 and pol.goal == 1 and pol.path == [0, 1]
+    # on its way, a robot whose next edge is taken plans again from there
+    pol = make_policy("hpcc", m, 0, 2, seed=0)
+    assert pol.decide(obs_for(m, 10, idle, [0, 3]), []) == 7 and pol.path == [0, 7, 6, 5, 4]
+    at7 = obs_for(m, 11, [1, 2, 2, 2, 41, 4, 4, 0], [7, 7])
+    assert pol.decide(at7, [(1, 6)]) == 0 and pol.goal != 4
+
+
+def clashes(m, res, robots):
+    """Moves that leave a node for a neighbour while another robot is on that edge, going the same
+    way, counted at nodes with a way out for each robot (degree >= robots)."""
+    by_edge = {}
+    for r in range(robots):
+        node, t = res.start_nodes[r], 0  # each robot leaves a node when it arrives there
+        for arrival, rr, v in res.visits:
+            if rr == r:
+                by_edge.setdefault((node, v), []).append((t, arrival, r))
+                node, t = v, arrival
+    return sum(1 for (a, _), occ in by_edge.items() if len(m.neighbours[a]) >= robots
+               for dep, arr, r in occ for d2, _, r2 in occ if r2 != r and dep <= d2 < arr)
+
+
+@pytest.mark.parametrize("name", ["hcr", "gbs", "hpcc"])
+@pytest.mark.parametrize("map_name", ["grid", "irregular"])
+def test_interference_never_puts_two_robots_on_one_edge_in_one_direction(name, map_name):
+    m = load_map(map_name)
+    pure_total = 0
+    for seed in range(2):
+        res, _ = visits_of(m, name, 4, seed, 1500)
+        assert clashes(m, res, 4) == 0, (name, map_name, seed)
+        pure, _ = visits_of(m, name, 4, seed, 1500, {"interference": "false"})
+        pure_total += clashes(m, pure, 4)
+    assert pure_total > 0  # the pure rule does move robots as packs
+
+
 # -- dtag: the auction ----------------------------------------------------------------------------------
 def test_greedy_auction_by_hand_and_distinct_tasks():
     u = np.array([[5.0, 9.0, 1.0], [4.0, 8.0, 7.0]])
@@ -362,15 +438,12 @@ def test_markov_empirical_moves_follow_its_matrix():
 
 
 # -- every strategy on every map --------------------------------------------------------------------
-# Margin rule: mean AGI over seeds 0..2 at T = 1500 at most 0.85 x random's on the same seeds.
-# It applies to every strategy at N = 2 and to the coordinated ones (cr learns from its own
-# visits, msp partitions, sebs and dtag read the buffer, cgg spaces the robots) at N = 4. At N = 4
-# hcr, gbs and hpcc choose with no knowledge of the other robots' intentions and follow each other
-# (hpcc shares a goal with another robot at 78% of its decisions on irregular): there they only
-# have to stay within 1.5 x random's. markov is a random walk by design, one that sends robots to
-# dead ends as often as anywhere (random goes there in proportion to degree): within 1.5 x
-# random's (measured: up to 1.39 x, strip N = 4).
-UNCOORDINATED = {"hcr", "gbs", "hpcc"}
+# Margin rule: mean AGI over seeds 0..2 at T = 1500 at most 0.85 x random's on the same seeds, for
+# every strategy at N = 2 and 4. hcr, gbs and hpcc meet it through their interference handling:
+# with `interference=false` they move as packs and are worse than random at N = 4 on irregular and
+# 1r5 (benchmarks/bench_strategies_agi.py). markov is a random walk by design, one that sends
+# robots to dead ends as often as anywhere (random goes there in proportion to degree): within
+# 1.5 x random's (measured: up to 1.39 x, strip N = 4).
 STEPS = 1500
 
 
@@ -401,8 +474,5 @@ def test_every_strategy_moves_legally_and_beats_random(map_name, robots, random_
                 path = [res.start_nodes[r]] + [v for _, rr, v in res.visits if rr == r]
                 assert all(m.is_neighbour(a, b) for a, b in zip(path, path[1:])), (name, r)
         ratio = np.mean(agis) / base
-        if name == "markov" or (robots == 4 and name in UNCOORDINATED):
-            limit = 1.5
-        else:
-            limit = 0.85
+        limit = 1.5 if name == "markov" else 0.85
         assert ratio <= limit, f"{name} on {m.name} N={robots}: AGI {np.mean(agis):.1f} vs random {base:.1f}"

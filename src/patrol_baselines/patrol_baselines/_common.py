@@ -27,3 +27,33 @@ def next_hop(m, node: int, goal: int) -> int:
     go to the lowest neighbour index, so every robot and every run agree."""
     dist = m.distances
     return min(m.neighbours[node], key=lambda n: (m.travel_time(node, n) + int(dist[n, goal]), n))
+
+
+# patrolling_sim's interference: a robot that comes within INTERFERENCE_DISTANCE of another one
+# (PatrolAgent::check_interference) stops and sends its goal again (do_interference_behavior), so
+# two physical robots never travel as one. The decision model has no waiting, so the analogue is
+# the place where two robots would be on top of each other: the same action edge, the same
+# direction, at the same time. A robot whose choice would put it there takes its next-best choice.
+INTERFERENCE_DOC = ("avoid an action edge another robot takes from the same node at the same "
+                    "time (patrolling_sim's interference handling); false: the pure rule")
+
+
+def interfering_moves(obs, buffer, robot_id: int, node: int) -> set[int]:
+    """Neighbours of `node` that another robot is moving to from `node` now: one that left it and
+    is still on that edge, or one at `node` that decided earlier in this round (the buffer)."""
+    out = set()
+    for r, (at, target) in enumerate(zip(obs.robot_node, obs.robot_target)):
+        if r != robot_id and at == node and target >= 0:
+            out.add(int(target))
+    for r, target in buffer:
+        if r != robot_id and obs.robot_node[r] == node:
+            out.add(int(target))
+    return out
+
+
+def pick_best_avoiding(cand: list[int], scores, rng, blocked: set[int]) -> int:
+    """`pick_best` over the candidates not in `blocked`; over all of them if every one is."""
+    free = [(c, s) for c, s in zip(cand, scores) if c not in blocked]
+    if not free or len(free) == len(cand):
+        return pick_best(cand, scores, rng)
+    return pick_best([c for c, _ in free], [s for _, s in free], rng)

@@ -13,7 +13,10 @@ the edge's travel time. The posterior of moving there is
     P(move | g) = G1 * exp(ln(1 / G1) / G2 * g)   for g < G2,   1 otherwise,
 
 (G1 at zero gain, rising to 1 at G2). The robot goes to the neighbour of largest posterior;
-ties uniformly at random. One action edge per decision.
+ties uniformly at random. One action edge per decision. `gbs` reads no intentions (its visit
+messages carry only the sender and the node reached) but has patrolling_sim's interference
+handling (`interference`, default true; see `_common.interfering_moves`). `sebs` needs none: its
+intention sharing already splits robots that meet.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import math
 
 from patrol_sim.policy import Param, Policy
 
-from patrol_baselines._common import pick_best
+from patrol_baselines._common import INTERFERENCE_DOC, interfering_moves, pick_best_avoiding
 
 
 def gbs_posterior(gain: float, g1: float, g2: float) -> float:
@@ -39,16 +42,21 @@ def sebs_state_factor(count: int, robots: int) -> float:
     return 2.0 ** (robots - count) / (2.0 ** robots - 1.0)
 
 
+_BAYES_PARAMS = {
+    "g1": Param(float, 0.1, "posterior at zero gain", lambda x: 0.0 < x < 1.0, "in (0, 1)"),
+    "g2": Param(float, 100.0, "gain at which the posterior reaches 1", lambda x: x > 0, "positive"),
+    "edge_min": Param(float, 1.0, "smallest edge weight used in the gain", lambda x: x > 0,
+                      "positive"),
+}
+
+
 class GBSPolicy(Policy):
-    """`gbs`: reads the shared idleness and the edge lengths; not the buffer."""
+    """`gbs`: reads the shared idleness and the edge lengths; with `interference` (default) also
+    where the other robots are and go: a neighbour another robot is moving to from this node now
+    is skipped for the next best (kept if it is the only one). No intentions."""
 
     name = "gbs"
-    params = {
-        "g1": Param(float, 0.1, "posterior at zero gain", lambda x: 0.0 < x < 1.0, "in (0, 1)"),
-        "g2": Param(float, 100.0, "gain at which the posterior reaches 1", lambda x: x > 0, "positive"),
-        "edge_min": Param(float, 1.0, "smallest edge weight used in the gain", lambda x: x > 0,
-                          "positive"),
-    }
+    params = {**_BAYES_PARAMS, "interference": Param(bool, True, INTERFERENCE_DOC)}
 
     def posteriors(self, obs, buffer, cand) -> list[float]:
         node = obs.robot_node[self.robot_id]
@@ -58,8 +66,11 @@ class GBSPolicy(Policy):
                               p.g1, p.g2) for v in cand]
 
     def decide(self, obs, buffer):
-        cand = self.map.neighbours[obs.robot_node[self.robot_id]]
-        return pick_best(cand, self.posteriors(obs, buffer, cand), self.rng)
+        node = obs.robot_node[self.robot_id]
+        cand = self.map.neighbours[node]
+        avoid = self.p.get("interference", False)
+        blocked = interfering_moves(obs, buffer, self.robot_id, node) if avoid else set()
+        return pick_best_avoiding(cand, self.posteriors(obs, buffer, cand), self.rng, blocked)
 
 
 class SEBSPolicy(GBSPolicy):
@@ -72,6 +83,7 @@ class SEBSPolicy(GBSPolicy):
     """
 
     name = "sebs"
+    params = _BAYES_PARAMS
 
     def posteriors(self, obs, buffer, cand) -> list[float]:
         base = super().posteriors(obs, buffer, cand)

@@ -9,16 +9,20 @@ scalability" (Advanced Robotics 2013) for the heuristic variant; patrolling_sim'
 `heuristic_conscientious_reactive`), whose decision rules these follow.
 
 Both move to an adjacent node, one action edge per decision, as the simulator's decision model
-asks, and neither reads the action buffer (patrolling_sim's agents share no intentions).
+asks. Neither reads intentions (patrolling_sim's visit messages carry only the sender and the
+node it reached). `hcr` has patrolling_sim's interference handling (`interference`, see
+`_common.interfering_moves`): without it, robots that meet at a node see the same shared idleness,
+make the same choices and move as a pack from then on.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from patrol_sim.policy import Policy
+from patrol_sim.policy import Param, Policy
 
-from patrol_baselines._common import pick_best
+from patrol_baselines._common import (INTERFERENCE_DOC, interfering_moves, pick_best,
+                                      pick_best_avoiding)
 
 
 class ConscientiousReactivePolicy(Policy):
@@ -59,15 +63,18 @@ class HeuristicConscientiousReactivePolicy(Policy):
     Reads the shared idleness (patrolling_sim's HCR robots broadcast their arrivals, so every
     robot knows every node's idleness) and the action-edge lengths; not the buffer. Picks the
     neighbour of largest `hcr_scores` (idleness over the neighbours' largest plus nearness over
-    the longest edge); ties uniformly at random.
+    the longest edge); ties uniformly at random. With `interference` (default) it reads where the
+    other robots are and go, as patrolling_sim's robots sense each other: a neighbour another
+    robot is moving to from this node now is skipped for the next best (kept if it is the only one).
     """
 
     name = "hcr"
-    params = {}
+    params = {"interference": Param(bool, True, INTERFERENCE_DOC)}
 
     def decide(self, obs, buffer):
         node = obs.robot_node[self.robot_id]
         cand = self.map.neighbours[node]
         idle = obs.idleness
         scores = hcr_scores([float(idle[v]) for v in cand], self.map.travel[node])
-        return pick_best(cand, scores, self.rng)
+        blocked = interfering_moves(obs, buffer, self.robot_id, node) if self.p.interference else set()
+        return pick_best_avoiding(cand, scores, self.rng, blocked)

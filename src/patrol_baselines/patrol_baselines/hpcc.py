@@ -18,15 +18,21 @@ the map's shortest travel times; not the buffer.
 - The decision model moves one action edge per decision: the goal and path are kept in the
   instance, the robot takes the next edge of its path at each decision, and plans again when it
   has reached the goal (or is found off its path, e.g. after a live policy switch).
+- Interference (`interference`, default true): patrolling_sim's robots sense each other and back
+  off when close (see `_common.interfering_moves`); its visit messages carry only the sender and
+  the node reached, no goals. Without it, robots that meet at a node choose the same goal and
+  path and move as a pack from then on. With it, a robot whose next edge another robot is taking
+  from the same node now plans again and takes the best goal whose pathfinder path starts on
+  another edge (keeping its choice if every path starts on a taken edge).
 """
 
 from __future__ import annotations
 
 import networkx as nx
 
-from patrol_sim.policy import Policy
+from patrol_sim.policy import Param, Policy
 
-from patrol_baselines._common import pick_best
+from patrol_baselines._common import INTERFERENCE_DOC, interfering_moves, pick_best, pick_best_avoiding
 
 # Weight of the travel time in the path cost: small enough never to overturn a difference in
 # the pathfinder's own costs (each arc costs at most 2, a path has < M arcs), large enough to
@@ -47,8 +53,8 @@ def goal_scores(idleness, distances_from_here, here: int) -> list[float]:
     return out
 
 
-def pathfinder_path(m, idleness, source: int, goal: int) -> list[int]:
-    """The cheapest path from source to goal under HPCC's idleness-and-length arc costs."""
+def pathfinder_graph(m, idleness) -> nx.DiGraph:
+    """The action graph with HPCC's idleness-and-length arc costs."""
     top_idle = float(max(idleness))
     lengths = [w for row in m.travel for w in row]
     w_min, w_max = min(lengths), max(lengths)
@@ -58,12 +64,17 @@ def pathfinder_path(m, idleness, source: int, goal: int) -> list[int]:
             idle_term = (top_idle - float(idleness[v])) / top_idle if top_idle > 0 else 0.0
             len_term = (w - w_min) / (w_max - w_min) if w_max > w_min else 0.0
             g.add_edge(u, v, cost=idle_term + len_term + _TIE_WEIGHT * w)
-    return nx.dijkstra_path(g, source, goal, weight="cost")
+    return g
+
+
+def pathfinder_path(m, idleness, source: int, goal: int) -> list[int]:
+    """The cheapest path from source to goal under HPCC's idleness-and-length arc costs."""
+    return nx.dijkstra_path(pathfinder_graph(m, idleness), source, goal, weight="cost")
 
 
 class HPCCPolicy(Policy):
     name = "hpcc"
-    params = {}
+    params = {"interference": Param(bool, True, INTERFERENCE_DOC)}
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -78,4 +89,20 @@ class HPCCPolicy(Policy):
             cand = [v for v in range(self.map.num_patrol) if v != node]
             self.goal = pick_best(cand, [scores[v] for v in cand], self.rng)
             self.path = pathfinder_path(self.map, idle, node, self.goal)
-        return self.path[self.path.index(node) + 1]
+        step = self.path[self.path.index(node) + 1]
+        if self.p.interference:
+            blocked = interfering_moves(obs, buffer, self.robot_id, node)
+            if step in blocked:
+                step = self._replan_avoiding(obs, node, blocked)
+        return step
+
+    def _replan_avoiding(self, obs, node: int, blocked: set[int]) -> int:
+        """The best goal whose pathfinder path leaves `node` by an edge not in `blocked`."""
+        idle = obs.idleness.tolist()
+        scores = goal_scores(idle, self.map.distances[node].tolist(), node)
+        _, paths = nx.single_source_dijkstra(pathfinder_graph(self.map, idle), node, weight="cost")
+        cand = [v for v in range(self.map.num_patrol) if v != node]
+        taken = {v for v in cand if paths[v][1] in blocked}
+        self.goal = pick_best_avoiding(cand, [scores[v] for v in cand], self.rng, taken)
+        self.path = paths[self.goal]
+        return self.path[1]

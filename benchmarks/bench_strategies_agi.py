@@ -1,0 +1,61 @@
+"""Mean AGI of the field's strategies against random's on the same seeds (issue 22): every map of
+the strategy tests (the three paper maps and patrolling_sim's .graph maps) at N = 2 and 4, and the
+paper maps with their paper teams (grid N = 3).
+
+    .venv/bin/python benchmarks/bench_strategies_agi.py [--runs 10] [--steps 5000]
+        [--policy hcr --policy hcr:interference=false ...]
+
+Each row: the map, N, random's mean AGI ± standard error over seeds 0..runs-1, and for each
+policy its mean ± standard error and the ratio to random's (the strategy tests ask <= 0.85).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from patrol_sim.engine import Engine, run_episode
+from patrol_sim.evaluation import resolve_policies
+from patrol_sim.maps import load_map
+
+GRAPH_DIR = Path(__file__).resolve().parents[1] / "tests" / "data" / "patrolling_sim_maps"
+CASES = ([("strip", 2), ("strip", 4), ("grid", 2), ("grid", 3), ("grid", 4), ("irregular", 2),
+          ("irregular", 4)]
+         + [(str(p), n) for p in sorted(GRAPH_DIR.glob("*.graph")) for n in (2, 4)])
+DEFAULT = ("hcr", "hcr:interference=false", "hpcc", "hpcc:interference=false", "gbs",
+           "gbs:interference=false", "cr", "sebs", "dtag", "msp", "markov")
+
+
+def mean_agi(m, robots, spec, runs, steps) -> tuple[float, float]:
+    agis = [run_episode(Engine(m, robots, seed=s, steps=steps), spec.build(m, robots, s),
+                        spec.name, spec.params).metrics.agi for s in range(runs)]
+    return float(np.mean(agis)), float(np.std(agis, ddof=1) / np.sqrt(len(agis)))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--policy", action="append", help="NAME[:k=v,...] (repeatable)")
+    args = ap.parse_args()
+    specs = resolve_policies(args.policy or list(DEFAULT))
+    random_spec = resolve_policies(["random"])[0]
+    print(f"mean AGI ± s.e. over seeds 0..{args.runs - 1}, T = {args.steps}; (ratio to random)")
+    print("| map | N | random | " + " | ".join(s.label for s in specs) + " |")
+    print("|---|---|---|" + "---|" * len(specs))
+    for map_name, robots in CASES:
+        m = load_map(map_name)
+        base, base_se = mean_agi(m, robots, random_spec, args.runs, args.steps)
+        cells = []
+        for spec in specs:
+            agi, se = mean_agi(m, robots, spec, args.runs, args.steps)
+            cells.append(f"{agi:.1f} ± {se:.1f} ({agi / base:.2f})")
+        label = Path(map_name).name if map_name.endswith(".graph") else map_name
+        print(f"| {label} | {robots} | {base:.1f} ± {base_se:.1f} | " + " | ".join(cells) + " |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()
