@@ -18,7 +18,7 @@ from patrol_sim.tour import closed_walk, patrol_walk
 
 from patrol_baselines.bayesian import gbs_posterior, sebs_state_factor
 from patrol_baselines.dtag import greedy_auction
-from patrol_baselines.markov import (laziness_free_matrix, metropolis_hastings_matrix,
+from patrol_baselines.markov import (laziness_free_matrix, lifted_plans, metropolis_hastings_matrix,
                                      resample_matrix, stationary_distribution, transition_matrix)
 from patrol_baselines.msp import partition, region_walk
 
@@ -396,12 +396,66 @@ def test_markov_laziness_free_chain_is_exactly_uniform_where_the_graph_admits_on
     uniform = np.full(n, 1 / n)
     assert np.abs(uniform @ w - uniform).max() < 1e-12
     # and the walk's visits come out uniform: 4 robots, 20000 steps
-    res, _ = visits_of(m, "markov", min(4, n - 1), 11, 20000)
+    res, _ = visits_of(m, "markov", min(4, n - 1), 11, 20000, {"variant": "laziness_free"})
     freq = np.bincount([v for _, _, v in res.visits], minlength=n) / len(res.visits)
     # each node's share is within 5 binomial standard errors (the draws are a Markov chain;
     # the bound holds with room at this length)
     se = math.sqrt((1 / n) * (1 - 1 / n) / len(res.visits))
     assert np.abs(freq - 1 / n).max() < 5 * se * 3
+
+
+def lift_matrix(m):
+    """The lifted walk as a chain on directed edges (i, j), with its base chain's edge flow."""
+    plans = lifted_plans(m)
+    p, _ = laziness_free_matrix(m)
+    pi = stationary_distribution(p)
+    edges = [(i, j) for j, nbrs in enumerate(m.neighbours) for i in nbrs]
+    index = {e: k for k, e in enumerate(edges)}
+    q = np.zeros((len(edges), len(edges)))
+    for i, j in edges:
+        row = plans[j][m.neighbours[j].index(i)]
+        for k, w in zip(m.neighbours[j], row):
+            q[index[(i, j)], index[(j, k)]] = w / row.sum()
+    flow = np.array([pi[i] * p[i, j] for i, j in edges])
+    return q, flow / flow.sum(), edges, index
+
+
+@pytest.mark.parametrize("map_name", ALL_MAPS + ["ring", "ring-uneven", "triangles"],
+                         ids=[Path(p).stem for p in ALL_MAPS] + ["ring", "ring-uneven", "triangles"])
+def test_markov_lifted_keeps_the_base_chains_visits_and_rarely_turns_back(map_name):
+    named = dict(zip(["ring", "ring-uneven", "triangles"], laziness_free_ring_cases()))
+    m = named[map_name] if map_name in named else load_map(map_name)
+    q, flow, edges, index = lift_matrix(m)
+    assert np.allclose(q.sum(axis=1), 1, atol=1e-12) and (q >= 0).all()
+    # the base chain's edge flow is stationary for the lift, so its node marginal (the flow into
+    # each node) is the base chain's stationary distribution: uniform where that one is exact
+    assert np.abs(flow @ q - flow).max() < 1e-10
+    # momentum: through a node of degree >= 2 it goes straight back with probability ~1e-3 at
+    # most where the inflows allow (no inflow above half the node's total); a dead end must turn
+    for j, nbrs in enumerate(m.neighbours):
+        inflow = np.array([flow[index[(i, j)]] for i in nbrs])
+        if len(nbrs) >= 2 and inflow.max() <= inflow.sum() / 2 + 1e-12:
+            for i in nbrs:
+                assert q[index[(i, j)], index[(j, i)]] < 0.01, (m.name, i, j)
+
+
+def test_markov_lifted_walk_visits_a_ring_uniformly_going_round():
+    m = laziness_free_ring_cases()[1]  # uneven ring, 7 nodes
+    n = m.num_patrol
+    res, _ = visits_of(m, "markov", 1, 3, 60000)  # lifted is the default
+    path = [res.start_nodes[0]] + [v for _, _, v in res.visits]
+    freq = np.bincount(path[1:], minlength=n) / (len(path) - 1)
+    assert np.abs(freq - 1 / n).max() < 0.01
+    turns = sum(1 for a, b, c in zip(path, path[1:], path[2:]) if a == c)
+    assert turns / len(path) < 0.005  # ~1e-3 per step: it goes round, not back and forth
+
+
+def test_markov_lifted_walk_visits_as_its_base_chain_on_irregular():
+    m = load_map("irregular")
+    res, _ = visits_of(m, "markov", 1, 4, 300000)
+    pi = stationary_distribution(transition_matrix(m, "laziness_free"))
+    freq = np.bincount([v for _, _, v in res.visits], minlength=m.num_patrol) / len(res.visits)
+    assert np.abs(freq / pi - 1).max() < 0.1  # pi's shares run from 0.34 to 1.36 of uniform's
 
 
 def test_markov_no_walk_without_stays_is_uniform_on_a_path_or_an_odd_bipartite_graph():
@@ -425,7 +479,7 @@ def test_markov_resample_is_the_mh_jump_chain():
 
 def test_markov_empirical_moves_follow_its_matrix():
     m = load_map("irregular")
-    res, pols = visits_of(m, "markov", 1, 2, 300000)
+    res, pols = visits_of(m, "markov", 1, 2, 300000, {"variant": "laziness_free"})
     q = transition_matrix(m, "laziness_free")
     path = [res.start_nodes[0]] + [v for _, _, v in res.visits]
     counts = np.zeros_like(q)
@@ -441,9 +495,8 @@ def test_markov_empirical_moves_follow_its_matrix():
 # Margin rule: mean AGI over seeds 0..2 at T = 1500 at most 0.85 x random's on the same seeds, for
 # every strategy at N = 2 and 4. hcr, gbs and hpcc meet it through their interference handling:
 # with `interference=false` they move as packs and are worse than random at N = 4 on irregular and
-# 1r5 (benchmarks/bench_strategies_agi.py). markov is a random walk by design, one that sends
-# robots to dead ends as often as anywhere (random goes there in proportion to degree): within
-# 1.5 x random's (measured: up to 1.39 x, strip N = 4).
+# 1r5 (benchmarks/bench_strategies_agi.py); markov through its lift (variant=lifted, the
+# default): the unlifted chains are random walks about as slow as random (0.96-1.27 x).
 STEPS = 1500
 
 
@@ -474,5 +527,5 @@ def test_every_strategy_moves_legally_and_beats_random(map_name, robots, random_
                 path = [res.start_nodes[r]] + [v for _, rr, v in res.visits if rr == r]
                 assert all(m.is_neighbour(a, b) for a, b in zip(path, path[1:])), (name, r)
         ratio = np.mean(agis) / base
-        limit = 1.5 if name == "markov" else 0.85
+        limit = 0.85
         assert ratio <= limit, f"{name} on {m.name} N={robots}: AGI {np.mean(agis):.1f} vs random {base:.1f}"
