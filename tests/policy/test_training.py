@@ -16,6 +16,7 @@ PATROL = str(Path(sys.executable).parent / "patrol")  # the console script
 from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.maps import load_map
 
+from patrol_policy.frontier_comparison import compare_frontiers
 from patrol_policy.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
 from patrol_policy.plugin import bundled_model_path
 from patrol_policy.ppo import PPOConfig, Trainer
@@ -205,6 +206,7 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["train", "--map", "grid", "--robots", "3", "--out", "x.pt", "--global-blocks", "-1"],
     ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
+    ["frontier", "--map", "grid", "--robots", "3", "--softmax-temperature", "0.1,0", "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args):
@@ -218,6 +220,7 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args):
 def test_frontier_and_reproduce_write_their_results(tmp_path):
     out = tmp_path / "frontier"
     proc = _patrol("frontier", "--map", "grid", "--robots", "3", "--temperature", "0.5,2",
+                   "--softmax-temperature", "0.05,0.5",
                    "--runs", "2", "--steps", "200", "--baselines", "greedy", "--out", str(out),
                    "--attack-durations", "30,10",
                    "--no-progress")
@@ -229,6 +232,19 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
     front = json.loads((out / "summary.json").read_text())
     assert front["inputs"]["attack_durations"] == [10, 30]
     assert "timing d=10" in text and "timing d=30" in text and "random d=10" in text
+    # softmax's sweep: its rows, and the comparison recomputed from the rows' means
+    assert "softmax t=0.05" in text and "softmax t=0.5" in text
+    assert front["inputs"]["softmax_temperatures"] == [0.05, 0.5]
+    pol = front["policies"]
+    gat = [(pol[k]["agi"]["mean"], pol[k]["entropy"]["mean"])
+           for k in ("gat_mat:temperature=0.5", "gat_mat:temperature=2")]
+    soft = [(t, pol[f"softmax:temperature={t:g}"]["agi"]["mean"],
+             pol[f"softmax:temperature={t:g}"]["entropy"]["mean"]) for t in (0.05, 0.5)]
+    expected = compare_frontiers(gat, soft)
+    assert front["softmax_comparison"] == json.loads(json.dumps(expected.record()))
+    verdict = "holds" if expected.holds else "fails"
+    assert f"verdict: {verdict}" in text and f"verdict: {verdict}" in proc.stdout
+    assert "| softmax temperature | AGI | H_G | inside gat_mat's AGI range |" in text
     rep = tmp_path / "rep"
     proc = _patrol("reproduce", "--runs", "2", "--steps", "150", "--out", str(rep), "--no-progress")
     assert proc.returncode == 0, proc.stderr
@@ -236,7 +252,7 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
     for name in ("strip", "grid", "irregular"):
         assert f"## {name}" in md
         assert (rep / f"{name}_agi.png").is_file() and (rep / f"{name}_entropy.png").is_file()
-    for policy in ("gat_mat", "cbls", "greedy", "random", "cyclic", "cr", "hcr", "hpcc", "msp",
+    for policy in ("gat_mat", "cbls", "greedy", "random", "softmax", "cyclic", "cr", "hcr", "hpcc", "msp",
                    "gbs", "sebs", "dtag", "markov"):
         assert f"| {policy} |" in md
     # each map's section names the model and temperature gat_mat ran with: the calibrated one
@@ -249,6 +265,9 @@ def test_frontier_and_reproduce_write_their_results(tmp_path):
                                             "targets": targets}
         section = md.split(f"## {name}")[1].split("##")[0]
         assert f"gat_mat: model `{path.name}`, temperature {temperature:g}, targets {targets}" in section
+        # softmax at its documented default temperature, named likewise
+        assert summary[name]["softmax"] == {"temperature": 0.05}
+        assert "softmax: temperature 0.05" in section and "| softmax |" in section
         # the attack figures at the map's default durations, as columns of its table
         durations = summary[name]["inputs"]["attack_durations"]
         assert len(durations) == 2

@@ -13,7 +13,10 @@ from patrol_sim.cli import CLIError
 from patrol_sim.commands import add_attack_argument, any_int, nonnegative_int, positive_int
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
-REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random")
+REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random", "softmax")  # softmax: its default temperature
+# softmax's temperatures for `patrol frontier`: from near greedy (0.02) to past gat_mat's highest
+# AGI at T = 4 on the paper maps (docs/generator.md, "softmax in reproduce and frontier")
+SOFTMAX_SWEEP = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 # patrolling_sim's strategies (cyclic is its CGG) and the uniform Markov walk: docs/strategies.md
 FIELD_STRATEGIES = ("cyclic", "cr", "hcr", "hpcc", "msp", "gbs", "sebs", "dtag", "markov")
 
@@ -335,7 +338,7 @@ def _markdown(header, rows) -> str:
 
 # -- patrol reproduce -----------------------------------------------------------------------
 def reproduce_command(sub, name):
-    p = sub.add_parser(name, help="the paper's protocol on the three maps: gat_mat, cbls, greedy, random "
+    p = sub.add_parser(name, help="the paper's protocol on the three maps: gat_mat, cbls, greedy, random, softmax "
                        "and the field's strategies (cyclic, cr, hcr, hpcc, msp, gbs, sebs, dtag, markov)")
     p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
@@ -366,6 +369,8 @@ def _run_reproduce(args):
         policy = specs[0].build(m, r, 0)[0]  # robot 0: every robot loads the same model
         gat_used[m.name] = {"model": str(policy.model_path), "temperature": policy.temperature,
                             "targets": "exclusive" if policy.exclusive else "shared"}
+    softmax_spec = specs[REPRODUCE_POLICIES.index("softmax")]
+    softmax_temperature = softmax_spec.build(maps[0][0], maps[0][1], 0)[0].p.temperature
     total = args.runs * len(specs) * len(maps)
     summaries, md = {}, [f"# gat_mat vs the classic and the field's strategies ({args.runs} runs, T = {args.steps}, "
                          f"random start nodes, seeds {args.seed}..{args.seed + args.runs - 1})\n"]
@@ -381,6 +386,7 @@ def _run_reproduce(args):
             ideal = ideal_cyclic_agi(m, robots, args.steps)
             summary["ideal_cyclic_agi"] = ideal
             summary["gat_mat"] = gat_used[m.name]
+            summary["softmax"] = {"temperature": softmax_temperature}
             summaries[m.name] = summary
             print(f"\nmap {m.name}, {robots} robots, T = {args.steps}, {args.runs} runs "
                   f"(ideal cyclic AGI {ideal:.2f})", file=sys.stderr if not args.no_progress else sys.stdout)
@@ -397,8 +403,8 @@ def _run_reproduce(args):
                 json.dumps(x.record()) + "\n" for v in results.values() for x in v))
             md.append(f"\n## {m.name}, N = {robots} (ideal cyclic AGI {ideal:.2f})\n\n"
                       f"gat_mat: model `{Path(gat_used[m.name]['model']).name}`, temperature "
-                      f"{gat_used[m.name]['temperature']:g}, targets {gat_used[m.name]['targets']}"
-                      f"\n\n")
+                      f"{gat_used[m.name]['temperature']:g}, targets {gat_used[m.name]['targets']}; "
+                      f"softmax: temperature {softmax_temperature:g}\n\n")
             md.append(_markdown(*_table(summary, [*METRIC_COLUMNS, *attack_table_columns(summary)])))
         staged.write_text("results.md", "".join(md))
         staged.write_text("summary.json", json.dumps(summaries, indent=2) + "\n")
@@ -408,11 +414,15 @@ def _run_reproduce(args):
 
 # -- patrol frontier ------------------------------------------------------------------------
 def frontier_command(sub, name):
-    p = sub.add_parser(name, help="gat_mat's efficiency / unpredictability trade-off over temperatures")
+    p = sub.add_parser(name, help="gat_mat's efficiency / unpredictability trade-off over temperatures, "
+                       "next to softmax's")
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
     p.add_argument("--robots", type=positive_int, required=True, help="team size N")
     p.add_argument("--temperature", type=_float_list, default=[0.25, 0.5, 1.0, 2.0, 4.0],
                    help="comma-separated temperatures (default 0.25,0.5,1,2,4)")
+    p.add_argument("--softmax-temperature", type=_float_list, default=list(SOFTMAX_SWEEP),
+                   help="comma-separated softmax temperatures, in units of the ideal revisit "
+                   "interval (default " + ",".join(f"{t:g}" for t in SOFTMAX_SWEEP) + ")")
     p.add_argument("--model", default="", help="model file (default: the bundled one)")
     p.add_argument("--baselines", default="greedy,cbls,random",
                    help="classic strategies drawn for reference (default greedy,cbls,random)")
@@ -434,14 +444,18 @@ def _run_frontier(args):
     from patrol_sim.files import StagedFiles, prepare_output_dir
     from patrol_sim.tour import ideal_cyclic_agi
 
+    from patrol_policy.frontier_comparison import comparison_markdown, compare_frontiers
+
     m = load_team_map(args)
     model = f",model={args.model}" if args.model else ""
     if "," in args.model or ":" in args.model:
         raise CLIError(f"--model path must not contain ',' or ':' ('{args.model}')")
     temps = list(dict.fromkeys(args.temperature))
     gat_specs = [f"gat_mat:temperature={t:g}{model}" for t in temps]
+    soft_temps = list(dict.fromkeys(args.softmax_temperature))
+    soft_specs = [f"softmax:temperature={t:g}" for t in soft_temps]
     base = [b.strip() for b in args.baselines.split(",") if b.strip()]
-    specs = resolve_policies(gat_specs + base)
+    specs = resolve_policies(gat_specs + soft_specs + base)
     for s in specs[:len(temps)]:
         s.build(m, args.robots, 0)  # the model must load before any run
     out = prepare_output_dir(args.out)
@@ -451,28 +465,36 @@ def _run_frontier(args):
                                      args.attack_durations)
     summary = summarize(results, {"map": m.name, "robots": args.robots, "runs": args.runs,
                                   "steps": args.steps, "seed": args.seed, "temperatures": temps,
+                                  "softmax_temperatures": soft_temps,
                                   "model": args.model or "bundled"})
     ideal = ideal_cyclic_agi(m, args.robots, args.steps)
     summary["ideal_cyclic_agi"] = ideal
     labels = list(results)
+    curves = _frontier_curves(summary, labels, temps, soft_temps)
+    comparison = compare_frontiers([(x, y) for _, x, y in curves["gat_mat"]], curves["softmax"])
+    summary["softmax_comparison"] = comparison.record()
     names = {label: f"gat_mat T={t:g}" for label, t in zip(labels, temps)}
+    names.update({label: f"softmax t={t:g}"
+                  for label, t in zip(labels[len(temps):], soft_temps)})
     columns = [*METRIC_COLUMNS[:2],
                ("AGI vs ideal cyclic", lambda e: f"{100 * (e['agi']['mean'] / ideal - 1):+.1f}%"),
                *attack_table_columns(summary, ("random", "timing"))]
     table = _markdown(*_table(summary, columns, names))
+    verdict = comparison_markdown(comparison)
     with StagedFiles(out) as staged:
-        _frontier_plot(summary, temps, labels, ideal, f"{m.name}, N = {args.robots}",
-                       staged.path_for("frontier.png"))
-        _frontier_attack_plot(summary, temps, labels, ideal, f"{m.name}, N = {args.robots}",
-                              staged.path_for("frontier_attack.png"))
+        plot_args = (summary, labels, (temps, soft_temps), ideal, f"{m.name}, N = {args.robots}")
+        _frontier_plot(*plot_args, staged.path_for("frontier.png"))
+        _frontier_attack_plot(*plot_args, staged.path_for("frontier_attack.png"))
         staged.write_text("frontier.md", f"# {m.name}, N = {args.robots}: {args.runs} runs, "
-                          f"T = {args.steps}; ideal cyclic AGI {ideal:.2f}\n\n" + table)
+                          f"T = {args.steps}; ideal cyclic AGI {ideal:.2f}\n\n" + table
+                          + "\n## gat_mat's frontier against softmax's\n\n" + verdict)
         staged.write_text("summary.json", json.dumps(summary, indent=2) + "\n")
         staged.write_text("runs.jsonl", "".join(json.dumps(x.record()) + "\n"
                                                 for v in results.values() for x in v))
     print(f"map {m.name}, {args.robots} robots, T = {args.steps}, {args.runs} runs; "
           f"ideal cyclic AGI {ideal:.2f}")
     print(table, end="")
+    print("\ngat_mat's frontier against softmax's:\n" + verdict, end="")
     print(f"results in {out}")
     return 0
 
@@ -486,15 +508,32 @@ def _pyplot():
     return plt
 
 
-def _frontier_panel(ax, gat, baselines, ideal, ylabel, title):
-    """One frontier panel: gat_mat's temperatures as a line of (temperature, AGI, y) points,
-    the baselines as (label, AGI, AGI std, y, y std) points with error bars (y None: not drawn,
-    its marker kept for it so that every panel marks a baseline alike)."""
-    if gat:
-        ax.plot([g[1] for g in gat], [g[2] for g in gat], "-o", color="tab:blue", label="gat_mat")
-    for t, x, y in gat:
-        ax.annotate(f"T={t:g}", (x, y), textcoords="offset points", xytext=(5, 4), fontsize=8)
-    markers = "sD^vP*X"
+def _frontier_curves(summary, labels, temps, soft_temps, y=None) -> dict:
+    """gat_mat's and softmax's points (temperature, AGI, y), in sweep order; y(label) defaults
+    to the mean H_G (a point whose y is None is left out)."""
+    pol = summary["policies"]
+    y = y or (lambda lab: pol[lab]["entropy"]["mean"])
+    soft_labels = labels[len(temps):len(temps) + len(soft_temps)]
+    return {name: [(t, pol[lab]["agi"]["mean"], y(lab)) for t, lab in zip(ts, labs)
+                   if y(lab) is not None]
+            for name, ts, labs in (("gat_mat", temps, labels), ("softmax", soft_temps, soft_labels))}
+
+
+_CURVE_STYLE = {"gat_mat": ("-o", "tab:blue", "T"), "softmax": ("--^", "tab:orange", "t")}
+
+
+def _frontier_panel(ax, curves, baselines, ideal, ylabel, title):
+    """One frontier panel: each curve (gat_mat's, softmax's) a line of (temperature, AGI, y)
+    points, the baselines as (label, AGI, AGI std, y, y std) points with error bars (y None:
+    not drawn, its marker kept for it so that every panel marks a baseline alike)."""
+    for name, points in curves.items():
+        fmt, color, symbol = _CURVE_STYLE[name]
+        if points:
+            ax.plot([g[1] for g in points], [g[2] for g in points], fmt, color=color, label=name)
+        for t, x, y in points:
+            ax.annotate(f"{symbol}={t:g}", (x, y), textcoords="offset points", xytext=(5, 4),
+                        fontsize=8, color=color)
+    markers = "sDvP*X"
     for k, (lab, x, xerr, y, yerr) in enumerate(baselines):
         if y is None:
             continue
@@ -508,22 +547,21 @@ def _frontier_panel(ax, gat, baselines, ideal, ylabel, title):
     ax.legend(fontsize=8)
 
 
-def _frontier_plot(summary, temps, labels, ideal, title, path):
+def _frontier_plot(summary, labels, sweeps, ideal, title, path):
     plt = _pyplot()
     pol = summary["policies"]
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    gat = [(t, pol[lab]["agi"]["mean"], pol[lab]["entropy"]["mean"])
-           for t, lab in zip(temps, labels)]
+    curves = _frontier_curves(summary, labels, *sweeps)
     base = [(lab, pol[lab]["agi"]["mean"], pol[lab]["agi"]["std"], pol[lab]["entropy"]["mean"],
-             pol[lab]["entropy"]["std"]) for lab in labels[len(temps):]]
-    _frontier_panel(ax, gat, base, ideal, "H_G (nats, higher is less predictable)",
+             pol[lab]["entropy"]["std"]) for lab in labels[sum(map(len, sweeps)):]]
+    _frontier_panel(ax, curves, base, ideal, "H_G (nats, higher is less predictable)",
                     f"{title}: efficiency vs unpredictability")
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=120)
     plt.close(fig)
 
 
-def _frontier_attack_plot(summary, temps, labels, ideal, title, path):
+def _frontier_attack_plot(summary, labels, sweeps, ideal, title, path):
     """AGI against the timing attacker's capture probability, one panel per attack duration
     (a policy whose runs all left it undefined is not drawn): up and to the left is efficient
     and hard to time."""
@@ -533,12 +571,12 @@ def _frontier_attack_plot(summary, temps, labels, ideal, title, path):
     fig, axes = plt.subplots(1, len(durations), figsize=(5.2 * len(durations), 4.6), squeeze=False)
     for ax, d in zip(axes[0], durations):
         timing = {lab: pol[lab]["attacks"][d]["timing"] for lab in labels}
-        gat = [(t, pol[lab]["agi"]["mean"], timing[lab]["mean"])
-               for t, lab in zip(temps, labels) if timing[lab] is not None]
+        curves = _frontier_curves(summary, labels, *sweeps,
+                                  y=lambda lab: timing[lab] and timing[lab]["mean"])
         base = [(lab, pol[lab]["agi"]["mean"], pol[lab]["agi"]["std"],
                  *((timing[lab]["mean"], timing[lab]["std"]) if timing[lab] else (None, None)))
-                for lab in labels[len(temps):]]
-        _frontier_panel(ax, gat, base, ideal, "timing attacker caught (probability)",
+                for lab in labels[sum(map(len, sweeps)):]]
+        _frontier_panel(ax, curves, base, ideal, "timing attacker caught (probability)",
                         f"attack of d = {d} steps")
     fig.suptitle(f"{title}: efficiency vs capture of a timed attack")
     fig.tight_layout()
