@@ -534,11 +534,12 @@ def _frontier_panel(ax, curves, baselines, ideal, ylabel, title):
             ax.annotate(f"{symbol}={t:g}", (x, y), textcoords="offset points", xytext=(5, 4),
                         fontsize=8, color=color)
     markers = "sDvP*X"
+    colors = ("tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink", "tab:olive")  # not the curves'
     for k, (lab, x, xerr, y, yerr) in enumerate(baselines):
         if y is None:
             continue
         ax.errorbar(x, y, xerr=xerr, yerr=yerr, fmt=markers[k % len(markers)], capsize=3,
-                    label=lab)
+                    color=colors[k % len(colors)], label=lab)
     ax.axvline(ideal, linestyle="--", color="tab:gray", linewidth=1, label="ideal cyclic AGI")
     ax.set_xlabel("AGI (steps, lower is more efficient)")
     ax.set_ylabel(ylabel)
