@@ -21,17 +21,21 @@ STEP = 0.1   # seconds per step
 
 
 def start_fleet(stack, tmp_path, robots, duration, policy="greedy", fleet=None, fake=None,
-                exit_after_run=True):
+                exit_after_run=True, goal_log=None):
     """Stand-ins + fleet node + coordinator + policy nodes + metrics node. -> (results path,
-    arrivals path, metrics process, fleet process)."""
+    arrivals path, metrics process, fleet process). With a GoalLog the metrics node, which the
+    run waits for, starts only once the log hears the fleet node's goal topics: goals are not
+    latched, so a log matched late would miss the first ones."""
     out, arrivals = tmp_path / "run.json", tmp_path / "arrivals.json"
     stack.team(robots, policy=policy)
     stack.node("coordinator")
-    metrics = stack.node("metrics", output=str(out), exit_after_run=exit_after_run)
     stack.node("fake", **{"map": "grid", "robots": robots, "step_duration": STEP, "pose_rate": 50.0,
                           "arrivals_output": str(arrivals), **(fake or {})})
     node = stack.node("fleet", **{"map": "grid", "robots": robots, "step_duration": STEP,
                                   "duration": duration, "trace": True, **(fleet or {})})
+    if goal_log is not None:
+        goal_log.wait_matched(stack)
+    metrics = stack.node("metrics", output=str(out), exit_after_run=exit_after_run)
     return out, arrivals, metrics, node
 
 
@@ -65,11 +69,17 @@ class GoalLog:
 
         from patrol_msgs_py.ros import qos
 
-        self.map = patrol_map
+        self.map, self.peer = patrol_map, peer
         self.goals: dict[int, list[tuple[int, float, float]]] = {r: [] for r in range(robots)}
-        for r in range(robots):
+        self.subscriptions = [
             peer.node.create_subscription(PoseStamped, f"/robot_{r}/goal_pose",
                                           lambda m, r=r: self._on(r, m), qos.LATCHED_READER)
+            for r in range(robots)]
+
+    def wait_matched(self, stack, timeout: float = 60.0):
+        """Until every goal subscription is matched with a publisher (the fleet node's)."""
+        self.peer.spin_until(lambda: all(s.get_publisher_count() >= 1 for s in self.subscriptions),
+                             timeout, "the fleet node's goal topics", stack)
 
     def _on(self, r, msg):
         k, dist = nearest_node(self.map, msg.pose.position.x, msg.pose.position.y)
@@ -89,7 +99,8 @@ def test_fleet_run_goals_visits_and_agi_against_offline(stack, tmp_path, peer):
 
     grid, n, steps = load_map("grid"), 3, 150
     goals = GoalLog(peer, grid, n)
-    out, arrivals, metrics, _fleet = start_fleet(stack, tmp_path, n, steps * STEP, policy="cyclic")
+    out, arrivals, metrics, _fleet = start_fleet(stack, tmp_path, n, steps * STEP, policy="cyclic",
+                                                 goal_log=goals)
     peer.spin_until(out.exists, 90, "the results file", stack)
     peer.spin(0.5)
     assert metrics.wait(timeout=15) == 0, metrics.output()  # exit_after_run: it ends by itself
@@ -185,7 +196,7 @@ def test_stalled_robot_goal_is_resent_then_dropped_and_it_decides_again(stack, t
     goals = GoalLog(peer, grid, 3)
     out, arrivals, _metrics, _fleet = start_fleet(
         stack, tmp_path, 3, 8.0, fleet={"goal_timeout_factor": 1.5, "goal_timeout_min": 0.2},
-        fake={"faults": "0:stall:1:0"})
+        fake={"faults": "0:stall:1:0"}, goal_log=goals)
     peer.spin_until(out.exists, 90, "the results file", stack)
     fleet = read_results(out)["fleet"]
     assert fleet["resends"] >= 1 and fleet["dropped_goals"] >= 1, fleet
