@@ -29,9 +29,9 @@ from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_protocol,
                                        metrics_msg, sim_time)
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
-from patrol_sim.attacks import attacks_record, check_durations
+from patrol_sim.attacks import check_durations
 from patrol_sim.engine import RunResult
-from patrol_sim.evaluation import attack_durations_for
+from patrol_sim.evaluation import add_attacks, attack_durations_for
 from patrol_sim.files import OutputError, prepare_output_dir, write_json_atomic
 from patrol_sim.ros_run import read_new_run
 from patrol_sim.metrics import IdlenessTracker
@@ -213,9 +213,7 @@ class MetricsNode(Node):
             policies=None if same else [p[0] for p in per_robot],
         )
         if steps >= 1:
-            result.attacks = attacks_record(
-                result.intervals, steps,
-                attack_durations_for(self.map, run.robots, self.attack_durations))
+            add_attacks(result, attack_durations_for(self.map, run.robots, self.attack_durations))
         rec = result.record()
         fleet = self.end.stats.get("fleet") if self.end is not None else None
         if isinstance(fleet, dict):  # a fleet node's counts (goals, arrivals, faults)
