@@ -85,10 +85,11 @@ def test_eval_with_a_bad_model_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
-def test_unknown_team_without_model_is_a_policy_error(grid):
+def test_a_team_without_its_per_map_model_gets_the_universal_one(grid):
     spec = resolve_policies(["gat_mat"])[0]
-    with pytest.raises(PolicyError, match="no bundled model for map 'grid' with 9 robots"):
-        spec.build(grid, 9, 0)
+    team = spec.build(grid, 5, 0)
+    assert {p.model_path.name for p in team} == {"universal.pt"}
+    assert "no per-map model for map 'grid' with 5 robots" in team[0].note
 
 
 @pytest.mark.parametrize("mapname,robots", [("strip", 2), ("grid", 3), ("irregular", 4)])

@@ -191,13 +191,14 @@ def test_init_starts_from_the_given_weights(tmp_path):
         Trainer(PPOConfig(map="strip", robots=2, d_model=16, init=str(base)))
 
 
-def test_bundled_models_load_by_name_and_universal_says_it_is_not_bundled():
+def test_bundled_models_load_by_name_and_an_unknown_name_is_one_line():
     assert resolve_model_path("grid_n3", "strip", 2).name == "grid_n3.pt"
     spec = resolve_policies(["gat_mat:model=grid_n3"])[0]
     assert run_one(load_map("strip"), 2, spec, 0, 200).metrics.agi > 0
     with pytest.raises(PolicyError) as info:
-        resolve_model_path("universal", "grid", 3)
-    assert "universal" in str(info.value) and "\n" not in str(info.value)
+        resolve_model_path("office_n9", "grid", 3)
+    assert "no bundled model named 'office_n9'" in str(info.value)
+    assert "universal" in str(info.value) and "\n" not in str(info.value)  # the list of names
 
 
 def _patrol(*args, cwd):

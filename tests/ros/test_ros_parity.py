@@ -5,6 +5,8 @@ attack figures too (the metrics node's `attack_durations` parameter, or the map'
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from ros_support import BIN, assert_same_run, gat_mat_installed, offline, read_results
@@ -90,3 +92,19 @@ def test_launch_lockstep_gat_mat_equals_offline(stack, tmp_path, map_name, robot
     spec = _gat_mat_spec(tmp_path, map_name, robots)
     ros, _ = _launch(stack, tmp_path, map_name, robots, [spec], "id", 1, 200)
     assert_same_run(ros, offline(map_name, robots, spec, 1, 200))
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.skipif(not gat_mat_installed(), reason="the gat_mat policy is not installed")
+def test_launch_gat_mat_takes_the_universal_model_where_no_per_map_one_fits(stack, tmp_path):
+    """`--policy gat_mat` on a map without a per-map model: the launcher says it takes the
+    universal model and the policy nodes run it; `gat_mat:model=universal` (the policy nodes'
+    `-p gat_mat.model:=universal`) on grid runs it in place of grid's own model."""
+    cumberland = str(Path(__file__).resolve().parents[1] / "data/patrolling_sim_maps/cumberland.graph")
+    ros, text = _launch(stack, tmp_path / "a", cumberland, 4, ["gat_mat"], "id", 2, 150)
+    assert "no per-map model for map 'cumberland' with 4 robots; using the universal model" in text
+    assert_same_run(ros, offline(cumberland, 4, "gat_mat:model=universal", 2, 150))
+    ros, _ = _launch(stack, tmp_path / "b", "grid", 3, ["gat_mat:model=universal"], "id", 2, 150)
+    assert ros["params"]["model"] == "universal"
+    assert_same_run(ros, offline("grid", 3, "gat_mat:model=universal", 2, 150))
+    assert ros["intervals"] != offline("grid", 3, "gat_mat", 2, 150)["intervals"]

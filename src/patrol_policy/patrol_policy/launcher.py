@@ -109,8 +109,12 @@ def robot_policies(specs: list[str] | None, patrol_map, robots: int, seed: int) 
         raise CLIError(f"give --policy once (every robot) or once per robot ({robots}), got {len(specs)}")
     out = [parse_policy_spec(spec) for spec in specs]
     out = out * robots if len(out) == 1 else out
+    notes = []
     for r, (name, raw) in enumerate(out):
-        make_policy(name, patrol_map, r, robots, seed, raw)
+        note = make_policy(name, patrol_map, r, robots, seed, raw).note
+        if note and note not in notes:
+            notes.append(note)
+            print(note, file=sys.stderr)
     return out
 
 

@@ -1,8 +1,11 @@
 """The `gat_mat` policy plugin: the learned strategy for one robot.
 
 `model` picks the weights: empty (default) = the bundled model trained for this map name and
-team size (models/<map>_n<N>.pt), a bundled model's name (`grid_n3`; `universal` once that
-ships), or a path to a model file from `patrol train` (a name has no folder and no .pt).
+team size (models/<map>_n<N>.pt) when there is one, else the bundled `universal` model (trained
+over generated maps and teams of 2-8, docs/universal.md); a bundled model's name (`universal`,
+`grid_n3`); or a path to a model file from `patrol train` (a name has no folder and no .pt).
+With no model given, the policy's `note` says which one it chose; `patrol eval`, `patrol
+launch` and the policy node show it.
 `temperature` divides the logits (lower = more efficient, higher = less predictable); 0 (the
 default) means the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
 --default-temperature` after calibration on held-out seeds), or 1 for a model without one. The
@@ -61,19 +64,34 @@ def bundled_model_named(name: str) -> Path:
     return path
 
 
-def resolve_model_path(model: str, map_name: str, robots: int) -> Path:
-    """`model` as gat_mat takes it: a bundled model's name, a model file, or empty for the
-    bundled model of this map and team."""
+UNIVERSAL = "universal"
+
+
+def resolve_model(model: str, map_name: str, robots: int) -> tuple[Path, str]:
+    """`model` as gat_mat takes it -> (model file, note). A bundled model's name or a model file
+    is taken as given (no note); empty picks the bundled model of this map and team, else the
+    universal one, and the note says which (one line)."""
     if is_model_name(model):
-        return bundled_model_named(model)
+        return bundled_model_named(model), ""
     if model:
-        return Path(model).expanduser()
+        return Path(model).expanduser(), ""
     path = bundled_model_path(map_name, robots)
-    if not path.is_file():
+    if path.is_file():
+        return path, (f"gat_mat: map '{map_name}' with {robots} robots: its per-map model "
+                      f"{path.stem}")
+    universal = MODELS_DIR / f"{UNIVERSAL}.pt"
+    if not universal.is_file():
         have = ", ".join(bundled_models()) or "none"
         raise PolicyError(f"gat_mat: no bundled model for map '{map_name}' with {robots} robots "
-                          f"(bundled: {have}); train one with `patrol train` and pass model=PATH")
-    return path
+                          f"and no universal model (bundled: {have}); train one with `patrol "
+                          f"train` and pass model=PATH")
+    return universal, (f"gat_mat: no per-map model for map '{map_name}' with {robots} robots; "
+                       f"using the universal model (model=universal)")
+
+
+def resolve_model_path(model: str, map_name: str, robots: int) -> Path:
+    """The model file `model` names for this map and team (resolve_model without the note)."""
+    return resolve_model(model, map_name, robots)[0]
 
 
 def load_cached(path: Path):
@@ -144,8 +162,8 @@ def model_hg_weight(meta: dict, net, requested: float) -> float | None:
 class GatMatPolicy(Policy):
     name = "gat_mat"
     params = {
-        "model": Param(str, "", "model file or bundled model name; empty = the bundled model "
-                       "for this map and team size"),
+        "model": Param(str, "", "model file or bundled model name (universal, grid_n3, ...); "
+                       "empty = the bundled model for this map and team size, else universal"),
         "temperature": Param(float, 0.0, "divides the logits: < 1 more efficient, > 1 less "
                              "predictable; 0 = the model's calibrated one (1 if it has none)",
                              check=lambda v: v >= 0, check_doc="non-negative"),
@@ -162,7 +180,7 @@ class GatMatPolicy(Policy):
         super().__init__(patrol_map, robot_id, num_robots, rng, **params)
         from patrol_policy.features import map_context
 
-        self.model_path = resolve_model_path(self.p.model, patrol_map.name, num_robots)
+        self.model_path, self.note = resolve_model(self.p.model, patrol_map.name, num_robots)
         (self.net, self.fast), self.meta = load_cached(self.model_path)
         self.feature_set = self.net.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)

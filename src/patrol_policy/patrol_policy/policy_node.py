@@ -134,8 +134,9 @@ class PolicyNode(Node):
             if built is not None:
                 self.policy = built
                 self._announce()
+            note = f"; {built.note}" if built is not None and built.note else ""
             self.get_logger().info(f"robot {self.robot_id}: policy {old} -> {name} {values or ''} "
-                                   f"(from the next decision)")
+                                   f"(from the next decision){note}")
         return accept()
 
     # -- run description -----------------------------------------------------------------------
@@ -160,6 +161,8 @@ class PolicyNode(Node):
         self.team = team_of(patrol_map, run.robots)
         self.last_round, self.last_answer = -1, None
         self._announce()
+        if policy.note:
+            self.get_logger().info(f"robot {self.robot_id}: {policy.note}")
         self.get_logger().info(f"robot {self.robot_id}: ready for run {run.session} on map "
                                f"{patrol_map.name} ({run.robots} robots, seed {run.seed})")
 

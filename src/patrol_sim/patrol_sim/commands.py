@@ -207,12 +207,14 @@ def _run_eval(args):
     from tqdm import tqdm
 
     from patrol_sim.engine import check_start_nodes
-    from patrol_sim.evaluation import (evaluate, format_attack_table, format_table, resolve_policies,
-                                       summarize, write_results)
+    from patrol_sim.evaluation import (evaluate, format_attack_table, format_table, policy_notes,
+                                       resolve_policies, summarize, write_results)
     from patrol_sim.files import prepare_output_dir
 
     m = load_team_map(args)
     specs = resolve_policies(args.policy or ["greedy"])
+    for note in policy_notes(m, args.robots, specs):
+        print(note, file=sys.stderr)
     if args.start_nodes is not None:
         check_start_nodes(m, args.robots, args.start_nodes)
     if args.out:

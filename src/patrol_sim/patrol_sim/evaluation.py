@@ -49,6 +49,17 @@ def resolve_policies(specs: list[str]) -> list[PolicySpec]:
     return out
 
 
+def policy_notes(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec]) -> list[str]:
+    """The notes the policies make about their own set-up on this map and team (gat_mat: the
+    model it chose), once each, from one robot's instance of each policy."""
+    notes = []
+    for spec in specs:
+        note = spec.cls(patrol_map, 0, robots, robot_stream(0, 0), **spec.params).note
+        if note and note not in notes:
+            notes.append(note)
+    return notes
+
+
 def attack_durations_for(patrol_map: PatrolMap, robots: int, durations=None) -> list[int]:
     """The given attack durations, checked, or the map's default ones (docs/attacks.md)."""
     if durations is None or len(durations) == 0:

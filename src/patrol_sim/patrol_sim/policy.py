@@ -108,6 +108,9 @@ class Policy:
 
     name: str = ""
     params: dict[str, Param] = {}
+    # one line on a choice the plugin made for itself (gat_mat: which model it loaded), shown
+    # by the callers that build policies for a user (patrol eval, patrol launch, policy node)
+    note: str = ""
 
     def __init__(self, patrol_map: PatrolMap, robot_id: int, num_robots: int,
                  rng: np.random.Generator, **params):

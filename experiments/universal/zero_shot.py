@@ -1,0 +1,226 @@
+"""The universal model's zero-shot evaluation: maps it never saw, against greedy and cbls.
+
+Two sets of (map, team) cases, both fixed before the model was evaluated on them:
+
+- `test`: every map in patrolling_sim's reference folder with N = 2, 4 and 8 where the map has
+  at least 2N patrol nodes, and one generated map of each family at 40 patrol nodes with N = 4
+  and at 120 nodes with N = 8 (map seed 4242; the training drew its maps from its own seed, at
+  10-80 nodes);
+- `validation`: one generated map of each family at 50 nodes, map seed 777, N = 4 (where the
+  default temperature is chosen; never the test cases).
+
+Run one policy over a set (`run`), each case through `patrol_sim.evaluation.evaluate` (run k
+uses seed `--seed + k`, so every policy sees the same start nodes), one JSON line per run; then
+compare policies (`table`):
+
+    python experiments/universal/zero_shot.py run --policy gat_mat:model=universal \\
+        --set test --runs 20 --steps 5000 --seed 50000 --out zs/universal.jsonl
+    python experiments/universal/zero_shot.py run --policy greedy ... --out zs/greedy.jsonl
+    python experiments/universal/zero_shot.py table zs/universal.jsonl zs/greedy.jsonl zs/cbls.jsonl
+    python experiments/universal/zero_shot.py calibrate --model universal.pt \
+        --baseline val/greedy.jsonl --out-dir val/universal
+
+`calibrate` runs the model on the validation set at each temperature (10 runs, T = 3000, seeds
+60000+) and applies the rule fixed before the test runs: the largest temperature at which every
+validation case has AGI at most 1.03 x greedy's and H_G above greedy's; if none, the one with
+the smallest worst-case AGI ratio.
+
+`--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes.
+The table gives each policy's mean AGI and H_G per case, the AGI ratio to the baseline (the
+second file; its standard error from the paired per-seed differences) and whether the case
+meets the target (AGI at most 1.03 x the baseline's and H_G above it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+from pathlib import Path
+
+from patrol_sim.evaluation import evaluate, resolve_policies
+from patrol_sim.generator import FAMILIES, generate_map
+from patrol_sim.maps import load_map, map_from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
+                        ROOT.parent / "shared/reference/patrolling_sim_maps")
+TEAMS = (2, 4, 8)
+TEST_MAP_SEED, VALIDATION_MAP_SEED = 4242, 777
+AGI_TOLERANCE = 1.03
+
+
+def reference_dir(given: str | None) -> Path:
+    for path in ([Path(given)] if given else REFERENCE_CANDIDATES):
+        if path.is_dir():
+            return path
+    raise SystemExit(f"zero_shot: no patrolling_sim reference folder (tried "
+                     f"{', '.join(map(str, REFERENCE_CANDIDATES))}); give --reference DIR")
+
+
+def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
+    """(label, map, robots) of every case of the set, in a fixed order."""
+    out = []
+    if which == "test":
+        for path in sorted(reference.glob("*.graph")):
+            patrol_map = load_map(path)
+            out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
+                    if patrol_map.num_patrol >= 2 * n]
+        for nodes, robots in ((40, 4), (120, 8)):
+            for family in FAMILIES:
+                doc = generate_map(family, nodes, TEST_MAP_SEED)
+                out.append((f"{family}-{nodes}/{robots}", map_from_dict(doc), robots))
+    elif which == "validation":
+        for family in FAMILIES:
+            doc = generate_map(family, 50, VALIDATION_MAP_SEED)
+            out.append((f"{family}-50/4", map_from_dict(doc), 4))
+    else:
+        raise SystemExit(f"zero_shot: unknown set '{which}' (test, validation)")
+    return out
+
+
+def run(args) -> int:
+    spec = resolve_policies([args.policy])[0]
+    todo = cases(args.set, reference_dir(args.reference))
+    index, _, count = args.shard.partition("/")
+    todo = todo[int(index)::int(count or 1)]
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("a") as f:
+        for label, patrol_map, robots in todo:
+            results = evaluate(patrol_map, robots, [spec], args.runs, args.steps, args.seed)
+            for k, r in enumerate(results[spec.label]):
+                f.write(json.dumps({"case": label, "policy": args.policy, "seed": args.seed + k,
+                                    "steps": args.steps, "agi": r.metrics.agi,
+                                    "entropy": r.metrics.entropy}) + "\n")
+            f.flush()
+            batch = results[spec.label]
+            print(f"{label}: AGI {statistics.fmean(r.metrics.agi for r in batch):.2f} "
+                  f"H_G {statistics.fmean(r.metrics.entropy for r in batch):.2f}", flush=True)
+    return 0
+
+
+def read_runs(path: str) -> tuple[str, dict[str, dict[int, tuple[float, float]]]]:
+    by_case: dict[str, dict[int, tuple[float, float]]] = {}
+    policy = None
+    for line in Path(path).read_text().splitlines():
+        row = json.loads(line)
+        policy = row["policy"]
+        by_case.setdefault(row["case"], {})[row["seed"]] = (row["agi"], row["entropy"])
+    return policy or path, by_case
+
+
+def table(args) -> int:
+    runs = [read_runs(p) for p in args.files]
+    (name, mine), (base_name, base) = runs[0], runs[1]
+    head = ["case"] + [f"{p} AGI / H_G" for p, _ in runs] + [f"AGI / {base_name}", "pass"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    passed = total = 0
+    # reference maps first, then generated ones, each by name and team size
+    order = lambda c: ("-" in c, c.rsplit("/", 1)[0], int(c.rsplit("/", 1)[1]))
+    for case in sorted(mine, key=order):
+        seeds = sorted(mine[case])
+        if any(set(seeds) - set(other.get(case, {})) for _, other in runs[1:]):
+            print(f"{case}: missing runs in a baseline file", file=sys.stderr)
+            continue
+        cells = [case]
+        for _, other in runs:
+            agi = statistics.fmean(other[case][s][0] for s in seeds)
+            hg = statistics.fmean(other[case][s][1] for s in seeds)
+            cells.append(f"{agi:.2f} / {hg:.2f}")
+        agi_mine = statistics.fmean(mine[case][s][0] for s in seeds)
+        agi_base = statistics.fmean(base[case][s][0] for s in seeds)
+        hg_mine = statistics.fmean(mine[case][s][1] for s in seeds)
+        hg_base = statistics.fmean(base[case][s][1] for s in seeds)
+        diffs = [mine[case][s][0] - base[case][s][0] for s in seeds]
+        se = statistics.stdev(diffs) / math.sqrt(len(diffs)) / agi_base if len(diffs) > 1 else 0.0
+        ok = agi_mine <= AGI_TOLERANCE * agi_base and hg_mine > hg_base
+        passed += ok
+        total += 1
+        cells += [f"{agi_mine / agi_base:.3f} ± {se:.3f}", "yes" if ok else "no"]
+        print("| " + " | ".join(cells) + " |")
+    print(f"\n{name}: {passed} of {total} cases meet AGI <= {AGI_TOLERANCE} x {base_name} "
+          f"and H_G above it")
+    return 0
+
+
+def case_means(runs: dict[int, tuple[float, float]]) -> tuple[float, float]:
+    return (statistics.fmean(a for a, _ in runs.values()),
+            statistics.fmean(h for _, h in runs.values()))
+
+
+def choose_temperature(candidates: dict[float, dict], baseline: dict) -> tuple[float, str]:
+    """The calibration rule: the largest temperature at which every case has AGI at most
+    1.03 x the baseline's and H_G above it; if none, the one with the smallest worst-case AGI
+    ratio. `candidates`: temperature -> runs by case (read_runs); returns (temperature, why)."""
+    worst = {}
+    for t, by_case in candidates.items():
+        ratios, above = [], True
+        for case, runs in by_case.items():
+            agi, hg = case_means(runs)
+            agi_base, hg_base = case_means({s: baseline[case][s] for s in runs})
+            ratios.append(agi / agi_base)
+            above = above and hg > hg_base
+        worst[t] = (max(ratios), above)
+    meeting = [t for t, (ratio, above) in worst.items() if ratio <= AGI_TOLERANCE and above]
+    if meeting:
+        return max(meeting), f"the largest of {sorted(meeting)} meeting the target on every case"
+    best = min(worst, key=lambda t: worst[t][0])
+    return best, f"none meets the target on every case; smallest worst-case ratio {worst[best][0]:.3f}"
+
+
+def calibrate(args) -> int:
+    baseline = read_runs(args.baseline)[1]
+    candidates = {}
+    for t in (float(v) for v in args.temperatures.split(",")):
+        out = Path(args.out_dir) / f"T{t:g}.jsonl"
+        if not out.exists():
+            run(argparse.Namespace(policy=f"gat_mat:model={args.model},temperature={t:g}",
+                                   set="validation", runs=args.runs, steps=args.steps,
+                                   seed=args.seed, shard="0/1", reference=None, out=str(out)))
+        candidates[t] = read_runs(str(out))[1]
+        worst = max(case_means(r)[0] / case_means({s: baseline[c][s] for s in r})[0]
+                    for c, r in candidates[t].items())
+        print(f"T = {t:g}: worst-case AGI ratio to the baseline {worst:.3f}")
+    t, why = choose_temperature(candidates, baseline)
+    print(f"default temperature {t:g}: {why}")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("run", help="run one policy over a set of cases")
+    p.add_argument("--policy", required=True, help="policy spec, e.g. gat_mat:model=universal")
+    p.add_argument("--set", default="test", help="test (default) or validation")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--steps", type=int, default=5000)
+    p.add_argument("--seed", type=int, default=50000)
+    p.add_argument("--shard", default="0/1", help="I/K: every K-th case from the I-th")
+    p.add_argument("--reference", help="patrolling_sim's map folder (default: shared/reference/...)")
+    p.add_argument("--out", required=True, help="JSON lines file, appended to")
+    p.set_defaults(func=run)
+    p = sub.add_parser("calibrate", help="choose a model's default temperature on the "
+                       "validation set against a baseline's runs there")
+    p.add_argument("--model", required=True)
+    p.add_argument("--temperatures", default="0.2,0.3,0.5,0.7,1")
+    p.add_argument("--baseline", required=True, help="the baseline's validation run file")
+    p.add_argument("--runs", type=int, default=10)
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--seed", type=int, default=60000)
+    p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
+    p.set_defaults(func=calibrate)
+    p = sub.add_parser("table", help="compare policies: the first file against the second")
+    p.add_argument("files", nargs="+", help="run files; the second one is the baseline")
+    p.set_defaults(func=table)
+    args = parser.parse_args(argv)
+    if args.func is table and len(args.files) < 2:
+        parser.error("give at least two run files (a policy and its baseline)")
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""The bundled universal model (issue 24 item 4): loaded by name, chosen by `gat_mat` with no
+model given when no per-map model matches the map and team, and said so; and it patrols maps
+it never saw far better than chance."""
+
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from patrol_sim.evaluation import resolve_policies, run_one
+from patrol_sim.generator import generate_map
+from patrol_sim.maps import load_map, map_from_dict
+from patrol_sim.policy import PolicyError, make_policy
+
+from patrol_policy import plugin
+from patrol_policy.checkpoint import read_checkpoint
+
+PATROL = str(Path(sys.executable).parent / "patrol")
+DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps"
+
+
+def test_universal_is_bundled_and_records_its_training():
+    path = plugin.bundled_model_named("universal")
+    meta = read_checkpoint(path)["meta"]
+    # trained over generated families and team sizes, not one map; its calibrated temperature
+    assert meta["distribution"].startswith("office,grid,ring,tree,geometric")
+    assert "N = 2..8" in meta["distribution"]
+    assert "patrol train --families" in meta["command"]
+    assert 0 < float(meta["temperature"]) <= 1 and meta["wall_s"] > 0
+
+
+def test_no_model_given_takes_the_per_map_model_when_one_matches_else_universal():
+    path, note = plugin.resolve_model("", "grid", 3)
+    assert path.name == "grid_n3.pt" and "per-map model grid_n3" in note
+    path, note = plugin.resolve_model("", "grid", 4)  # the map has a model, not for this team
+    assert path.name == "universal.pt" and "universal" in note and "4 robots" in note
+    path, note = plugin.resolve_model("", "cumberland", 4)
+    assert path.name == "universal.pt" and "'cumberland'" in note and "\n" not in note
+    assert plugin.resolve_model("universal", "grid", 3) == (plugin.MODELS_DIR / "universal.pt", "")
+    assert plugin.resolve_model("grid_n3", "cumberland", 4)[1] == ""  # given: no note
+
+
+def test_the_policy_says_which_model_it_chose_and_runs_like_the_named_one():
+    cumberland = load_map(DATA / "cumberland.graph")
+    policy = make_policy("gat_mat", cumberland, 0, 4, 0)
+    assert policy.model_path.name == "universal.pt" and "universal" in policy.note
+    assert make_policy("gat_mat", cumberland, 0, 4, 0, {"model": "universal"}).note == ""
+    default, named = resolve_policies(["gat_mat", "gat_mat:model=universal"])
+    a = run_one(cumberland, 4, default, 5, 300)
+    b = run_one(cumberland, 4, named, 5, 300)
+    assert a.metrics == b.metrics and a.intervals == b.intervals
+
+
+def test_without_a_universal_model_the_error_names_both_missing(tmp_path, monkeypatch):
+    monkeypatch.setattr(plugin, "MODELS_DIR", tmp_path)
+    with pytest.raises(PolicyError) as info:
+        plugin.resolve_model("", "cumberland", 4)
+    text = str(info.value)
+    assert "no bundled model for map 'cumberland' with 4 robots" in text
+    assert "no universal model" in text and "\n" not in text
+
+
+@pytest.mark.parametrize("case", ["cumberland/4", "1r5/2", "tree-120/8"])
+def test_universal_patrols_unseen_maps_far_better_than_random(case):
+    name, robots = case.split("/")
+    robots = int(robots)
+    if name == "tree-120":  # larger than any training map (10-80 nodes), a new seed
+        m = map_from_dict(generate_map("tree", 120, 4242))
+    else:
+        m = load_map(DATA / f"{name}.graph")
+    universal, rand = resolve_policies(["gat_mat:model=universal", "random"])
+    seeds = range(3)
+    agi_universal = statistics.fmean(run_one(m, robots, universal, s, 1500).metrics.agi
+                                     for s in seeds)
+    agi_random = statistics.fmean(run_one(m, robots, rand, s, 1500).metrics.agi for s in seeds)
+    assert agi_universal < 0.7 * agi_random, (agi_universal, agi_random)
+
+
+def test_patrol_eval_reports_the_choice(tmp_path):
+    proc = subprocess.run([PATROL, "eval", "--map", str(DATA / "cumberland.graph"), "--robots",
+                           "4", "--policy", "gat_mat", "--runs", "1", "--steps", "100",
+                           "--no-progress"], capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "no per-map model for map 'cumberland' with 4 robots; using the universal model" \
+        in proc.stderr
+    proc = subprocess.run([PATROL, "eval", "--map", "grid", "--robots", "3", "--policy",
+                           "gat_mat", "--runs", "1", "--steps", "100", "--no-progress"],
+                          capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0 and "its per-map model grid_n3" in proc.stderr

@@ -1,0 +1,76 @@
+"""experiments/universal/zero_shot.py: the cases it fixes, its calibration rule and its table,
+worked by hand."""
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "universal" / "zero_shot.py"
+DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("zero_shot", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _runs(agi_hg_by_case):
+    """{case: [(agi, hg) per seed]} -> read_runs' shape, seeds 0, 1, ..."""
+    return {case: dict(enumerate(pairs)) for case, pairs in agi_hg_by_case.items()}
+
+
+def test_test_cases_are_every_team_that_fits_and_two_sizes_per_family():
+    zs = _module()
+    labels = [label for label, _, _ in zs.cases("test", DATA)]
+    # 1r5 has 12 patrol nodes: N = 2 and 4 fit (M >= 2N), 8 does not; the others take all three
+    assert "1r5/4" in labels and "1r5/8" not in labels and "cumberland/8" in labels
+    assert len([lab for lab in labels if "-" not in lab]) == 2 + 4 * 3
+    assert {lab for lab in labels if "-" in lab} == {
+        f"{f}-{n}/{r}" for f in ("office", "grid", "ring", "tree", "geometric")
+        for n, r in ((40, 4), (120, 8))}
+
+
+def test_calibration_takes_the_largest_temperature_meeting_the_target_on_every_case():
+    zs = _module()
+    greedy = _runs({"a": [(100.0, 10.0), (100.0, 10.0)], "b": [(50.0, 5.0), (50.0, 5.0)]})
+    candidates = {
+        0.2: _runs({"a": [(99.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),   # meets
+        0.5: _runs({"a": [(102.0, 12.0)] * 2, "b": [(51.0, 7.0)] * 2}),  # meets: 1.02 and 1.02
+        1.0: _runs({"a": [(101.0, 13.0)] * 2, "b": [(52.0, 8.0)] * 2}),  # b: 1.04 > 1.03
+    }
+    assert zs.choose_temperature(candidates, greedy)[0] == 0.5
+    # H_G at or below greedy's on one case disqualifies a temperature
+    candidates[0.5]["b"] = {0: (51.0, 5.0), 1: (51.0, 5.0)}
+    assert zs.choose_temperature(candidates, greedy)[0] == 0.2
+    # none meets it: the smallest worst-case ratio (0.7: 1.05; 1.0: 1.04)
+    none = {0.7: _runs({"a": [(105.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),
+            1.0: _runs({"a": [(100.0, 11.0)] * 2, "b": [(52.0, 6.0)] * 2})}
+    t, why = zs.choose_temperature(none, greedy)
+    assert t == 1.0 and "none meets" in why
+
+
+def test_table_ratio_its_paired_standard_error_and_the_verdict(tmp_path):
+    def write(name, policy, rows):
+        path = tmp_path / name
+        path.write_text("".join(json.dumps({"case": c, "policy": policy, "seed": s, "steps": 10,
+                                            "agi": a, "entropy": h}) + "\n"
+                                for c, s, a, h in rows))
+        return path
+
+    mine = write("mine.jsonl", "mine", [("x/2", 0, 10.0, 5.0), ("x/2", 1, 12.0, 5.0),
+                                        ("y/2", 0, 30.0, 1.0), ("y/2", 1, 30.0, 1.0)])
+    base = write("base.jsonl", "greedy", [("x/2", 0, 10.0, 4.0), ("x/2", 1, 10.0, 4.0),
+                                          ("y/2", 0, 20.0, 2.0), ("y/2", 1, 20.0, 2.0)])
+    proc = subprocess.run([sys.executable, str(SCRIPT), "table", str(mine), str(base)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    rows = {line.split("|")[1].strip(): line for line in proc.stdout.splitlines()
+            if line.startswith("| x") or line.startswith("| y")}
+    # x: AGI 11 against 10 -> 1.100; differences 0 and 2: sd sqrt(2), se 1, / 10 -> 0.100
+    assert "1.100 ± 0.100" in rows["x/2"] and rows["x/2"].rstrip().endswith("no |")
+    assert "1.500 ± 0.000" in rows["y/2"]
+    assert "mine: 0 of 2 cases meet" in proc.stdout
