@@ -234,7 +234,7 @@ def test_train_command_over_families_with_init(tmp_path):
     ["--families", "tree", "--robots", "3-2"],
     ["--families", "tree", "--robots", "two"],
     ["--maps-dir", "nowhere", "--robots", "2"],
-    ["--map", "grid", "--robots", "3", "--init", "universal"],
+    ["--map", "grid", "--robots", "3", "--init", "office_n9"],
     ["--map", "grid", "--robots", "3", "--init", "missing.pt"],
     ["--map", "grid", "--robots", "3", "--init", "grid_n3", "--d-model", "64"],
     ["--map", "grid", "--robots", "3", "--init", "grid_n3", "--resume", "x.pt"],
@@ -267,3 +267,16 @@ def test_a_short_training_over_two_families_beats_the_untrained_model_on_held_ou
             agi[name] = statistics.fmean(run_one(m, 2, spec, s, 1000).metrics.agi
                                          for s in range(600, 606))
         assert agi["trained"] <= 0.75 * agi["untrained"], (family, agi)
+
+
+def test_init_universal_fine_tunes_from_the_bundled_weights(tmp_path):
+    out = tmp_path / "tuned.pt"
+    proc = _patrol("train", "--map", "grid", "--robots", "3", "--init", "universal",
+                   "--episodes", "2", "--envs", "2", "--steps", "60", "--out", out,
+                   "--no-progress", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    net, meta = load_model(out)
+    base, _ = load_model(resolve_model_path("universal", "grid", 3))
+    assert Path(meta["init"]).name == "universal.pt" and net.cfg == base.cfg
+    changed = [k for k, v in net.state_dict().items() if not torch.equal(v, base.state_dict()[k])]
+    assert changed  # one update moved the weights away from the universal ones
