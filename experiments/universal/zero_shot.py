@@ -126,15 +126,9 @@ def table(args) -> int:
         if any(set(seeds) - set(other.get(case, {})) for _, other in runs[1:]):
             print(f"{case}: missing runs in a baseline file", file=sys.stderr)
             continue
-        cells = [case]
-        for _, other in runs:
-            agi = statistics.fmean(other[case][s][0] for s in seeds)
-            hg = statistics.fmean(other[case][s][1] for s in seeds)
-            cells.append(f"{agi:.2f} / {hg:.2f}")
-        agi_mine = statistics.fmean(mine[case][s][0] for s in seeds)
-        agi_base = statistics.fmean(base[case][s][0] for s in seeds)
-        hg_mine = statistics.fmean(mine[case][s][1] for s in seeds)
-        hg_base = statistics.fmean(base[case][s][1] for s in seeds)
+        means = [case_means({s: other[case][s] for s in seeds}) for _, other in runs]
+        cells = [case] + [f"{agi:.2f} / {hg:.2f}" for agi, hg in means]
+        (agi_mine, hg_mine), (agi_base, hg_base) = means[0], means[1]
         diffs = [mine[case][s][0] - base[case][s][0] for s in seeds]
         se = statistics.stdev(diffs) / math.sqrt(len(diffs)) / agi_base if len(diffs) > 1 else 0.0
         ok = agi_mine <= AGI_TOLERANCE * agi_base and hg_mine > hg_base
@@ -152,24 +146,29 @@ def case_means(runs: dict[int, tuple[float, float]]) -> tuple[float, float]:
             statistics.fmean(h for _, h in runs.values()))
 
 
+def worst_case(by_case: dict, baseline: dict) -> tuple[float, bool]:
+    """(the largest AGI ratio to the baseline over the cases, whether H_G is above the
+    baseline's on every case), each case over the seeds it has."""
+    ratios, above = [], True
+    for case, runs in by_case.items():
+        agi, hg = case_means(runs)
+        agi_base, hg_base = case_means({s: baseline[case][s] for s in runs})
+        ratios.append(agi / agi_base)
+        above = above and hg > hg_base
+    return max(ratios), above
+
+
 def choose_temperature(candidates: dict[float, dict], baseline: dict) -> tuple[float, str]:
     """The calibration rule: the largest temperature at which every case has AGI at most
     1.03 x the baseline's and H_G above it; if none, the one with the smallest worst-case AGI
     ratio. `candidates`: temperature -> runs by case (read_runs); returns (temperature, why)."""
-    worst = {}
-    for t, by_case in candidates.items():
-        ratios, above = [], True
-        for case, runs in by_case.items():
-            agi, hg = case_means(runs)
-            agi_base, hg_base = case_means({s: baseline[case][s] for s in runs})
-            ratios.append(agi / agi_base)
-            above = above and hg > hg_base
-        worst[t] = (max(ratios), above)
+    worst = {t: worst_case(by_case, baseline) for t, by_case in candidates.items()}
     meeting = [t for t, (ratio, above) in worst.items() if ratio <= AGI_TOLERANCE and above]
     if meeting:
         return max(meeting), f"the largest of {sorted(meeting)} meeting the target on every case"
     best = min(worst, key=lambda t: worst[t][0])
-    return best, f"none meets the target on every case; smallest worst-case ratio {worst[best][0]:.3f}"
+    return best, (f"none meets the target on every case; smallest worst-case ratio "
+                  f"{worst[best][0]:.3f}")
 
 
 def calibrate(args) -> int:
@@ -182,9 +181,8 @@ def calibrate(args) -> int:
                                    set="validation", runs=args.runs, steps=args.steps,
                                    seed=args.seed, shard="0/1", reference=None, out=str(out)))
         candidates[t] = read_runs(str(out))[1]
-        worst = max(case_means(r)[0] / case_means({s: baseline[c][s] for s in r})[0]
-                    for c, r in candidates[t].items())
-        print(f"T = {t:g}: worst-case AGI ratio to the baseline {worst:.3f}")
+        print(f"T = {t:g}: worst-case AGI ratio to the baseline "
+              f"{worst_case(candidates[t], baseline)[0]:.3f}")
     t, why = choose_temperature(candidates, baseline)
     print(f"default temperature {t:g}: {why}")
     return 0
@@ -200,7 +198,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=50000)
     p.add_argument("--shard", default="0/1", help="I/K: every K-th case from the I-th")
-    p.add_argument("--reference", help="patrolling_sim's map folder (default: shared/reference/...)")
+    p.add_argument("--reference",
+                   help="patrolling_sim's map folder (default: shared/reference/...)")
     p.add_argument("--out", required=True, help="JSON lines file, appended to")
     p.set_defaults(func=run)
     p = sub.add_parser("calibrate", help="choose a model's default temperature on the "

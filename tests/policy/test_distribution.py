@@ -23,7 +23,7 @@ from patrol_policy.checkpoint import load_model, read_checkpoint
 from patrol_policy.distribution import MapDistribution
 from patrol_policy.features import DecisionInputs
 from patrol_policy.network import InputTensors
-from patrol_policy.plugin import resolve_model_path
+from patrol_policy.plugin import resolve_model
 from patrol_policy.ppo import PPOConfig, RolloutPart, Trainer
 from patrol_policy.vec_env import Rollout
 
@@ -192,11 +192,11 @@ def test_init_starts_from_the_given_weights(tmp_path):
 
 
 def test_bundled_models_load_by_name_and_an_unknown_name_is_one_line():
-    assert resolve_model_path("grid_n3", "strip", 2).name == "grid_n3.pt"
+    assert resolve_model("grid_n3", "strip", 2)[0].name == "grid_n3.pt"
     spec = resolve_policies(["gat_mat:model=grid_n3"])[0]
     assert run_one(load_map("strip"), 2, spec, 0, 200).metrics.agi > 0
     with pytest.raises(PolicyError) as info:
-        resolve_model_path("office_n9", "grid", 3)
+        resolve_model("office_n9", "grid", 3)
     assert "no bundled model named 'office_n9'" in str(info.value)
     assert "universal" in str(info.value) and "\n" not in str(info.value)  # the list of names
 
@@ -276,7 +276,7 @@ def test_init_universal_fine_tunes_from_the_bundled_weights(tmp_path):
                    "--no-progress", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     net, meta = load_model(out)
-    base, _ = load_model(resolve_model_path("universal", "grid", 3))
+    base, _ = load_model(resolve_model("universal", "grid", 3)[0])
     assert Path(meta["init"]).name == "universal.pt" and net.cfg == base.cfg
     changed = [k for k, v in net.state_dict().items() if not torch.equal(v, base.state_dict()[k])]
     assert changed  # one update moved the weights away from the universal ones

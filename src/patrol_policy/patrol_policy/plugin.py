@@ -49,6 +49,10 @@ def bundled_models() -> list[str]:
     return sorted(p.stem for p in MODELS_DIR.glob("*.pt")) if MODELS_DIR.is_dir() else []
 
 
+def _bundled_list() -> str:
+    return ", ".join(bundled_models()) or "none"
+
+
 def is_model_name(model: str) -> bool:
     """A bare name (no folder, no .pt): a bundled model's, e.g. `universal` or `grid_n3`."""
     return bool(model) and "/" not in model and os.sep not in model and not model.endswith(".pt")
@@ -58,9 +62,8 @@ def bundled_model_named(name: str) -> Path:
     """The bundled model file of that name; PolicyError (one line) when none is bundled."""
     path = MODELS_DIR / f"{name}.pt"
     if not path.is_file():
-        have = ", ".join(bundled_models()) or "none"
-        raise PolicyError(f"gat_mat: no bundled model named '{name}' (bundled: {have}); give a "
-                          f"model file (.pt) instead")
+        raise PolicyError(f"gat_mat: no bundled model named '{name}' (bundled: "
+                          f"{_bundled_list()}); give a model file (.pt) instead")
     return path
 
 
@@ -81,17 +84,11 @@ def resolve_model(model: str, map_name: str, robots: int) -> tuple[Path, str]:
                       f"{path.stem}")
     universal = MODELS_DIR / f"{UNIVERSAL}.pt"
     if not universal.is_file():
-        have = ", ".join(bundled_models()) or "none"
         raise PolicyError(f"gat_mat: no bundled model for map '{map_name}' with {robots} robots "
-                          f"and no universal model (bundled: {have}); train one with `patrol "
-                          f"train` and pass model=PATH")
+                          f"and no universal model (bundled: {_bundled_list()}); train one "
+                          f"with `patrol train` and pass model=PATH")
     return universal, (f"gat_mat: no per-map model for map '{map_name}' with {robots} robots; "
                        f"using the universal model (model=universal)")
-
-
-def resolve_model_path(model: str, map_name: str, robots: int) -> Path:
-    """The model file `model` names for this map and team (resolve_model without the note)."""
-    return resolve_model(model, map_name, robots)[0]
 
 
 def load_cached(path: Path):
