@@ -7,7 +7,7 @@ Two sets of (map, team) cases, both fixed before the model was evaluated on them
   and at 120 nodes with N = 8 (map seed 4242; the training drew its maps from its own seed, at
   10-80 nodes);
 - `validation`: one generated map of each family at 50 nodes, map seed 777, N = 4 (where the
-  default temperature is chosen; never the test cases).
+  default temperature and target rule are chosen; never the test cases).
 
 Run one policy over a set (`run`), each case through `patrol_sim.evaluation.evaluate` (run k
 uses seed `--seed + k`, so every policy sees the same start nodes), one JSON line per run; then
@@ -20,10 +20,11 @@ compare policies (`table`):
     python experiments/universal/zero_shot.py calibrate --model universal.pt \
         --baseline val/greedy.jsonl --out-dir val/universal
 
-`calibrate` runs the model on the validation set at each temperature (10 runs, T = 3000, seeds
-60000+) and applies the rule fixed before the test runs: the largest temperature at which every
-validation case has AGI at most 1.03 x greedy's and H_G above greedy's; if none, the one with
-the smallest worst-case AGI ratio.
+`calibrate` runs the model on the validation set at each target rule and temperature (10 runs,
+T = 3000, seeds 60000+) and applies the rule fixed before the test runs: the largest
+temperature at which every validation case has AGI at most 1.03 x greedy's and H_G above
+greedy's (the shared rule first at equal temperatures); if none, the one with the smallest
+worst-case AGI ratio.
 
 `--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes.
 The table gives each policy's mean AGI and H_G per case, the AGI ratio to the baseline (the
@@ -158,15 +159,18 @@ def worst_case(by_case: dict, baseline: dict) -> tuple[float, bool]:
     return max(ratios), above
 
 
-def choose_temperature(candidates: dict[float, dict], baseline: dict) -> tuple[float, str]:
+def choose_operating_point(candidates: dict[tuple[str, float], dict],
+                           baseline: dict) -> tuple[tuple[str, float], str]:
     """The calibration rule: the largest temperature at which every case has AGI at most
-    1.03 x the baseline's and H_G above it; if none, the one with the smallest worst-case AGI
-    ratio. `candidates`: temperature -> runs by case (read_runs); returns (temperature, why)."""
-    worst = {t: worst_case(by_case, baseline) for t, by_case in candidates.items()}
-    meeting = [t for t, (ratio, above) in worst.items() if ratio <= AGI_TOLERANCE and above]
+    1.03 x the baseline's and H_G above it (at equal temperatures the paper's shared target
+    rule first); if none, the one with the smallest worst-case AGI ratio. `candidates`:
+    (target rule, temperature) -> runs by case (read_runs); returns ((rule, temperature), why)."""
+    worst = {key: worst_case(by_case, baseline) for key, by_case in candidates.items()}
+    meeting = [key for key, (ratio, above) in worst.items() if ratio <= AGI_TOLERANCE and above]
     if meeting:
-        return max(meeting), f"the largest of {sorted(meeting)} meeting the target on every case"
-    best = min(worst, key=lambda t: worst[t][0])
+        best = max(meeting, key=lambda key: (key[1], key[0] == "shared"))
+        return best, f"the largest temperature of {len(meeting)} meeting the target on every case"
+    best = min(worst, key=lambda key: worst[key][0])
     return best, (f"none meets the target on every case; smallest worst-case ratio "
                   f"{worst[best][0]:.3f}")
 
@@ -174,17 +178,24 @@ def choose_temperature(candidates: dict[float, dict], baseline: dict) -> tuple[f
 def calibrate(args) -> int:
     baseline = read_runs(args.baseline)[1]
     candidates = {}
-    for t in (float(v) for v in args.temperatures.split(",")):
-        out = Path(args.out_dir) / f"T{t:g}.jsonl"
-        if not out.exists():
-            run(argparse.Namespace(policy=f"gat_mat:model={args.model},temperature={t:g}",
-                                   set="validation", runs=args.runs, steps=args.steps,
-                                   seed=args.seed, shard="0/1", reference=None, out=str(out)))
-        candidates[t] = read_runs(str(out))[1]
-        print(f"T = {t:g}: worst-case AGI ratio to the baseline "
-              f"{worst_case(candidates[t], baseline)[0]:.3f}")
-    t, why = choose_temperature(candidates, baseline)
-    print(f"default temperature {t:g}: {why}")
+    rules = args.targets.split(",")
+    if not set(rules) <= {"shared", "exclusive"}:
+        raise SystemExit(f"zero_shot: --targets takes shared and exclusive, got '{args.targets}'")
+    for rule in rules:
+        for t in (float(v) for v in args.temperatures.split(",")):
+            # the shared rule's files keep the names they had before the rule was a choice
+            name = f"T{t:g}.jsonl" if rule == "shared" else f"{rule}_T{t:g}.jsonl"
+            out = Path(args.out_dir) / name
+            if not out.exists():
+                run(argparse.Namespace(
+                    policy=f"gat_mat:model={args.model},temperature={t:g},targets={rule}",
+                    set="validation", runs=args.runs, steps=args.steps, seed=args.seed,
+                    shard="0/1", reference=None, out=str(out)))
+            candidates[rule, t] = read_runs(str(out))[1]
+            print(f"targets {rule}, T = {t:g}: worst-case AGI ratio to the baseline "
+                  f"{worst_case(candidates[rule, t], baseline)[0]:.3f}")
+    (rule, t), why = choose_operating_point(candidates, baseline)
+    print(f"default: targets {rule}, temperature {t:g}: {why}")
     return 0
 
 
@@ -202,10 +213,12 @@ def main(argv=None) -> int:
                    help="patrolling_sim's map folder (default: shared/reference/...)")
     p.add_argument("--out", required=True, help="JSON lines file, appended to")
     p.set_defaults(func=run)
-    p = sub.add_parser("calibrate", help="choose a model's default temperature on the "
-                       "validation set against a baseline's runs there")
+    p = sub.add_parser("calibrate", help="choose a model's default temperature and target "
+                       "rule on the validation set against a baseline's runs there")
     p.add_argument("--model", required=True)
     p.add_argument("--temperatures", default="0.2,0.3,0.5,0.7,1")
+    p.add_argument("--targets", default="shared,exclusive",
+                   help="target rules to try (comma-separated: shared, exclusive)")
     p.add_argument("--baseline", required=True, help="the baseline's validation run file")
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--steps", type=int, default=3000)

@@ -269,6 +269,23 @@ def test_a_short_training_over_two_families_beats_the_untrained_model_on_held_ou
         assert agi["trained"] <= 0.75 * agi["untrained"], (family, agi)
 
 
+def test_init_can_fine_tune_a_shared_rule_model_under_the_exclusive_rule(tmp_path):
+    path = resolve_model("strip_n2", "strip", 2)[0]
+    base, _ = load_model(path)
+    assert not base.cfg.exclusive_targets  # trained with the paper's shared rule
+    # and written before the rule was a network field: its missing fields read as defaults
+    assert "exclusive_targets" not in read_checkpoint(path)["net"]
+    out = tmp_path / "tuned.pt"
+    proc = _patrol("train", "--map", "strip", "--robots", "2", "--init", "strip_n2",
+                   "--targets", "exclusive", "--episodes", "2", "--envs", "2", "--steps", "60",
+                   "--out", out, "--no-progress", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    net, _ = load_model(out)
+    # the rule masks the logits and has no weights: the rest of the network is the model's
+    assert net.cfg.exclusive_targets
+    assert {**net.cfg.as_dict(), "exclusive_targets": False} == base.cfg.as_dict()
+
+
 def test_init_universal_fine_tunes_from_the_bundled_weights(tmp_path):
     out = tmp_path / "tuned.pt"
     proc = _patrol("train", "--map", "grid", "--robots", "3", "--init", "universal",

@@ -29,6 +29,17 @@ def test_universal_is_bundled_and_records_its_training():
     assert "N = 2..8" in meta["distribution"]
     assert "patrol train --families" in meta["command"]
     assert 0 < float(meta["temperature"]) <= 1 and meta["wall_s"] > 0
+    assert meta["targets"] == "exclusive"  # calibrated on the validation maps, like temperature
+
+
+def test_its_default_target_rule_is_exclusive_and_shared_can_be_asked_for():
+    crowded = load_map(DATA / "1r5.graph")  # 12 patrol nodes, 4 robots: targets collide
+    default, exclusive, shared = resolve_policies([
+        "gat_mat:model=universal", "gat_mat:model=universal,targets=exclusive",
+        "gat_mat:model=universal,targets=shared"])
+    runs = [run_one(crowded, 4, spec, 3, 300) for spec in (default, exclusive, shared)]
+    assert runs[0].intervals == runs[1].intervals
+    assert runs[0].intervals != runs[2].intervals
 
 
 def test_no_model_given_takes_the_per_map_model_when_one_matches_else_universal():

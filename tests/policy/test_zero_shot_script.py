@@ -38,19 +38,26 @@ def test_calibration_takes_the_largest_temperature_meeting_the_target_on_every_c
     zs = _module()
     greedy = _runs({"a": [(100.0, 10.0), (100.0, 10.0)], "b": [(50.0, 5.0), (50.0, 5.0)]})
     candidates = {
-        0.2: _runs({"a": [(99.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),   # meets
-        0.5: _runs({"a": [(102.0, 12.0)] * 2, "b": [(51.0, 7.0)] * 2}),  # meets: 1.02 and 1.02
-        1.0: _runs({"a": [(101.0, 13.0)] * 2, "b": [(52.0, 8.0)] * 2}),  # b: 1.04 > 1.03
+        ("shared", 0.2): _runs({"a": [(99.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),   # meets
+        ("shared", 0.5): _runs({"a": [(102.0, 12.0)] * 2, "b": [(51.0, 7.0)] * 2}),  # 1.02, 1.02
+        ("shared", 1.0): _runs({"a": [(101.0, 13.0)] * 2, "b": [(52.0, 8.0)] * 2}),  # b: 1.04
     }
-    assert zs.choose_temperature(candidates, greedy)[0] == 0.5
+    assert zs.choose_operating_point(candidates, greedy)[0] == ("shared", 0.5)
     # H_G at or below greedy's on one case disqualifies a temperature
-    candidates[0.5]["b"] = {0: (51.0, 5.0), 1: (51.0, 5.0)}
-    assert zs.choose_temperature(candidates, greedy)[0] == 0.2
-    # none meets it: the smallest worst-case ratio (0.7: 1.05; 1.0: 1.04)
-    none = {0.7: _runs({"a": [(105.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),
-            1.0: _runs({"a": [(100.0, 11.0)] * 2, "b": [(52.0, 6.0)] * 2})}
-    t, why = zs.choose_temperature(none, greedy)
-    assert t == 1.0 and "none meets" in why
+    candidates["shared", 0.5]["b"] = {0: (51.0, 5.0), 1: (51.0, 5.0)}
+    assert zs.choose_operating_point(candidates, greedy)[0] == ("shared", 0.2)
+    # another target rule meeting it at a larger temperature wins; at an equal one, shared does
+    candidates["exclusive", 1.0] = _runs({"a": [(103.0, 11.0)] * 2, "b": [(51.0, 6.0)] * 2})
+    assert zs.choose_operating_point(candidates, greedy)[0] == ("exclusive", 1.0)
+    candidates["shared", 1.0] = _runs({"a": [(100.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2})
+    assert zs.choose_operating_point(candidates, greedy)[0] == ("shared", 1.0)
+    # none meets it: the smallest worst-case ratio (0.7: 1.05; 1.0: 1.04; exclusive 0.7: 1.02
+    # but with H_G below greedy's on b)
+    none = {("shared", 0.7): _runs({"a": [(105.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),
+            ("shared", 1.0): _runs({"a": [(100.0, 11.0)] * 2, "b": [(52.0, 6.0)] * 2}),
+            ("exclusive", 0.7): _runs({"a": [(102.0, 11.0)] * 2, "b": [(50.0, 4.0)] * 2})}
+    key, why = zs.choose_operating_point(none, greedy)
+    assert key == ("exclusive", 0.7) and "none meets" in why
 
 
 def test_table_ratio_its_paired_standard_error_and_the_verdict(tmp_path):

@@ -104,7 +104,8 @@ def train_command(sub, name):
     p.add_argument("--targets", choices=TARGET_RULES, default="shared",
                    help="exclusive: a robot never picks a node that a robot earlier in the "
                         "buffer is heading to (unless it has no other move), in the rollouts "
-                        "and the update; shared: the paper's decoder (default %(default)s)")
+                        "and the update; shared: the paper's decoder (default %(default)s; with "
+                        "--init, the model's own rule unless exclusive is given)")
     p.add_argument("--d-model", type=positive_int, default=d.d_model,
                    help=f"width d_h of the network, a multiple of its {d.heads} heads "
                         f"(default {d.d_model})")
@@ -195,10 +196,12 @@ def _init_shape(args, defaults) -> dict:
     """The network fields of PPOConfig from the --init model; a shape flag given with another
     value than the model's is an error."""
     from patrol_policy.checkpoint import read_checkpoint
+    from patrol_policy.network import NetConfig
     from patrol_policy.plugin import bundled_model_named, is_model_name
 
     path = bundled_model_named(args.init) if is_model_name(args.init) else Path(args.init)
-    net = read_checkpoint(path)["net"]
+    # through NetConfig, so that an older model's missing fields read as their defaults
+    net = NetConfig(**read_checkpoint(path)["net"]).as_dict()
     shape = {"heads": net["heads"], "d_ff": net["d_ff"], "tanh_clip": net["tanh_clip"],
              "exclusive_targets": net["exclusive_targets"]}
     for flag, key in _SHAPE_FLAGS:
@@ -207,8 +210,8 @@ def _init_shape(args, defaults) -> dict:
             raise CLIError(f"--{flag.replace('_', '-')} {given} differs from the --init model's "
                            f"{key} {net[key]!r}; leave it out to train the model's network")
         shape[key] = net[key]
-    if args.targets == "exclusive" and not net["exclusive_targets"]:
-        raise CLIError("--targets exclusive: the --init model was trained with shared targets")
+    if args.targets == "exclusive":  # a mask on the logits, no weights: any model can take it
+        shape["exclusive_targets"] = True
     if bool(net["weight_input"]) != bool(args.hg_weight_max):
         raise CLIError("--init model is " + ("" if net["weight_input"] else "not ")
                        + "weight-conditioned; give --hg-weight-max accordingly")

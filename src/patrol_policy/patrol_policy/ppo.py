@@ -301,7 +301,10 @@ class Trainer:
 
     def _load_init(self, path: str) -> None:
         data = read_checkpoint(path)
-        ours, theirs = self.net.cfg.as_dict(), data["net"]
+        # the target rule masks the logits and has no weights, so a fine-tuning may change it
+        ours = {k: v for k, v in self.net.cfg.as_dict().items() if k != "exclusive_targets"}
+        theirs = {k: v for k, v in NetConfig(**data["net"]).as_dict().items()
+                  if k != "exclusive_targets"}  # an older model's missing fields: defaults
         if theirs != ours:
             k = next(k for k in ours if theirs.get(k) != ours[k])
             raise CheckpointError(f"cannot start from '{path}': its network has {k}="
