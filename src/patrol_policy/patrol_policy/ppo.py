@@ -44,7 +44,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -301,10 +301,11 @@ class Trainer:
 
     def _load_init(self, path: str) -> None:
         data = read_checkpoint(path)
-        # the target rule masks the logits and has no weights, so a fine-tuning may change it
-        ours = {k: v for k, v in self.net.cfg.as_dict().items() if k != "exclusive_targets"}
-        theirs = {k: v for k, v in NetConfig(**data["net"]).as_dict().items()
-                  if k != "exclusive_targets"}  # an older model's missing fields: defaults
+        # through NetConfig: an older model's missing fields read as defaults; the target rule
+        # masks the logits and has no weights, so a fine-tuning may change it
+        theirs = replace(NetConfig(**data["net"]),
+                         exclusive_targets=self.net.cfg.exclusive_targets).as_dict()
+        ours = self.net.cfg.as_dict()
         if theirs != ours:
             k = next(k for k in ours if theirs.get(k) != ours[k])
             raise CheckpointError(f"cannot start from '{path}': its network has {k}="
