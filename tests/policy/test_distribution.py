@@ -297,3 +297,31 @@ def test_init_universal_fine_tunes_from_the_bundled_weights(tmp_path):
     assert Path(meta["init"]).name == "universal.pt" and net.cfg == base.cfg
     changed = [k for k, v in net.state_dict().items() if not torch.equal(v, base.state_dict()[k])]
     assert changed  # one update moved the weights away from the universal ones
+
+
+def test_a_fine_tuned_model_records_the_training_its_weights_came_from(tmp_path):
+    universal = read_checkpoint(resolve_model("universal", "grid", 3)[0])["meta"]
+    flags = ["--map", "grid", "--robots", "3", "--episodes", "6", "--envs", "2", "--steps", "60",
+             "--no-progress"]
+    whole, split = tmp_path / "whole.pt", tmp_path / "split.pt"
+    assert _patrol("train", "--init", "universal", *flags, "--out", whole,
+                   cwd=tmp_path).returncode == 0
+    proc = _patrol("train", "--init", "universal", *flags, "--out", split, "--stop-after", "2",
+                   cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    record = read_checkpoint(split)["meta"]["init_training"]
+    assert record["command"] == universal["command"]  # the universal training's own sittings
+    assert (record["seed"], record["wall_s"]) == (universal["seed"], universal["wall_s"])
+    assert record["distribution"] == universal["distribution"]
+    # resumed twice without the shape flags, which came from the --init model
+    for stop in ("4", "0"):
+        proc = _patrol("train", "--resume", split, *flags, "--out", split, "--stop-after", stop,
+                       cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+    data = read_checkpoint(split)
+    meta = data["meta"]
+    assert meta["episodes"] == 6 and meta["init_training"] == record
+    assert Path(meta["init"]).name == "universal.pt"
+    assert meta["command"].count("patrol train") == 3
+    unbroken = read_checkpoint(whole)["weights"]
+    assert all(torch.equal(v, unbroken[k]) for k, v in data["weights"].items())

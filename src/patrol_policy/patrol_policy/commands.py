@@ -218,6 +218,25 @@ def _init_shape(args, defaults) -> dict:
     return {"init": str(path), **shape}
 
 
+def _resumed_shape(args, defaults) -> dict:
+    """The network fields of a resumed fine-tuning (a training started with --init): its shape
+    came from the --init model, not from flags, so the flags left at their defaults take the
+    checkpoint's values (a flag given with another value fails the resume's own check)."""
+    from patrol_policy.checkpoint import read_checkpoint
+
+    state = read_checkpoint(args.resume).get("train")
+    if not isinstance(state, dict) or not state.get("config", {}).get("init"):
+        return {}  # a training from scratch repeats its flags; the resume checks them
+    old = state["config"]
+    shape = {key: old[key] for key in ("init", "heads", "d_ff", "tanh_clip") if key in old}
+    for flag, key in _SHAPE_FLAGS:
+        if getattr(args, flag) == getattr(defaults, key) and key in old:
+            shape[key] = old[key]
+    if args.targets != "exclusive" and "exclusive_targets" in old:
+        shape["exclusive_targets"] = old["exclusive_targets"]
+    return shape
+
+
 def _run_train(args):
     from patrol_policy.ppo import PPOConfig, Trainer
 
@@ -235,6 +254,8 @@ def _run_train(args):
         raise CLIError("--init starts a training and --resume continues one: give one of them")
     robots, robots_max = args.robots
     init = _init_shape(args, PPOConfig()) if args.init else {}
+    if args.resume:
+        init = _resumed_shape(args, PPOConfig())
     cfg = PPOConfig(map=args.map or "", robots=robots,
                     robots_max=robots_max if robots_max > robots else 0,
                     families=args.families or "", nodes_min=args.nodes[0], nodes_max=args.nodes[1],
@@ -268,13 +289,17 @@ def _run_train(args):
     trainer = Trainer(cfg, resume=args.resume)
     old = {}
     if args.resume:  # its metadata before the training overwrites the file
-        from patrol_policy.checkpoint import read_checkpoint
-
-        old = read_checkpoint(args.resume)["meta"]
+        old = _model_meta(args.resume)
+    # the training the --init weights came from, so the whole recipe stays on record (read
+    # before the training: --out may be the --init file)
+    init_training = (_training_record(_model_meta(cfg.init))
+                     if cfg.init and not args.resume else None)
     command = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     start = time.perf_counter()
     last = trainer.train(out, progress=not args.no_progress)
     meta = {"command": command}
+    if init_training is not None:
+        meta["init_training"] = init_training
     if args.default_temperature is not None:
         meta["temperature"] = args.default_temperature
     if args.default_hg_weight is not None:
@@ -289,11 +314,26 @@ def _run_train(args):
                            ("targets", args.default_targets)):
             if given is None and old.get(key) is not None:
                 meta[key] = old[key]
+        if "init_training" in old:  # a resumed fine-tuning keeps where it started
+            meta["init_training"] = old["init_training"]
     trainer.save(out, meta)
     print(f"trained {trainer.episodes_done} episodes in {time.perf_counter() - start:.0f} s "
           f"(training time in total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")
     print(f"wrote {out}, {out.with_suffix('.csv')}, {out.with_suffix('.png')}")
     return 0
+
+
+def _model_meta(path) -> dict:
+    from patrol_policy.checkpoint import read_checkpoint
+
+    return read_checkpoint(path)["meta"]
+
+
+def _training_record(meta: dict) -> dict:
+    """What a fine-tuning keeps of its --init model's metadata: its command, seed, episodes and
+    wall time, and its own --init record (a chain of fine-tunings nests)."""
+    return {k: meta[k] for k in ("command", "seed", "episodes", "wall_s", "distribution", "map",
+                                 "init", "init_training") if k in meta}
 
 
 # -- shared evaluation helpers ----------------------------------------------------------------

@@ -274,7 +274,7 @@ class Trainer:
         self.chunk = 0  # rollouts taken from them so far
         torch.manual_seed(cfg.seed)
         self.net = GatMatNet(cfg.net_config())
-        if cfg.init:
+        if cfg.init and not resume:  # a resumed fine-tuning has its own weights
             self._load_init(cfg.init)
         self.target = copy.deepcopy(self.net)
         for p in self.target.parameters():
