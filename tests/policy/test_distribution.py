@@ -325,3 +325,8 @@ def test_a_fine_tuned_model_records_the_training_its_weights_came_from(tmp_path)
     assert meta["command"].count("patrol train") == 3
     unbroken = read_checkpoint(whole)["weights"]
     assert all(torch.equal(v, unbroken[k]) for k, v in data["weights"].items())
+    # a shape flag with another value than the model's is still one line, exit status 2
+    proc = _patrol("train", "--resume", split, *flags, "--out", split, "--d-model", "64",
+                   cwd=tmp_path)
+    assert proc.returncode == 2 and "--d-model 64 differs" in proc.stderr, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0

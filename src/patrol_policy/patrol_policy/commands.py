@@ -186,54 +186,57 @@ def _families(known):
     return parse
 
 
-# the network's shape: with --init it is the model's, and a flag left at its default takes it
+# the network's shape: with --init (and on resuming a fine-tuning) it is the model's, and a flag
+# left at its default takes it
 _SHAPE_FLAGS = (("features", "feature_set"), ("d_model", "d_model"),
                 ("gat_blocks", "gat_blocks"), ("global_blocks", "global_blocks"),
                 ("critic_time", "critic_time"))
 
 
 def _init_shape(args, defaults) -> dict:
-    """The network fields of PPOConfig from the --init model; a shape flag given with another
-    value than the model's is an error."""
+    """The network fields of PPOConfig from the --init model."""
     from patrol_policy.checkpoint import read_checkpoint
-    from patrol_policy.network import NetConfig
     from patrol_policy.plugin import bundled_model_named, is_model_name
 
     path = bundled_model_named(args.init) if is_model_name(args.init) else Path(args.init)
+    return {"init": str(path),
+            **_model_shape(args, defaults, read_checkpoint(path)["net"], "the --init model")}
+
+
+def _resumed_shape(args, defaults) -> dict:
+    """The network fields of a resumed fine-tuning (a training started with --init), whose
+    shape came from its --init model rather than from flags: the checkpoint's, as for --init.
+    A training from scratch repeats its flags, which the resume checks."""
+    from patrol_policy.checkpoint import read_checkpoint
+
+    data = read_checkpoint(args.resume)
+    init = (data.get("train") or {}).get("config", {}).get("init")
+    if not init:
+        return {}
+    return {"init": init, **_model_shape(args, defaults, data["net"], "the resumed fine-tuning")}
+
+
+def _model_shape(args, defaults, net: dict, source: str) -> dict:
+    """The network fields of PPOConfig from a model's network config: a shape flag left at its
+    default takes the model's value, one given with another value is an error; the target
+    rule is the model's unless --targets exclusive is given."""
+    from patrol_policy.network import NetConfig
+
     # through NetConfig, so that an older model's missing fields read as their defaults
-    net = NetConfig(**read_checkpoint(path)["net"]).as_dict()
+    net = NetConfig(**net).as_dict()
     shape = {"heads": net["heads"], "d_ff": net["d_ff"], "tanh_clip": net["tanh_clip"],
              "exclusive_targets": net["exclusive_targets"]}
     for flag, key in _SHAPE_FLAGS:
         given = getattr(args, flag)
         if given != getattr(defaults, key) and given != net[key]:
-            raise CLIError(f"--{flag.replace('_', '-')} {given} differs from the --init model's "
+            raise CLIError(f"--{flag.replace('_', '-')} {given} differs from {source}'s "
                            f"{key} {net[key]!r}; leave it out to train the model's network")
         shape[key] = net[key]
     if args.targets == "exclusive":  # a mask on the logits, no weights: any model can take it
         shape["exclusive_targets"] = True
     if bool(net["weight_input"]) != bool(args.hg_weight_max):
-        raise CLIError("--init model is " + ("" if net["weight_input"] else "not ")
+        raise CLIError(f"{source} is " + ("" if net["weight_input"] else "not ")
                        + "weight-conditioned; give --hg-weight-max accordingly")
-    return {"init": str(path), **shape}
-
-
-def _resumed_shape(args, defaults) -> dict:
-    """The network fields of a resumed fine-tuning (a training started with --init): its shape
-    came from the --init model, not from flags, so the flags left at their defaults take the
-    checkpoint's values (a flag given with another value fails the resume's own check)."""
-    from patrol_policy.checkpoint import read_checkpoint
-
-    state = read_checkpoint(args.resume).get("train")
-    if not isinstance(state, dict) or not state.get("config", {}).get("init"):
-        return {}  # a training from scratch repeats its flags; the resume checks them
-    old = state["config"]
-    shape = {key: old[key] for key in ("init", "heads", "d_ff", "tanh_clip") if key in old}
-    for flag, key in _SHAPE_FLAGS:
-        if getattr(args, flag) == getattr(defaults, key) and key in old:
-            shape[key] = old[key]
-    if args.targets != "exclusive" and "exclusive_targets" in old:
-        shape["exclusive_targets"] = old["exclusive_targets"]
     return shape
 
 
