@@ -9,6 +9,11 @@ Two sets of (map, team) cases, both fixed before the model was evaluated on them
 - `validation`: one generated map of each family at 50 nodes, map seed 777, N = 4 (where the
   default temperature and target rule are chosen; never the test cases).
 
+And `small`, a diagnostic that decides nothing: one generated map of each family at 12 nodes
+with N = 4 and N = 2 and at 40 nodes with N = 2 (map seed 31337), the sizes and teams of the
+test's misses on small maps; `structure` prints how the reference buildings differ from the
+generated families (dead ends, edge travel times).
+
 Run one policy over a set (`run`), each case through `patrol_sim.evaluation.evaluate` (run k
 uses seed `--seed + k`, so every policy sees the same start nodes), one JSON line per run; then
 compare policies (`table`):
@@ -49,7 +54,7 @@ ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
                         ROOT.parent / "shared/reference/patrolling_sim_maps")
 TEAMS = (2, 4, 8)
-TEST_MAP_SEED, VALIDATION_MAP_SEED = 4242, 777
+TEST_MAP_SEED, VALIDATION_MAP_SEED, SMALL_MAP_SEED = 4242, 777, 31337
 AGI_TOLERANCE = 1.03
 
 
@@ -77,9 +82,32 @@ def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
         for family in FAMILIES:
             doc = generate_map(family, 50, VALIDATION_MAP_SEED)
             out.append((f"{family}-50/4", map_from_dict(doc), 4))
+    elif which == "small":  # a diagnostic of the test's misses on small maps, never a choice
+        for nodes, robots in ((12, 4), (12, 2), (40, 2)):
+            for family in FAMILIES:
+                doc = generate_map(family, nodes, SMALL_MAP_SEED)
+                out.append((f"{family}-{nodes}/{robots}", map_from_dict(doc), robots))
     else:
-        raise SystemExit(f"zero_shot: unknown set '{which}' (test, validation)")
+        raise SystemExit(f"zero_shot: unknown set '{which}' (test, validation, small)")
     return out
+
+
+def structure(args) -> int:
+    """How the reference buildings differ from the generated families: the share of dead ends
+    (patrol nodes with one neighbour) and the mean travel time of an edge."""
+    def row(name, maps):
+        leaves = [sum(len(n) == 1 for n in m.neighbours) / m.num_patrol for m in maps]
+        travel = [statistics.fmean(e.length for e in m.action_edges.values()) for m in maps]
+        print(f"| {name} | {statistics.fmean(leaves):.2f} ({min(leaves):.2f}–{max(leaves):.2f}) "
+              f"| {statistics.fmean(travel):.1f} |")
+
+    print("| map | dead ends (share of nodes) | mean edge travel |\n|---|---|---|")
+    for path in sorted(reference_dir(args.reference).glob("*.graph")):
+        row(path.stem, [load_map(path)])
+    for family in FAMILIES:  # map seeds 0-4 at 12, 40 and 80 nodes
+        row(f"{family} (generated)", [map_from_dict(generate_map(family, n, seed))
+                                      for n in (12, 40, 80) for seed in range(5)])
+    return 0
 
 
 def run(args) -> int:
@@ -204,7 +232,7 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run one policy over a set of cases")
     p.add_argument("--policy", required=True, help="policy spec, e.g. gat_mat:model=universal")
-    p.add_argument("--set", default="test", help="test (default) or validation")
+    p.add_argument("--set", default="test", help="test (default), validation or small")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=50000)
@@ -225,6 +253,11 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=60000)
     p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
     p.set_defaults(func=calibrate)
+    p = sub.add_parser("structure", help="dead ends and edge travel times of the reference "
+                       "buildings and the generated families")
+    p.add_argument("--reference",
+                   help="patrolling_sim's map folder (default: shared/reference/...)")
+    p.set_defaults(func=structure)
     p = sub.add_parser("table", help="compare policies: the first file against the second")
     p.add_argument("files", nargs="+", help="run files; the second one is the baseline")
     p.set_defaults(func=table)

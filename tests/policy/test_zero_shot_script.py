@@ -34,6 +34,26 @@ def test_test_cases_are_every_team_that_fits_and_two_sizes_per_family():
         for n, r in ((40, 4), (120, 8))}
 
 
+def test_the_small_diagnostic_set_has_the_sizes_and_teams_it_names():
+    zs = _module()
+    small = zs.cases("small", DATA)
+    assert len(small) == 3 * 5
+    for label, patrol_map, robots in small:
+        nodes, team = label.split("-")[1].split("/")
+        assert patrol_map.num_patrol == int(nodes) and robots == int(team)
+
+
+def test_structure_counts_dead_ends_and_edge_travel(capsys):
+    zs = _module()
+    assert zs.main(["structure", "--reference", str(DATA)]) == 0
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in capsys.readouterr().out.splitlines()}
+    # 1r5: nodes 0, 2, 3, 6, 8, 9 and 11 have one neighbour (7 of 12); its 11 edges take
+    # 1 + 7 + 4 + 4 + 2 + 2 + 3 + 4 + 8 + 7 + 1 = 43 steps, 3.9 on average
+    assert rows["1r5"] == "| 1r5 | 0.58 (0.58–0.58) | 3.9 |"
+    assert rows["grid"].startswith("| grid | 0.00 ") and "| 6.0 |" in rows["grid"]
+    assert rows["ring (generated)"].startswith("| ring (generated) | 0.00 (0.00–0.00)")
+
+
 def test_calibration_takes_the_largest_temperature_meeting_the_target_on_every_case():
     zs = _module()
     greedy = _runs({"a": [(100.0, 10.0), (100.0, 10.0)], "b": [(50.0, 5.0), (50.0, 5.0)]})
