@@ -256,9 +256,8 @@ def _run_train(args):
     if args.init and args.resume:
         raise CLIError("--init starts a training and --resume continues one: give one of them")
     robots, robots_max = args.robots
-    init = _init_shape(args, PPOConfig()) if args.init else {}
-    if args.resume:
-        init = _resumed_shape(args, PPOConfig())
+    init = (_init_shape(args, PPOConfig()) if args.init
+            else _resumed_shape(args, PPOConfig()) if args.resume else {})
     cfg = PPOConfig(map=args.map or "", robots=robots,
                     robots_max=robots_max if robots_max > robots else 0,
                     families=args.families or "", nodes_min=args.nodes[0], nodes_max=args.nodes[1],
