@@ -9,6 +9,12 @@ Two sets of (map, team) cases, both fixed before the model was evaluated on them
 - `validation`: one generated map of each family at 50 nodes, map seed 777, N = 4 (where the
   default temperature and target rule are chosen; never the test cases).
 
+Their generated maps come from the five families of the universal training (`SET_FAMILIES`),
+fixed before the `wing` family was added. Two more sets have wing maps: `validation-wing`
+(map seed 777: 50 nodes with N = 4, 20 nodes with N = 2), for choosing among models trained
+with wing maps, and `wing`, a diagnostic (map seed 31337: 12 nodes with N = 2 and 4, 27 with
+N = 4 and 8, 40 with N = 2 and 4). `--set a,b` takes the cases of both.
+
 And `small`, a diagnostic that decides nothing: one generated map of each family at 12 nodes
 with N = 4 and N = 2 and at 40 nodes with N = 2 (map seed 31337), the sizes and teams of the
 test's misses on small maps; `structure` prints how the reference buildings differ from the
@@ -54,6 +60,10 @@ ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
                         ROOT.parent / "shared/reference/patrolling_sim_maps")
 TEAMS = (2, 4, 8)
+# the sets' generated maps come from the five families the universal model was trained on; the
+# sets were fixed before the `wing` family existed and stay as they were
+SET_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
+SETS = ("test", "validation", "validation-wing", "small", "wing")
 TEST_MAP_SEED, VALIDATION_MAP_SEED, SMALL_MAP_SEED = 4242, 777, 31337
 AGI_TOLERANCE = 1.03
 
@@ -67,7 +77,10 @@ def reference_dir(given: str | None) -> Path:
 
 
 def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
-    """(label, map, robots) of every case of the set, in a fixed order."""
+    """(label, map, robots) of every case of the set (or of several, comma-separated, one after
+    the other), in a fixed order."""
+    if "," in which:
+        return [case for part in which.split(",") for case in cases(part, reference)]
     out = []
     if which == "test":
         for path in sorted(reference.glob("*.graph")):
@@ -75,20 +88,28 @@ def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
             out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
                     if patrol_map.num_patrol >= 2 * n]
         for nodes, robots in ((40, 4), (120, 8)):
-            for family in FAMILIES:
+            for family in SET_FAMILIES:
                 doc = generate_map(family, nodes, TEST_MAP_SEED)
                 out.append((f"{family}-{nodes}/{robots}", map_from_dict(doc), robots))
     elif which == "validation":
-        for family in FAMILIES:
+        for family in SET_FAMILIES:
             doc = generate_map(family, 50, VALIDATION_MAP_SEED)
             out.append((f"{family}-50/4", map_from_dict(doc), 4))
+    elif which == "validation-wing":  # the wing family's validation maps (map seed 777)
+        for nodes, robots in ((50, 4), (20, 2)):
+            doc = generate_map("wing", nodes, VALIDATION_MAP_SEED)
+            out.append((f"wing-{nodes}/{robots}", map_from_dict(doc), robots))
     elif which == "small":  # a diagnostic of the test's misses on small maps, never a choice
         for nodes, robots in ((12, 4), (12, 2), (40, 2)):
-            for family in FAMILIES:
+            for family in SET_FAMILIES:
                 doc = generate_map(family, nodes, SMALL_MAP_SEED)
                 out.append((f"{family}-{nodes}/{robots}", map_from_dict(doc), robots))
+    elif which == "wing":  # a diagnostic: does the wing family reproduce the test's misses?
+        for nodes, robots in ((12, 2), (12, 4), (27, 4), (27, 8), (40, 2), (40, 4)):
+            doc = generate_map("wing", nodes, SMALL_MAP_SEED)
+            out.append((f"wing-{nodes}/{robots}", map_from_dict(doc), robots))
     else:
-        raise SystemExit(f"zero_shot: unknown set '{which}' (test, validation, small)")
+        raise SystemExit(f"zero_shot: unknown set '{which}' ({', '.join(SETS)})")
     return out
 
 
@@ -217,7 +238,7 @@ def calibrate(args) -> int:
             if not out.exists():
                 run(argparse.Namespace(
                     policy=f"gat_mat:model={args.model},temperature={t:g},targets={rule}",
-                    set="validation", runs=args.runs, steps=args.steps, seed=args.seed,
+                    set=args.set, runs=args.runs, steps=args.steps, seed=args.seed,
                     shard="0/1", reference=None, out=str(out)))
             candidates[rule, t] = read_runs(str(out))[1]
             print(f"targets {rule}, T = {t:g}: worst-case AGI ratio to the baseline "
@@ -232,7 +253,9 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("run", help="run one policy over a set of cases")
     p.add_argument("--policy", required=True, help="policy spec, e.g. gat_mat:model=universal")
-    p.add_argument("--set", default="test", help="test (default), validation or small")
+    p.add_argument("--set", default="test",
+                   help=f"which cases: {', '.join(SETS)} or several, comma-separated "
+                        f"(default: test)")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=50000)
@@ -248,6 +271,9 @@ def main(argv=None) -> int:
     p.add_argument("--targets", default="shared,exclusive",
                    help="target rules to try (comma-separated: shared, exclusive)")
     p.add_argument("--baseline", required=True, help="the baseline's validation run file")
+    p.add_argument("--set", default="validation",
+                   help="the validation cases (default: validation; validation,validation-wing "
+                        "adds the wing family's)")
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--seed", type=int, default=60000)

@@ -44,7 +44,7 @@ def test_a_seed_gives_one_map_and_other_seeds_other_maps(family):
 def _corridors(data):
     g = nx.Graph()
     g.add_nodes_from(data["nodes"])
-    g.add_edges_from((u, v) for u, v, _ in data["edges"])
+    g.add_edges_from((u, v, {"weight": w}) for u, v, w in data["edges"])
     return g
 
 
@@ -82,6 +82,22 @@ def test_the_families_have_their_shapes(seed):
     # geometric: only points within the radius (at most 30) are joined
     geo = generate_map("geometric", 60, seed)
     assert max(w for _, _, w in geo["edges"]) <= 30
+    # wing: no waypoints; 35-55 % of the nodes are rooms, dead ends off a corridor node (one
+    # that is not a dead end itself); the corridors (the rest) are a tree with a few loops
+    # (at most 15 % of the corridor nodes) and short: corridor steps 2-9, rooms 1-6 deep,
+    # loops at most 16
+    wing = generate_map("wing", 60, seed)
+    g = _corridors(wing)
+    assert all(_patrol(wing, v) for v in g)
+    rooms = [v for v in g if g.degree(v) == 1]
+    assert 0.35 * 60 - 1 <= len(rooms) <= 0.55 * 60 + 1
+    assert all(g.degree(next(iter(g[r]))) >= 2 for r in rooms)
+    corridor = g.subgraph(v for v in g if v not in rooms)
+    assert nx.is_connected(corridor)
+    loops = corridor.number_of_edges() - corridor.number_of_nodes() + 1
+    assert 0 <= loops <= 0.15 * corridor.number_of_nodes() + 0.5
+    assert all(1 <= g.edges[r, next(iter(g[r]))]["weight"] <= 6 for r in rooms)
+    assert max(w for _, _, w in wing["edges"]) <= 16
 
 
 @pytest.mark.parametrize("args", [("castle", 20, 0), ("office", 9, 0), ("grid", 151, 0),

@@ -101,3 +101,18 @@ def test_table_ratio_its_paired_standard_error_and_the_verdict(tmp_path):
     assert "1.100 ± 0.100" in rows["x/2"] and rows["x/2"].rstrip().endswith("no |")
     assert "1.500 ± 0.000" in rows["y/2"]
     assert "mine: 0 of 2 cases meet" in proc.stdout
+
+
+def test_the_wing_sets_have_their_maps_and_a_comma_joins_sets():
+    zs = _module()
+    # the fixed sets keep the five families they were chosen with
+    assert zs.SET_FAMILIES == ("office", "grid", "ring", "tree", "geometric")
+    assert not any(label.startswith("wing") for label, _, _ in zs.cases("validation", DATA))
+    both = zs.cases("validation,validation-wing", DATA)
+    assert [label for label, _, _ in both] == [
+        f"{f}-50/4" for f in zs.SET_FAMILIES] + ["wing-50/4", "wing-20/2"]
+    for label, patrol_map, robots in both[5:] + zs.cases("wing", DATA):
+        nodes, team = label.split("-")[1].split("/")
+        assert patrol_map.name.startswith(f"wing-{nodes}-s")
+        assert patrol_map.num_patrol == int(nodes) and robots == int(team)
+    assert len(zs.cases("wing", DATA)) == 6

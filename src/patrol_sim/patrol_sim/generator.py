@@ -20,6 +20,9 @@ Families:
   joins an earlier one in one of the four compass directions.
 - `geometric`: a random geometric graph: points uniform in a square, joined within a radius
   (an open site); redrawn until connected.
+- `wing`: a lab floor or a hospital wing, like patrolling_sim's DIAG_labs, 1r5 and cumberland:
+  short corridors branching (as in `tree`, 2 to 9 steps) and closing a few loops, with rooms
+  off the corridor nodes as dead ends (35 to 55 % of the patrol nodes).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ import numpy as np
 
 from patrol_sim.maps import map_from_dict
 
-FAMILIES = ("office", "grid", "ring", "tree", "geometric")
+FAMILIES = ("office", "grid", "ring", "tree", "geometric", "wing")
 MIN_NODES, MAX_NODES = 10, 150
 MAX_TRAVEL = 40  # steps: the longest action edge of a generated map
 
@@ -214,6 +217,13 @@ _DIRECTIONS = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))
 
 
 def _tree(b: _Builder, nodes: int, rng) -> None:
+    _grow_corridors(b, nodes, rng, shortest=3, longest=25)
+
+
+def _grow_corridors(b: _Builder, nodes: int, rng, shortest: int, longest: int):
+    """A tree of `nodes` patrol nodes: each joins an earlier one in a free compass direction,
+    `shortest`..`longest` steps away. Returns (node -> compass directions still open, the
+    corridors as segments)."""
     ids = [b.node(0.0, 0.0)]
     free = {0: list(range(4))}  # node -> compass directions still open
     segments: list[tuple[float, float, float, float]] = []
@@ -224,7 +234,7 @@ def _tree(b: _Builder, nodes: int, rng) -> None:
         for attempt in range(30):  # a branch that would cross or touch another is redrawn
             parent = open_nodes[int(rng.choice(len(open_nodes), p=weights / weights.sum()))]
             d = free[parent][int(rng.integers(len(free[parent])))]
-            step = _uniform_int(rng, 3, 25)
+            step = _uniform_int(rng, shortest, longest)
             (x, y), (dx, dy) = b.xy[parent], _DIRECTIONS[d]
             seg = (x, y, x + dx * step, y + dy * step)
             if attempt == 29 or not any(_too_close(seg, other) for other in segments):
@@ -235,6 +245,7 @@ def _tree(b: _Builder, nodes: int, rng) -> None:
         segments.append(seg)
         free[child] = [k for k in range(4) if k != (d + 2) % 4]
         ids.append(child)
+    return free, segments
 
 
 def _too_close(a, b, gap: float = 2.0) -> bool:
@@ -289,5 +300,40 @@ def _spread_points(rng, count: int, side: float, gap: float) -> np.ndarray:
     return np.asarray(pts)
 
 
+# -- wing ---------------------------------------------------------------------------------------
+def _wing(b: _Builder, nodes: int, rng) -> None:
+    rooms = int(round(nodes * rng.uniform(0.35, 0.55)))
+    corridor = nodes - rooms
+    free, segments = _grow_corridors(b, corridor, rng, shortest=2, longest=9)
+    # a few loops: corridor nodes close in space but far apart along the corridors
+    tree = nx.Graph((u, v) for u, v, _ in b.edges)
+    hops = dict(nx.all_pairs_shortest_path_length(tree))
+    xy = np.asarray(b.xy)
+    pairs = [(i, j) for i in range(corridor) for j in range(i + 1, corridor)
+             if hops[i][j] >= 4 and 2.0 <= np.hypot(*(xy[i] - xy[j])) <= 16.0]
+    loops = int(round(corridor * rng.uniform(0.0, 0.15)))
+    for k in rng.permutation(len(pairs))[:loops]:
+        b.edge(*pairs[int(k)])
+    # rooms: dead ends off the corridor nodes, each in an open compass direction, spread so
+    # that a corridor node gets a second room only when every one has a first; a room that
+    # would touch a corridor or another room is redrawn
+    count = dict.fromkeys(range(corridor), 0)
+    for _ in range(rooms):
+        open_nodes = [v for v in range(corridor) if free[v]]
+        fewest = min(count[v] for v in open_nodes)
+        pool = [v for v in open_nodes if count[v] == fewest]
+        for attempt in range(30):
+            v = pool[int(rng.integers(len(pool)))]
+            d = free[v][int(rng.integers(len(free[v])))]
+            depth = _uniform_int(rng, 1, 6)
+            (x, y), (dx, dy) = b.xy[v], _DIRECTIONS[d]
+            seg = (x, y, x + dx * depth, y + dy * depth)
+            if attempt == 29 or not any(_too_close(seg, other, gap=1.0) for other in segments):
+                break
+        free[v].remove(d)
+        b.edge(v, b.node(seg[2], seg[3]), depth)
+        segments.append(seg)
+        count[v] += 1
+
 _BUILDERS = {"office": _office, "grid": _grid, "ring": _ring, "tree": _tree,
-             "geometric": _geometric}
+             "geometric": _geometric, "wing": _wing}
