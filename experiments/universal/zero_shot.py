@@ -31,7 +31,7 @@ compare policies (`table`):
     python experiments/universal/zero_shot.py calibrate --model universal.pt \
         --baseline val/greedy.jsonl --out-dir val/universal
 
-`calibrate` runs the model on the validation set at each target rule and temperature (10 runs,
+`calibrate` runs the model on the validation set (`--set`) at each target rule and temperature (10 runs,
 T = 3000, seeds 60000+) and applies the rule fixed before the test runs: the largest
 temperature at which every validation case has AGI at most 1.03 x greedy's and H_G above
 greedy's (the shared rule first at equal temperatures); if none, the one with the smallest
@@ -40,7 +40,8 @@ worst-case AGI ratio.
 `--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes.
 The table gives each policy's mean AGI and H_G per case, the AGI ratio to the baseline (the
 second file; its standard error from the paired per-seed differences) and whether the case
-meets the target (AGI at most 1.03 x the baseline's and H_G above it).
+meets the target (AGI at most 1.03 x the baseline's and H_G above it); its last line counts
+the cases that meet and gives the mean AGI ratio over them all.
 """
 
 from __future__ import annotations
@@ -169,6 +170,7 @@ def table(args) -> int:
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     passed = total = 0
+    ratios = []
     # reference maps first, then generated ones, each by name and team size
     order = lambda c: ("-" in c, c.rsplit("/", 1)[0], int(c.rsplit("/", 1)[1]))
     for case in sorted(mine, key=order):
@@ -184,10 +186,12 @@ def table(args) -> int:
         ok = agi_mine <= AGI_TOLERANCE * agi_base and hg_mine > hg_base
         passed += ok
         total += 1
+        ratios.append(agi_mine / agi_base)
         cells += [f"{agi_mine / agi_base:.3f} ± {se:.3f}", "yes" if ok else "no"]
         print("| " + " | ".join(cells) + " |")
     print(f"\n{name}: {passed} of {total} cases meet AGI <= {AGI_TOLERANCE} x {base_name} "
-          f"and H_G above it")
+          f"and H_G above it; mean AGI ratio {statistics.fmean(ratios):.4f}" if ratios else
+          f"\n{name}: no case with runs in every file")
     return 0
 
 

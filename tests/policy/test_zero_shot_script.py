@@ -101,6 +101,7 @@ def test_table_ratio_its_paired_standard_error_and_the_verdict(tmp_path):
     assert "1.100 ± 0.100" in rows["x/2"] and rows["x/2"].rstrip().endswith("no |")
     assert "1.500 ± 0.000" in rows["y/2"]
     assert "mine: 0 of 2 cases meet" in proc.stdout
+    assert "mean AGI ratio 1.3000" in proc.stdout  # (1.1 + 1.5) / 2
 
 
 def test_the_wing_sets_have_their_maps_and_a_comma_joins_sets():
