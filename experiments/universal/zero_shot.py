@@ -31,8 +31,8 @@ compare policies (`table`):
     python experiments/universal/zero_shot.py calibrate --model universal.pt \
         --baseline val/greedy.jsonl --out-dir val/universal
 
-`calibrate` runs the model on the validation set (`--set`) at each target rule and temperature (10 runs,
-T = 3000, seeds 60000+) and applies the rule fixed before the test runs: the largest
+`calibrate` runs the model on the validation set (`--set`) at each target rule and temperature
+(10 runs, T = 3000, seeds 60000+) and applies the rule fixed before the test runs: the largest
 temperature at which every validation case has AGI at most 1.03 x greedy's and H_G above
 greedy's (the shared rule first at equal temperatures); if none, the one with the smallest
 worst-case AGI ratio.
