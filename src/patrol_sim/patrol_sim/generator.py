@@ -335,5 +335,6 @@ def _wing(b: _Builder, nodes: int, rng) -> None:
         segments.append(seg)
         count[v] += 1
 
+
 _BUILDERS = {"office": _office, "grid": _grid, "ring": _ring, "tree": _tree,
              "geometric": _geometric, "wing": _wing}
