@@ -18,7 +18,7 @@ import time
 import tempfile
 from pathlib import Path
 
-from patrol_sim.generator import FAMILIES, generate_map
+from patrol_sim.generator import generate_map
 from patrol_sim.maps import map_yaml
 from patrol_sim.tour import patrol_walk
 
@@ -43,8 +43,9 @@ def main():
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--groups", default="1,4,16")
     args = ap.parse_args()
-    dist = dict(map="", families=",".join(FAMILIES), nodes_min=10, nodes_max=60, robots=2,
-                robots_max=6, map_pool=12)
+    # the five families its figures in docs/universal.md were measured over (before `wing`)
+    dist = dict(map="", families="office,grid,ring,tree,geometric", nodes_min=10, nodes_max=60,
+                robots=2, robots_max=6, map_pool=12)
     trainers = {f"distribution, envs_per_map {g}": Trainer(PPOConfig(**NET, **dist, envs_per_map=g))
                 for g in map(int, args.groups.split(","))}
     for tr in trainers.values():  # search every pool map's walk before timing
