@@ -77,6 +77,12 @@ def reference_dir(given: str | None) -> Path:
                      f"{', '.join(map(str, REFERENCE_CANDIDATES))}); give --reference DIR")
 
 
+def generated(families, sizes, seed: int) -> list[tuple[str, object, int]]:
+    """One case per (patrol nodes, robots) of `sizes` and family, sizes first."""
+    return [(f"{family}-{nodes}/{robots}", map_from_dict(generate_map(family, nodes, seed)),
+             robots) for nodes, robots in sizes for family in families]
+
+
 def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
     """(label, map, robots) of every case of the set (or of several, comma-separated, one after
     the other), in a fixed order."""
@@ -88,27 +94,16 @@ def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
             patrol_map = load_map(path)
             out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
                     if patrol_map.num_patrol >= 2 * n]
-        for nodes, robots in ((40, 4), (120, 8)):
-            for family in SET_FAMILIES:
-                doc = generate_map(family, nodes, TEST_MAP_SEED)
-                out.append((f"{family}-{nodes}/{robots}", map_from_dict(doc), robots))
+        out += generated(SET_FAMILIES, ((40, 4), (120, 8)), TEST_MAP_SEED)
     elif which == "validation":
-        for family in SET_FAMILIES:
-            doc = generate_map(family, 50, VALIDATION_MAP_SEED)
-            out.append((f"{family}-50/4", map_from_dict(doc), 4))
-    elif which == "validation-wing":  # the wing family's validation maps (map seed 777)
-        for nodes, robots in ((50, 4), (20, 2)):
-            doc = generate_map("wing", nodes, VALIDATION_MAP_SEED)
-            out.append((f"wing-{nodes}/{robots}", map_from_dict(doc), robots))
+        out += generated(SET_FAMILIES, ((50, 4),), VALIDATION_MAP_SEED)
+    elif which == "validation-wing":  # the wing family's validation maps
+        out += generated(("wing",), ((50, 4), (20, 2)), VALIDATION_MAP_SEED)
     elif which == "small":  # a diagnostic of the test's misses on small maps, never a choice
-        for nodes, robots in ((12, 4), (12, 2), (40, 2)):
-            for family in SET_FAMILIES:
-                doc = generate_map(family, nodes, SMALL_MAP_SEED)
-                out.append((f"{family}-{nodes}/{robots}", map_from_dict(doc), robots))
+        out += generated(SET_FAMILIES, ((12, 4), (12, 2), (40, 2)), SMALL_MAP_SEED)
     elif which == "wing":  # a diagnostic: does the wing family reproduce the test's misses?
-        for nodes, robots in ((12, 2), (12, 4), (27, 4), (27, 8), (40, 2), (40, 4)):
-            doc = generate_map("wing", nodes, SMALL_MAP_SEED)
-            out.append((f"wing-{nodes}/{robots}", map_from_dict(doc), robots))
+        out += generated(("wing",), ((12, 2), (12, 4), (27, 4), (27, 8), (40, 2), (40, 4)),
+                         SMALL_MAP_SEED)
     else:
         raise SystemExit(f"zero_shot: unknown set '{which}' ({', '.join(SETS)})")
     return out
