@@ -182,7 +182,7 @@ def table(args) -> int:
         passed += ok
         total += 1
         ratios.append(agi_mine / agi_base)
-        cells += [f"{agi_mine / agi_base:.3f} ± {se:.3f}", "yes" if ok else "no"]
+        cells += [f"{ratios[-1]:.3f} ± {se:.3f}", "yes" if ok else "no"]
         print("| " + " | ".join(cells) + " |")
     print(f"\n{name}: {passed} of {total} cases meet AGI <= {AGI_TOLERANCE} x {base_name} "
           f"and H_G above it; mean AGI ratio {statistics.fmean(ratios):.4f}" if ratios else
