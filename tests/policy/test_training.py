@@ -139,6 +139,23 @@ def test_stop_after_is_the_start_of_the_planned_training(tmp_path):
         assert (va - vb).abs().max().item() < 1e-5, ka
 
 
+def test_max_minutes_counts_the_time_of_every_sitting(tmp_path):
+    """The wall-time budget is the training's, over resumes: a budget the earlier sittings
+    spent stops a resume before any update; a larger one lets it go on to the planned end."""
+    cfg = dict(map="grid", robots=3, seed=6, episodes=6, num_envs=2, steps=60, threads=1)
+    out = tmp_path / "budget.pt"
+    first = Trainer(PPOConfig(**cfg, max_minutes=1e-9))  # spent by the first update
+    first.train(out, progress=False)
+    assert first.update_index == 1 and first.episodes_done == 2
+    spent = Trainer(PPOConfig(**cfg, max_minutes=first.wall_s / 60.0), resume=str(out))
+    spent.train(out, progress=False)
+    assert spent.update_index == 1 and spent.episodes_done == 2
+    assert len(list(csv.DictReader(open(out.with_suffix(".csv"))))) == 1
+    more = Trainer(PPOConfig(**cfg, max_minutes=60.0), resume=str(out))
+    more.train(out, progress=False)
+    assert more.episodes_done == 6 and more.wall_s > first.wall_s
+
+
 def test_part_episode_rollouts_update_within_episodes_and_resume_between_them(tmp_path):
     """rollout_steps: three updates per batch of 240-step episodes, AGI logged where episodes
     end, the lr annealed over all updates; a stop falls between episodes, so resuming it
