@@ -57,6 +57,8 @@ from patrol_sim.evaluation import evaluate, resolve_policies
 from patrol_sim.generator import FAMILIES, generate_map
 from patrol_sim.maps import load_map, map_from_dict
 
+from patrol_policy import calibration
+
 ROOT = Path(__file__).resolve().parents[2]
 REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
                         ROOT.parent / "shared/reference/patrolling_sim_maps")
@@ -129,6 +131,8 @@ def structure(args) -> int:
 
 def run(args) -> int:
     spec = resolve_policies([args.policy])[0]
+    if getattr(args, "calibrate", False) and spec.name != "gat_mat":
+        raise SystemExit("zero_shot: --calibrate is for gat_mat policies")
     todo = cases(args.set, reference_dir(args.reference))
     index, _, count = args.shard.partition("/")
     todo = todo[int(index)::int(count or 1)]
@@ -136,15 +140,22 @@ def run(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     with out.open("a") as f:
         for label, patrol_map, robots in todo:
-            results = evaluate(patrol_map, robots, [spec], args.runs, args.steps, args.seed)
-            for k, r in enumerate(results[spec.label]):
+            case_spec, chosen = spec, {}
+            if getattr(args, "calibrate", False):  # `patrol calibrate`'s rule and defaults
+                c = calibration.calibrate(patrol_map, robots, spec.params["model"])
+                chosen = {"temperature": c.chosen.temperature, "targets": c.chosen.targets}
+                case_spec = calibration.gat_spec(spec.params["model"], **chosen)
+            results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed)
+            for k, r in enumerate(results[case_spec.label]):
                 f.write(json.dumps({"case": label, "policy": args.policy, "seed": args.seed + k,
                                     "steps": args.steps, "agi": r.metrics.agi,
-                                    "entropy": r.metrics.entropy}) + "\n")
+                                    "entropy": r.metrics.entropy, **chosen}) + "\n")
             f.flush()
-            batch = results[spec.label]
+            batch = results[case_spec.label]
             print(f"{label}: AGI {statistics.fmean(r.metrics.agi for r in batch):.2f} "
-                  f"H_G {statistics.fmean(r.metrics.entropy for r in batch):.2f}", flush=True)
+                  f"H_G {statistics.fmean(r.metrics.entropy for r in batch):.2f}"
+                  + (f" (calibrated: T = {chosen['temperature']:g}, {chosen['targets']})"
+                     if chosen else ""), flush=True)
     return 0
 
 
@@ -258,6 +269,9 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--seed", type=int, default=50000)
+    p.add_argument("--calibrate", action="store_true",
+                   help="gat_mat only: before each case, choose the temperature and target "
+                        "rule for it as `patrol calibrate` does with its defaults")
     p.add_argument("--shard", default="0/1", help="I/K: every K-th case from the I-th")
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")

@@ -36,6 +36,7 @@ setup(
             "train = patrol_policy.commands:train_command",
             "reproduce = patrol_policy.commands:reproduce_command",
             "frontier = patrol_policy.commands:frontier_command",
+            "calibrate = patrol_policy.commands:calibrate_command",
             "launch = patrol_policy.launcher:launch_command",
         ],
     },

@@ -1,4 +1,5 @@
-"""`patrol train`, `patrol reproduce`, `patrol frontier` (entry points in `patrol.commands`)."""
+"""`patrol train`, `patrol reproduce`, `patrol frontier`, `patrol calibrate` (entry points in
+`patrol.commands`)."""
 
 from __future__ import annotations
 
@@ -630,3 +631,87 @@ def _frontier_attack_plot(summary, labels, sweeps, ideal, title, path):
     fig.tight_layout()
     fig.savefig(path, format="png", dpi=120)
     plt.close(fig)
+
+
+# -- patrol calibrate -----------------------------------------------------------------------
+def _rule_list(text: str) -> list[str]:
+    from patrol_policy.plugin import TARGET_RULES
+
+    rules = [r.strip() for r in text.split(",") if r.strip()]
+    bad = [r for r in rules if r not in TARGET_RULES]
+    if not rules or bad:
+        raise argparse.ArgumentTypeError(f"expected comma-separated target rules "
+                                         f"({', '.join(TARGET_RULES)}), got '{text}'")
+    return list(dict.fromkeys(rules))
+
+
+def calibrate_command(sub, name):
+    from patrol_policy import calibration as cal
+
+    p = sub.add_parser(name, help="choose a model's temperature for one map and team by "
+                       "simulation against greedy (no training) and write a model file that "
+                       "runs at it")
+    p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    p.add_argument("--robots", type=positive_int, required=True, help="team size N")
+    p.add_argument("--model", default="",
+                   help="model file or bundled model name (default: the one gat_mat takes for "
+                   "this map and team)")
+    p.add_argument("--temperature", type=_float_list, default=list(cal.TEMPERATURES),
+                   help="comma-separated candidate temperatures (default "
+                   + ",".join(f"{t:g}" for t in cal.TEMPERATURES) + ")")
+    p.add_argument("--targets", type=_rule_list, default=None,
+                   help="comma-separated target rules to try (default: the model's own)")
+    p.add_argument("--budget", type=_positive_float, default=cal.BUDGET,
+                   help=f"the most AGI allowed, as a multiple of the baseline's (default "
+                   f"{cal.BUDGET:g})")
+    p.add_argument("--baseline", default="greedy",
+                   help="the strategy the budget refers to, NAME[:k=v,...] (default greedy)")
+    p.add_argument("--runs", type=positive_int, default=cal.RUNS,
+                   help=f"runs per candidate (default {cal.RUNS})")
+    p.add_argument("--steps", type=positive_int, default=cal.STEPS,
+                   help=f"horizon T (default {cal.STEPS})")
+    p.add_argument("--seed", type=any_int, default=cal.SEED,
+                   help=f"base seed; run k uses seed + k (default {cal.SEED})")
+    p.add_argument("--out", required=True, help="the calibrated model file to write (.pt)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(run=_run_calibrate)
+
+
+def _run_calibrate(args):
+    from tqdm import tqdm
+
+    from patrol_sim.commands import load_team_map
+
+    from patrol_policy.calibration import calibrate, calibration_markdown
+    from patrol_policy.checkpoint import save_checkpoint
+    from patrol_policy.plugin import load_cached, model_targets, resolve_model
+
+    m = load_team_map(args)
+    out = Path(args.out)
+    if out.suffix != ".pt":
+        raise CLIError(f"--out must name a .pt file, got '{args.out}'")
+    source, note = resolve_model(args.model, m.name, args.robots)
+    if source.exists() and out.exists() and out.resolve() == source.resolve():
+        raise CLIError(f"--out '{args.out}' is the model being calibrated; write a new file")
+    (net, _), meta = load_cached(source)
+    if note:
+        print(note, file=sys.stderr)
+    rules = args.targets or [model_targets(meta, net, "")]
+    temps = list(dict.fromkeys(args.temperature))
+    total = args.runs * (1 + len(temps) * len(rules))
+    with tqdm(total=total, desc="calibrate", unit="run", disable=args.no_progress or None,
+              file=sys.stderr, dynamic_ncols=True) as bar:
+        result = calibrate(m, args.robots, str(source), temps, rules, args.budget,
+                           args.baseline, args.runs, args.steps, args.seed,
+                           progress=lambda label, run: bar.update(1))
+    record = result.record()
+    record["model"] = args.model or source.stem
+    record["command"] = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    calibrated = dict(meta, temperature=result.chosen.temperature,
+                      targets=result.chosen.targets, calibration=record)
+    save_checkpoint(out, net, calibrated)
+    print(f"map {m.name}, {args.robots} robots; model {record['model']}")
+    print(calibration_markdown(result), end="")
+    print(f"wrote {out} (gat_mat:model={out} runs at temperature "
+          f"{result.chosen.temperature:g}, targets {result.chosen.targets})")
+    return 0

@@ -69,12 +69,16 @@ def attack_durations_for(patrol_map: PatrolMap, robots: int, durations=None) -> 
 
 def run_one(patrol_map: PatrolMap, robots: int, spec: PolicySpec, seed: int, steps: int,
             order: str = "id", start_nodes=None, trace: bool = False,
-            bin_width: int = DEFAULT_ENTROPY_BIN, attack_durations=None) -> RunResult:
-    """One seeded run, with its attack figures (`attack_durations`; None = the map's default)."""
+            bin_width: int = DEFAULT_ENTROPY_BIN, attack_durations=None,
+            attacks: bool = True) -> RunResult:
+    """One seeded run, with its attack figures (`attack_durations`; None = the map's default)
+    unless `attacks` is false (they cost more than a greedy run itself)."""
     engine = Engine(patrol_map, robots, seed=seed, steps=steps, start_nodes=start_nodes,
                     order=order, trace=trace, bin_width=bin_width)
     result = run_episode(engine, spec.build(patrol_map, robots, seed), spec.name, spec.params,
                          spec.label)
+    if not attacks:
+        return result
     return add_attacks(result, attack_durations_for(patrol_map, robots, attack_durations))
 
 
@@ -96,16 +100,17 @@ def check_batch(patrol_map: PatrolMap, robots: int, runs: int, steps: int, bin_w
 def evaluate(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec], runs: int, steps: int,
              seed: int = 0, order: str = "id", trace: bool = False,
              bin_width: int = DEFAULT_ENTROPY_BIN, start_nodes=None, progress=None,
-             attack_durations=None) -> dict[str, list[RunResult]]:
-    """Run k of every policy uses seed `seed + k` (so every policy sees the same start nodes)."""
+             attack_durations=None, attacks: bool = True) -> dict[str, list[RunResult]]:
+    """Run k of every policy uses seed `seed + k` (so every policy sees the same start nodes);
+    `attacks` false leaves out the attack figures."""
     check_batch(patrol_map, robots, runs, steps, bin_width)
-    durations = attack_durations_for(patrol_map, robots, attack_durations)
+    durations = attack_durations_for(patrol_map, robots, attack_durations) if attacks else None
     results: dict[str, list[RunResult]] = {}
     for spec in specs:
         batch = []
         for k in range(runs):
             batch.append(run_one(patrol_map, robots, spec, seed + k, steps, order, start_nodes,
-                                 trace, bin_width, durations))
+                                 trace, bin_width, durations, attacks))
             if progress is not None:
                 progress(spec.label, batch[-1])
         results[spec.label] = batch
