@@ -117,3 +117,25 @@ def test_the_wing_sets_have_their_maps_and_a_comma_joins_sets():
         assert patrol_map.name.startswith(f"wing-{nodes}-s")
         assert patrol_map.num_patrol == int(nodes) and robots == int(team)
     assert len(zs.cases("wing", DATA)) == 6
+
+
+def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_path):
+    from patrol_sim.evaluation import run_one
+
+    from patrol_policy.calibration import gat_spec
+
+    out = tmp_path / "cal.jsonl"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
+                           "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
+                           "--runs", "1", "--steps", "300", "--calibrate", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
+    label, patrol_map, robots = _module().cases("small", DATA)[0]
+    assert row["case"] == label and f"calibrated: T = {row['temperature']:g}" in proc.stdout
+    spec = gat_spec("universal", row["temperature"], row["targets"])
+    assert run_one(patrol_map, robots, spec, row["seed"], 300).metrics.agi == row["agi"]
+    refused = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy", "greedy",
+                              "--calibrate", "--out", str(tmp_path / "g.jsonl")],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode != 0 and "--calibrate is for gat_mat" in refused.stderr

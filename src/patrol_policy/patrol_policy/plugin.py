@@ -5,10 +5,12 @@ team size (models/<map>_n<N>.pt) when there is one, else the bundled `universal`
 over generated maps and teams of 2-8, docs/universal.md); a bundled model's name (`universal`,
 `grid_n3`); or a path to a model file from `patrol train` (a name has no folder and no .pt).
 With no model given, the policy's `note` says which one it chose; `patrol eval`, `patrol
-launch` and the policy node show it.
+launch` and the policy node show it. A model file from `patrol calibrate` used on another map
+or team says so in the note too.
 `temperature` divides the logits (lower = more efficient, higher = less predictable); 0 (the
 default) means the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
---default-temperature` after calibration on held-out seeds), or 1 for a model without one. The
+--default-temperature` after calibration on held-out seeds, or by `patrol calibrate` for one
+map and team), or 1 for a model without one. The
 action is drawn from the robot's own random stream, so a run is deterministic given the seed.
 
 `targets` is the decoder's rule for nodes other robots are heading to: "exclusive" masks every
@@ -179,6 +181,12 @@ class GatMatPolicy(Policy):
 
         self.model_path, self.note = resolve_model(self.p.model, patrol_map.name, num_robots)
         (self.net, self.fast), self.meta = load_cached(self.model_path)
+        calibrated = self.meta.get("calibration")  # `patrol calibrate` chose its temperature
+        if calibrated and (calibrated.get("map"), calibrated.get("robots")) != (
+                patrol_map.name, num_robots):
+            self.note = (f"gat_mat: model {self.model_path.name} was calibrated for map "
+                         f"'{calibrated.get('map')}' with {calibrated.get('robots')} robots, "
+                         f"not '{patrol_map.name}' with {num_robots}")
         self.feature_set = self.net.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
         self.temperature = self.p.temperature or model_temperature(self.meta)
