@@ -37,6 +37,10 @@ temperature at which every validation case has AGI at most 1.03 x greedy's and H
 greedy's (the shared rule first at equal temperatures); if none, the one with the smallest
 worst-case AGI ratio.
 
+`run --calibrate` (gat_mat only) first picks each case's temperature and target rule as
+`patrol calibrate` does with its defaults (its own seeds, never the run's) and records them in
+every line of that case.
+
 `--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes.
 The table gives each policy's mean AGI and H_G per case, the AGI ratio to the baseline (the
 second file; its standard error from the paired per-seed differences) and whether the case
