@@ -105,4 +105,6 @@ def test_bundled_models_load_by_name_and_are_deterministic(mapname, robots):
     assert a.visits == b.visits and a.metrics == b.metrics
     assert a.visits != c.visits
     _, meta = load_model(bundled_model_path(mapname, robots))
-    assert meta["map"] == mapname and meta["robots"] == robots
+    # a per-map model was trained on its map and team, or calibrated for them (patrol calibrate)
+    made_for = meta.get("calibration", meta)
+    assert made_for["map"] == mapname and made_for["robots"] == robots

@@ -270,13 +270,13 @@ def test_a_short_training_over_two_families_beats_the_untrained_model_on_held_ou
 
 
 def test_init_can_fine_tune_a_shared_rule_model_under_the_exclusive_rule(tmp_path):
-    path = resolve_model("strip_n2", "strip", 2)[0]
+    path = resolve_model("strip_n2_trained", "strip", 2)[0]
     base, _ = load_model(path)
     assert not base.cfg.exclusive_targets  # trained with the paper's shared rule
     # and written before the rule was a network field: its missing fields read as defaults
     assert "exclusive_targets" not in read_checkpoint(path)["net"]
     out = tmp_path / "tuned.pt"
-    proc = _patrol("train", "--map", "strip", "--robots", "2", "--init", "strip_n2",
+    proc = _patrol("train", "--map", "strip", "--robots", "2", "--init", "strip_n2_trained",
                    "--targets", "exclusive", "--episodes", "2", "--envs", "2", "--steps", "60",
                    "--out", out, "--no-progress", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr

@@ -53,6 +53,35 @@ def test_no_model_given_takes_the_per_map_model_when_one_matches_else_universal(
     assert plugin.resolve_model("grid_n3", "cumberland", 4)[1] == ""  # given: no note
 
 
+def test_strips_per_map_model_is_the_universal_weights_at_its_own_operating_point():
+    """strip_n2 is the universal network, tensor by tensor, with the strip temperature and rule
+    chosen on held-out seeds (docs/universal.md); the model trained on strip alone stays
+    bundled under its own name."""
+    import torch
+
+    strip = read_checkpoint(plugin.resolve_model("", "strip", 2)[0])
+    universal = read_checkpoint(plugin.bundled_model_named("universal"))
+    assert strip["net"] == universal["net"]
+    assert strip["weights"].keys() == universal["weights"].keys()
+    assert all(torch.equal(w, universal["weights"][k]) for k, w in strip["weights"].items())
+    meta = strip["meta"]
+    assert (meta["temperature"], meta["targets"]) == (0.3, "exclusive")
+    record = meta["calibration"]
+    assert (record["map"], record["robots"], record["runs"], record["steps"], record["seed"]) == (
+        "strip", 2, 20, 5000, 1000)
+    trained = read_checkpoint(plugin.bundled_model_named("strip_n2_trained"))
+    assert trained["meta"]["map"] == "strip" and trained["meta"]["robots"] == 2
+    assert trained["meta"]["command"].startswith("patrol train --map strip --robots 2")
+    strip_map = load_map("strip")
+    chosen = make_policy("gat_mat", strip_map, 0, 2, 0)
+    assert chosen.temperature == 0.3 and chosen.exclusive and "per-map model strip_n2" in chosen.note
+    # the same decisions as the universal model asked for at that temperature and rule
+    named = resolve_policies(["gat_mat:model=universal,temperature=0.3,targets=exclusive"])[0]
+    default = resolve_policies(["gat_mat"])[0]
+    a, b = run_one(strip_map, 2, default, 4, 400), run_one(strip_map, 2, named, 4, 400)
+    assert a.intervals == b.intervals and a.metrics == b.metrics
+
+
 def test_the_policy_says_which_model_it_chose_and_runs_like_the_named_one():
     cumberland = load_map(DATA / "cumberland.graph")
     policy = make_policy("gat_mat", cumberland, 0, 4, 0)

@@ -87,7 +87,7 @@ def _gat_mat_spec(tmp_path, map_name, robots) -> str:
 
 @pytest.mark.timeout(240)
 @pytest.mark.skipif(not gat_mat_installed(), reason="the gat_mat policy is not installed")
-@pytest.mark.parametrize("map_name,robots", [("grid", 3), ("irregular", 4)])
+@pytest.mark.parametrize("map_name,robots", [("strip", 2), ("grid", 3), ("irregular", 4)])
 def test_launch_lockstep_gat_mat_equals_offline(stack, tmp_path, map_name, robots):
     spec = _gat_mat_spec(tmp_path, map_name, robots)
     ros, _ = _launch(stack, tmp_path, map_name, robots, [spec], "id", 1, 200)
