@@ -35,7 +35,9 @@ compare policies (`table`):
 (10 runs, T = 3000, seeds 60000+) and applies the rule fixed before the test runs: the largest
 temperature at which every validation case has AGI at most 1.03 x greedy's and H_G above
 greedy's (the shared rule first at equal temperatures); if none, the one with the smallest
-worst-case AGI ratio.
+worst-case AGI ratio. With `--idleness-weights` it sweeps gat_mat's `idleness_weight` too and
+takes, of the settings meeting the target on every case, the one with the smallest worst-case
+AGI ratio (if none meets, the smallest worst-case ratio of all).
 
 `run --calibrate` (gat_mat only) first picks each case's temperature and target rule as
 `patrol calibrate` does with its defaults (its own seeds, never the run's) and records them in
@@ -238,27 +240,56 @@ def choose_operating_point(candidates: dict[tuple[str, float], dict],
                   f"{worst[best][0]:.3f}")
 
 
+def choose_with_idleness_weight(candidates: dict[tuple[str, float, float], dict],
+                                baseline: dict) -> tuple[tuple[str, float, float], str]:
+    """The rule when idleness weights are swept too (fixed before its runs, docs/experiments.md
+    2026-12-18): of the (target rule, temperature, idleness weight) settings at which every
+    case has AGI at most 1.03 x the baseline's and H_G above it, the one with the smallest
+    worst-case AGI ratio (ties: the smaller weight, then the larger temperature); if none, the
+    smallest worst-case AGI ratio of all."""
+    worst = {key: worst_case(by_case, baseline) for key, by_case in candidates.items()}
+    meeting = [key for key, (ratio, above) in worst.items() if ratio <= AGI_TOLERANCE and above]
+    pool = meeting or list(worst)
+    best = min(pool, key=lambda key: (worst[key][0], key[2], -key[1]))
+    why = (f"the smallest worst-case ratio ({worst[best][0]:.3f}) of {len(meeting)} meeting the "
+           f"target on every case" if meeting else
+           f"none meets the target on every case; smallest worst-case ratio {worst[best][0]:.3f}")
+    return best, why
+
+
 def calibrate(args) -> int:
     baseline = read_runs(args.baseline)[1]
     candidates = {}
     rules = args.targets.split(",")
     if not set(rules) <= {"shared", "exclusive"}:
         raise SystemExit(f"zero_shot: --targets takes shared and exclusive, got '{args.targets}'")
+    # None: the model's own idleness weight (the calibration as it was before weights were swept)
+    weights = ([float(v) for v in args.idleness_weights.split(",")] if args.idleness_weights
+               else [None])
     for rule in rules:
         for t in (float(v) for v in args.temperatures.split(",")):
-            # the shared rule's files keep the names they had before the rule was a choice
-            name = f"T{t:g}.jsonl" if rule == "shared" else f"{rule}_T{t:g}.jsonl"
-            out = Path(args.out_dir) / name
-            if not out.exists():
-                run(argparse.Namespace(
-                    policy=f"gat_mat:model={args.model},temperature={t:g},targets={rule}",
-                    set=args.set, runs=args.runs, steps=args.steps, seed=args.seed,
-                    shard="0/1", reference=None, out=str(out)))
-            candidates[rule, t] = read_runs(str(out))[1]
-            print(f"targets {rule}, T = {t:g}: worst-case AGI ratio to the baseline "
-                  f"{worst_case(candidates[rule, t], baseline)[0]:.3f}")
-    (rule, t), why = choose_operating_point(candidates, baseline)
-    print(f"default: targets {rule}, temperature {t:g}: {why}")
+            for w in weights:
+                # the shared rule's files keep the names they had before the rule was a choice
+                name = f"T{t:g}" if rule == "shared" else f"{rule}_T{t:g}"
+                name += "" if w is None else f"_k{w:g}"
+                out = Path(args.out_dir) / f"{name}.jsonl"
+                spec = f"gat_mat:model={args.model},temperature={t:g},targets={rule}"
+                spec += "" if w is None else f",idleness_weight={w:g}"
+                if not out.exists():
+                    run(argparse.Namespace(policy=spec, set=args.set, runs=args.runs,
+                                           steps=args.steps, seed=args.seed, shard="0/1",
+                                           reference=None, out=str(out)))
+                key = (rule, t) if w is None else (rule, t, w)
+                candidates[key] = read_runs(str(out))[1]
+                print(f"targets {rule}, T = {t:g}" + ("" if w is None else f", idleness weight "
+                      f"{w:g}") + f": worst-case AGI ratio to the baseline "
+                      f"{worst_case(candidates[key], baseline)[0]:.3f}")
+    if weights == [None]:
+        (rule, t), why = choose_operating_point(candidates, baseline)
+        print(f"default: targets {rule}, temperature {t:g}: {why}")
+    else:
+        (rule, t, w), why = choose_with_idleness_weight(candidates, baseline)
+        print(f"default: targets {rule}, temperature {t:g}, idleness weight {w:g}: {why}")
     return 0
 
 
@@ -287,6 +318,9 @@ def main(argv=None) -> int:
     p.add_argument("--temperatures", default="0.2,0.3,0.5,0.7,1")
     p.add_argument("--targets", default="shared,exclusive",
                    help="target rules to try (comma-separated: shared, exclusive)")
+    p.add_argument("--idleness-weights",
+                   help="comma-separated idleness weights to sweep too (default: the model's "
+                        "own, and the temperature rule above)")
     p.add_argument("--baseline", required=True, help="the baseline's validation run file")
     p.add_argument("--set", default="validation",
                    help="the validation cases (default: validation; validation,validation-wing "

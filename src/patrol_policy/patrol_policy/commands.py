@@ -153,6 +153,10 @@ def train_command(sub, name):
     p.add_argument("--default-hg-weight", type=_positive_float, default=None, metavar="LAMBDA",
                    help="λ stored in a weight-conditioned model; gat_mat uses it when no "
                         "hg_weight is given (default: the middle of the training range)")
+    p.add_argument("--default-idleness-weight", type=_nonnegative_float, default=None,
+                   metavar="KAPPA",
+                   help="idleness weight stored in the model; gat_mat uses it when no "
+                        "idleness_weight is given (default: none, 0)")
     p.add_argument("--default-targets", choices=TARGET_RULES, default=None,
                    help="target rule stored in the model; gat_mat uses it when no targets "
                         "parameter is given (default: the rule it was trained with)")
@@ -311,12 +315,15 @@ def _run_train(args):
         meta["hg_weight"] = args.default_hg_weight
     if args.default_targets is not None:
         meta["targets"] = args.default_targets
+    if args.default_idleness_weight is not None:
+        meta["idleness_weight"] = args.default_idleness_weight
     if args.resume:  # keep the first command and calibrated settings across a resume
         if old.get("command"):
             meta["command"] = f"{old['command']} ; {command}"
         for key, given in (("temperature", args.default_temperature),
                            ("hg_weight", args.default_hg_weight),
-                           ("targets", args.default_targets)):
+                           ("targets", args.default_targets),
+                           ("idleness_weight", args.default_idleness_weight)):
             if given is None and old.get(key) is not None:
                 meta[key] = old[key]
         if "init_training" in old:  # a resumed fine-tuning keeps where it started

@@ -20,6 +20,14 @@ Empty (the default) means the model's stored rule (`meta["targets"]`, set by `pa
 --default-targets` after calibration), else the one it was trained with (`--targets`). It acts
 on the final logits only, so it can be switched for any model (network.py).
 
+`idleness_weight` κ adds κ · I(v) / R to each neighbour's logit after the temperature divides
+them (I(v) the neighbour's idleness, R the ideal revisit interval lap / N): the policy becomes
+the product of the model at its temperature and `softmax` at temperature 1 / κ, a pull toward
+greedy's choice that grows with κ (greedy's argmax in the limit). Masked neighbours stay
+masked. A negative value (the default) means the model's stored `meta["idleness_weight"]` (set
+by `patrol train --default-idleness-weight`), 0 for a model without one; 0 is the paper's
+decoder.
+
 `hg_weight` is for weight-conditioned models (`patrol train --hg-weight-max`): the λ of the H_G
 reward the model acts for (AGI per nat of H_G), within the range it was trained on; 0 (the
 default) means the model's stored
@@ -127,6 +135,21 @@ def model_temperature(meta: dict) -> float:
     return t
 
 
+def model_idleness_weight(meta: dict, requested: float) -> float:
+    """The idleness weight a policy runs with: the requested one (>= 0), else the model's
+    stored one, else 0."""
+    if requested >= 0:
+        return requested
+    w = meta.get("idleness_weight", 0.0)
+    try:
+        w = float(w)
+    except (TypeError, ValueError):
+        raise PolicyError(f"gat_mat: model idleness_weight {w!r} is not a number") from None
+    if not (w >= 0 and np.isfinite(w)):
+        raise PolicyError(f"gat_mat: model idleness_weight {w!r} is not a non-negative number")
+    return w
+
+
 def model_targets(meta: dict, net, requested: str) -> str:
     """The target rule a policy runs with: the requested one, else the model's stored one,
     else the one it was trained with."""
@@ -170,6 +193,10 @@ class GatMatPolicy(Policy):
                          "to (unless no other move); shared: the paper's decoder; empty = the "
                          "model's rule", check=lambda v: v in ("", *TARGET_RULES),
                          check_doc="'', " + " or ".join(TARGET_RULES)),
+        "idleness_weight": Param(float, -1.0, "κ: adds κ · idleness / (lap / N) to each "
+                                 "neighbour's logit after the temperature, a pull toward greedy; "
+                                 "0 = none (the paper's decoder); negative = the model's stored "
+                                 "one (0 if it has none)"),
         "hg_weight": Param(float, 0.0, "λ of a weight-conditioned model (AGI per nat of H_G, "
                            "within its training range); 0 = the model's default",
                            check=lambda v: v >= 0, check_doc="non-negative"),
@@ -191,6 +218,7 @@ class GatMatPolicy(Policy):
         self.ctx = map_context(patrol_map, num_robots)
         self.temperature = self.p.temperature or model_temperature(self.meta)
         self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
+        self.idleness_weight = model_idleness_weight(self.meta, self.p.idleness_weight)
         self.exclusive = model_targets(self.meta, self.net, self.p.targets) == "exclusive"
         from patrol_policy.features import VisitMemory, uses_memory
 
@@ -211,6 +239,9 @@ class GatMatPolicy(Policy):
         logits = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
                                   self.ctx.nbr_idx, self.ctx.nbr_mask, self.exclusive)[0]
         z = logits.astype(np.float64) / self.temperature
+        if self.idleness_weight > 0:  # masked slots are -inf and stay so
+            nbrs = self.map.neighbours[obs.robot_node[self.robot_id]]
+            z[:len(nbrs)] += self.idleness_weight * obs.idleness[nbrs] / self.ctx.time_scale
         e = np.exp(z - z.max())
         return e / e.sum()
 
