@@ -9,7 +9,7 @@ network runs on any map), e.g. --map ../shared/reference/patrolling_sim_maps/cum
 --robots 4 --model grid_n3.
 
 Prints wall and CPU milliseconds per decision (the machine is shared: CPU time is the steadier
-figure).
+figure), and for a model with an idleness prior the same decisions without it.
 """
 
 import argparse
@@ -88,6 +88,12 @@ def main():
         print(f"  {name:30s} {wall:8.3f} ms wall  {cpu:8.3f} ms CPU per decision")
     print(f"  gat_mat / greedy (CPU): {rows[0][1][1] / max(rows[2][1][1], 1e-9):.0f}x; "
           f"numpy path vs torch forward: {rows[1][1][1] / rows[0][1][1]:.1f}x faster")
+    if gat[0].idleness_weight > 0:  # what the model's idleness prior adds to a decision
+        plain = [make_policy("gat_mat", m, r, n, 0, {**params, "idleness_weight": 0.0})
+                 for r in range(n)]
+        wall, cpu = time_it(lambda o, b, r: plain[r].decide(o, b), states)
+        print(f"  {'gat_mat without its prior':30s} {wall:8.3f} ms wall  {cpu:8.3f} ms CPU per "
+              f"decision (with it / without, CPU: {rows[0][1][1] / cpu:.2f}x)")
 
 
 if __name__ == "__main__":

@@ -38,18 +38,20 @@ def test_with_none_within_the_budget_the_lowest_agi_wins_ties_the_lower_temperat
 
 def test_calibrate_measures_what_eval_measures_and_applies_the_rule():
     strip = load_map("strip")
-    c = calibrate(strip, 2, "universal", temperatures=(0.1, 8.0), runs=2, steps=400, seed=7)
+    # strip_n2: the universal weights without the universal model's idleness prior, so that a
+    # high temperature means a near-uniform walk
+    c = calibrate(strip, 2, "strip_n2", temperatures=(0.1, 8.0), runs=2, steps=400, seed=7)
     greedy = resolve_policies(["greedy"])[0]
     base = [run_one(strip, 2, greedy, 7 + k, 400).metrics.agi for k in range(2)]
     assert c.baseline_agi == pytest.approx(sum(base) / 2)
     for k in c.candidates:  # each candidate is gat_mat at that temperature, on the same seeds
-        spec = resolve_policies([f"gat_mat:model=universal,temperature={k.temperature:g},"
+        spec = resolve_policies([f"gat_mat:model=strip_n2,temperature={k.temperature:g},"
                                  f"targets={k.targets}"])[0]
         runs = [run_one(strip, 2, spec, 7 + s, 400).metrics for s in range(2)]
         assert k.agi == pytest.approx(sum(r.agi for r in runs) / 2)
         assert k.entropy == pytest.approx(sum(r.entropy for r in runs) / 2)
         assert k.within_budget == (k.agi <= c.baseline_agi)
-        assert k.targets == "exclusive"  # the universal model's own rule when none is given
+        assert k.targets == "exclusive"  # the model's own rule when none is given
     assert c.candidates[1].agi > c.candidates[0].agi  # T = 8 is far less efficient
     assert c.chosen is choose(c.candidates)
     text = calibration_markdown(c)

@@ -30,6 +30,23 @@ def test_universal_is_bundled_and_records_its_training():
     assert "patrol train --families" in meta["command"]
     assert 0 < float(meta["temperature"]) <= 1 and meta["wall_s"] > 0
     assert meta["targets"] == "exclusive"  # calibrated on the validation maps, like temperature
+    assert float(meta["idleness_weight"]) > 0  # and so was its idleness prior
+
+
+def test_it_runs_with_its_stored_temperature_and_idleness_prior_unless_told_otherwise():
+    meta = read_checkpoint(plugin.bundled_model_named("universal"))["meta"]
+    cumberland = load_map(DATA / "cumberland.graph")
+    default, explicit, plain = resolve_policies([
+        "gat_mat:model=universal",
+        f"gat_mat:model=universal,temperature={meta['temperature']},"
+        f"idleness_weight={meta['idleness_weight']},targets=exclusive",
+        "gat_mat:model=universal,idleness_weight=0"])
+    policy = default.build(cumberland, 2, 0)[0]
+    assert (policy.temperature, policy.idleness_weight) == (meta["temperature"],
+                                                            meta["idleness_weight"])
+    runs = [run_one(cumberland, 2, spec, 3, 300) for spec in (default, explicit, plain)]
+    assert runs[0].intervals == runs[1].intervals
+    assert runs[0].intervals != runs[2].intervals  # the prior changes decisions
 
 
 def test_its_default_target_rule_is_exclusive_and_shared_can_be_asked_for():
@@ -75,8 +92,10 @@ def test_strips_per_map_model_is_the_universal_weights_at_its_own_operating_poin
     strip_map = load_map("strip")
     chosen = make_policy("gat_mat", strip_map, 0, 2, 0)
     assert chosen.temperature == 0.3 and chosen.exclusive and "per-map model strip_n2" in chosen.note
+    assert chosen.idleness_weight == 0  # chosen before the universal model had its prior
     # the same decisions as the universal model asked for at that temperature and rule
-    named = resolve_policies(["gat_mat:model=universal,temperature=0.3,targets=exclusive"])[0]
+    named = resolve_policies(["gat_mat:model=universal,temperature=0.3,targets=exclusive,"
+                              "idleness_weight=0"])[0]
     default = resolve_policies(["gat_mat"])[0]
     a, b = run_one(strip_map, 2, default, 4, 400), run_one(strip_map, 2, named, 4, 400)
     assert a.intervals == b.intervals and a.metrics == b.metrics

@@ -139,3 +139,26 @@ def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_pa
                               "--calibrate", "--out", str(tmp_path / "g.jsonl")],
                              capture_output=True, text=True, timeout=120)
     assert refused.returncode != 0 and "--calibrate is for gat_mat" in refused.stderr
+
+
+def test_the_idleness_weight_rule_takes_the_smallest_worst_case_of_those_meeting():
+    zs = _module()
+    greedy = _runs({"a": [(100.0, 10.0)] * 2, "b": [(50.0, 5.0)] * 2})
+    candidates = {
+        ("exclusive", 0.2, 0.0): _runs({"a": [(102.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),
+        ("exclusive", 0.2, 8.0): _runs({"a": [(99.0, 11.0)] * 2, "b": [(50.5, 6.0)] * 2}),
+        ("exclusive", 0.5, 16.0): _runs({"a": [(98.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2}),
+        # the lowest AGI of all, but H_G at greedy's on b
+        ("exclusive", 1.0, 32.0): _runs({"a": [(95.0, 11.0)] * 2, "b": [(48.0, 5.0)] * 2}),
+    }
+    # worst cases: 1.02, 1.01, 1.00 and (not meeting) 0.96
+    key, why = zs.choose_with_idleness_weight(candidates, greedy)
+    assert key == ("exclusive", 0.5, 16.0) and "of 3 meeting" in why
+    # a tie in the worst case: the smaller weight, then the larger temperature
+    candidates["exclusive", 0.2, 4.0] = _runs({"a": [(100.0, 11.0)] * 2, "b": [(49.0, 6.0)] * 2})
+    candidates["exclusive", 0.5, 4.0] = _runs({"a": [(100.0, 12.0)] * 2, "b": [(49.0, 6.0)] * 2})
+    assert zs.choose_with_idleness_weight(candidates, greedy)[0] == ("exclusive", 0.5, 4.0)
+    none = {key: value for key, value in candidates.items() if key[2] in (0.0, 32.0)}
+    none["exclusive", 0.2, 0.0] = _runs({"a": [(104.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2})
+    key, why = zs.choose_with_idleness_weight(none, greedy)
+    assert key == ("exclusive", 1.0, 32.0) and "none meets" in why

@@ -479,6 +479,9 @@ def frontier_command(sub, name):
                    help="comma-separated softmax temperatures, in units of the ideal revisit "
                    "interval (default " + ",".join(f"{t:g}" for t in SOFTMAX_SWEEP) + ")")
     p.add_argument("--model", default="", help="model file (default: the bundled one)")
+    p.add_argument("--idleness-weight", type=_nonnegative_float, default=None, metavar="KAPPA",
+                   help="gat_mat's idleness prior at every temperature (default: the model's; "
+                        "0 = the network alone)")
     p.add_argument("--baselines", default="greedy,cbls,random",
                    help="classic strategies drawn for reference (default greedy,cbls,random)")
     p.add_argument("--runs", type=positive_int, default=50)
@@ -506,6 +509,8 @@ def _run_frontier(args):
     if "," in args.model or ":" in args.model:
         raise CLIError(f"--model path must not contain ',' or ':' ('{args.model}')")
     temps = list(dict.fromkeys(args.temperature))
+    if args.idleness_weight is not None:
+        model += f",idleness_weight={args.idleness_weight:g}"
     gat_specs = [f"gat_mat:temperature={t:g}{model}" for t in temps]
     soft_temps = list(dict.fromkeys(args.softmax_temperature))
     soft_specs = [f"softmax:temperature={t:g}" for t in soft_temps]
@@ -521,7 +526,8 @@ def _run_frontier(args):
     summary = summarize(results, {"map": m.name, "robots": args.robots, "runs": args.runs,
                                   "steps": args.steps, "seed": args.seed, "temperatures": temps,
                                   "softmax_temperatures": soft_temps,
-                                  "model": args.model or "bundled"})
+                                  "model": args.model or "bundled",
+                                  "idleness_weight": args.idleness_weight})
     ideal = ideal_cyclic_agi(m, args.robots, args.steps)
     summary["ideal_cyclic_agi"] = ideal
     labels = list(results)
