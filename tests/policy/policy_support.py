@@ -37,15 +37,22 @@ def random_decisions(m, robots, count, seed):
             eng.advance()
         obs = eng.observation()
         memory.update(obs.last_visit)
-        buffer = eng.travelling_buffer()
-        order = eng.order.arrange(eng.deciding())
-        j = int(rng.integers(len(order)))
-        for r in order[:j]:  # earlier deciding robots join the buffer first
-            nb = m.neighbours[eng.robot_node[r]]
-            buffer.append((r, nb[int(rng.integers(len(nb)))]))
+        robot, buffer = deciding_robot(eng, m, rng)
         out.append((obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining,
-                    order[j], buffer, memory))
+                    robot, buffer, memory))
     return out
+
+
+def deciding_robot(eng, m, rng):
+    """A random robot of the round deciding now, and the action buffer it sees: the travelling
+    robots' targets, then random moves of the robots that decide before it."""
+    buffer = eng.travelling_buffer()
+    order = eng.order.arrange(eng.deciding())
+    j = int(rng.integers(len(order)))
+    for r in order[:j]:
+        nb = m.neighbours[eng.robot_node[r]]
+        buffer.append((r, nb[int(rng.integers(len(nb)))]))
+    return order[j], buffer
 
 
 def plugin_probs(grid, path, seed=7, **params):

@@ -14,7 +14,7 @@ from patrol_sim.tour import ideal_revisit_interval
 
 from patrol_policy.checkpoint import load_model, save_checkpoint
 
-from policy_support import make_net
+from policy_support import deciding_robot, make_net
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 
@@ -36,13 +36,8 @@ def _states(m, robots, count, seed):
                 nb = m.neighbours[eng.robot_node[r]]
                 eng.assign(r, nb[int(rng.integers(len(nb)))])
             eng.advance()
-        buffer = eng.travelling_buffer()
-        order = eng.order.arrange(eng.deciding())
-        j = int(rng.integers(len(order)))
-        for r in order[:j]:  # earlier deciding robots join the buffer first
-            nb = m.neighbours[eng.robot_node[r]]
-            buffer.append((r, nb[int(rng.integers(len(nb)))]))
-        out.append((eng.observation(), buffer, order[j]))
+        robot, buffer = deciding_robot(eng, m, rng)
+        out.append((eng.observation(), buffer, robot))
     return out
 
 
