@@ -13,6 +13,7 @@ from patrol_sim.policy import make_policy
 
 from patrol_policy.calibration import Candidate, calibrate, calibration_markdown, choose
 from patrol_policy.checkpoint import read_checkpoint
+from patrol_policy.plugin import bundled_model_named
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 
@@ -81,6 +82,10 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     meta = read_checkpoint(out)["meta"]
     record = meta["calibration"]
     assert (record["map"], record["robots"], record["model"]) == ("strip", 2, "universal")
+    # the candidates ran at the universal model's idleness prior, which the file keeps
+    universal_meta = read_checkpoint(bundled_model_named("universal"))["meta"]
+    assert record["idleness_weight"] == meta["idleness_weight"] == universal_meta["idleness_weight"]
+    assert f"idleness weight {universal_meta['idleness_weight']:g}" in proc.stdout
     assert [(k["targets"], k["temperature"]) for k in record["candidates"]] == [
         ("shared", 0.2), ("shared", 4.0), ("exclusive", 0.2), ("exclusive", 4.0)]
     chosen = record["chosen"]

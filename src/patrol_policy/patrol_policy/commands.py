@@ -697,7 +697,8 @@ def _run_calibrate(args):
 
     from patrol_policy.calibration import calibrate, calibration_markdown
     from patrol_policy.checkpoint import save_checkpoint
-    from patrol_policy.plugin import load_cached, model_targets, resolve_model
+    from patrol_policy.plugin import (load_cached, model_idleness_weight, model_targets,
+                                      resolve_model)
 
     m = load_team_map(args)
     out = Path(args.out)
@@ -719,11 +720,14 @@ def _run_calibrate(args):
                            progress=lambda label, run: bar.update(1))
     record = result.record()
     record["model"] = args.model or source.stem
+    # every candidate ran with the model's own idleness prior, which the written file keeps
+    record["idleness_weight"] = model_idleness_weight(meta, -1.0)
     record["command"] = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     calibrated = dict(meta, temperature=result.chosen.temperature,
                       targets=result.chosen.targets, calibration=record)
     save_checkpoint(out, net, calibrated)
-    print(f"map {m.name}, {args.robots} robots; model {record['model']}")
+    print(f"map {m.name}, {args.robots} robots; model {record['model']}, idleness weight "
+          f"{record['idleness_weight']:g}")
     print(calibration_markdown(result), end="")
     print(f"wrote {out} (gat_mat:model={out} runs at temperature "
           f"{result.chosen.temperature:g}, targets {result.chosen.targets})")
