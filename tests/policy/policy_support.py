@@ -21,6 +21,16 @@ def make_net(feature_set="extended", seed=0, **kw):
     return net
 
 
+def model_file(tmp_path, name, **meta):
+    """An untrained model file for grid with 3 robots (extended features, seed 4), with `meta`
+    added to its metadata; its path as a string."""
+    from patrol_policy.checkpoint import save_checkpoint
+
+    path = tmp_path / name
+    save_checkpoint(path, make_net(seed=4), {"map": "grid", "robots": 3, **meta})
+    return str(path)
+
+
 def random_decisions(m, robots, count, seed):
     """Mid-run states of random walks, one deciding robot each, with the buffer that robot
     would see and a `VisitMemory` that saw every round (for the `history` feature set)."""

@@ -12,13 +12,13 @@ import torch
 from patrol_sim.maps import load_map
 from patrol_sim.policy import PolicyError
 
-from patrol_policy.checkpoint import CheckpointError, load_model, save_checkpoint
+from patrol_policy.checkpoint import CheckpointError, load_model
 from patrol_policy.fast_forward import NumpyGatMat
 from patrol_policy.features import decision_inputs, map_context
 from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
 from patrol_policy.ppo import PPOConfig, Trainer
 
-from policy_support import make_net, plugin_probs, random_decisions
+from policy_support import make_net, model_file, plugin_probs, random_decisions
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 
@@ -77,15 +77,9 @@ def test_the_rule_takes_exactly_the_claimed_neighbours_away(mapname, robots):
     assert claimed_seen >= 20  # the random states do exercise the rule
 
 
-def _model(tmp_path, name, **meta):
-    path = tmp_path / name
-    save_checkpoint(path, make_net("extended", seed=4), {"map": "grid", "robots": 3, **meta})
-    return str(path)
-
-
 def test_the_plugin_takes_the_rule_from_the_parameter_then_the_model(tmp_path, grid):
-    plain = _model(tmp_path, "plain.pt")
-    stored = _model(tmp_path, "stored.pt", targets="exclusive")
+    plain = model_file(tmp_path, "plain.pt")
+    stored = model_file(tmp_path, "stored.pt", targets="exclusive")
     pol, p_plain = plugin_probs(grid, plain, seed=3)
     assert not pol.exclusive
     pol, p_stored = plugin_probs(grid, stored, seed=3)
@@ -96,7 +90,7 @@ def test_the_plugin_takes_the_rule_from_the_parameter_then_the_model(tmp_path, g
     np.testing.assert_allclose(p_off, p_plain, rtol=1e-12)
     with pytest.raises(PolicyError, match="targets"):
         plugin_probs(grid, plain, targets="sometimes")
-    bad = _model(tmp_path, "bad.pt", targets="often")
+    bad = model_file(tmp_path, "bad.pt", targets="often")
     with pytest.raises(PolicyError, match="target rule 'often'"):
         plugin_probs(grid, bad)
 

@@ -12,17 +12,11 @@ from patrol_sim.evaluation import resolve_policies
 from patrol_sim.policy import PolicyError, make_policy
 from patrol_sim.tour import ideal_revisit_interval
 
-from patrol_policy.checkpoint import load_model, save_checkpoint
+from patrol_policy.checkpoint import load_model
 
-from policy_support import deciding_robot, make_net
+from policy_support import deciding_robot, model_file
 
 PATROL = str(Path(sys.executable).parent / "patrol")
-
-
-def _model(tmp_path, name, **meta):
-    path = tmp_path / name
-    save_checkpoint(path, make_net(seed=4), {"map": "grid", "robots": 3, **meta})
-    return str(path)
 
 
 def _states(m, robots, count, seed):
@@ -47,7 +41,7 @@ def _probs(m, path, obs, buffer, robot, **params):
 
 
 def test_the_prior_multiplies_the_model_by_softmax_at_temperature_one_over_kappa(tmp_path, grid):
-    path = _model(tmp_path, "plain.pt")
+    path = model_file(tmp_path, "plain.pt")
     R = ideal_revisit_interval(grid, 3)
     checked = 0
     for obs, buffer, robot in _states(grid, 3, 12, seed=3):
@@ -65,7 +59,7 @@ def test_the_prior_multiplies_the_model_by_softmax_at_temperature_one_over_kappa
 
 
 def test_a_large_weight_decides_like_greedy_and_zero_is_the_plain_model(tmp_path, irregular):
-    path = _model(tmp_path, "plain.pt")
+    path = model_file(tmp_path, "plain.pt")
     compared = 0
     for obs, buffer, robot in _states(irregular, 3, 40, seed=8):
         nbrs = irregular.neighbours[obs.robot_node[robot]]
@@ -86,8 +80,8 @@ def test_a_large_weight_decides_like_greedy_and_zero_is_the_plain_model(tmp_path
 
 
 def test_the_models_stored_weight_is_the_default_and_an_explicit_one_wins(tmp_path, grid):
-    stored = _model(tmp_path, "stored.pt", idleness_weight=5.0)
-    plain = _model(tmp_path, "plain.pt")
+    stored = model_file(tmp_path, "stored.pt", idleness_weight=5.0)
+    plain = model_file(tmp_path, "plain.pt")
     obs, buffer, robot = _states(grid, 3, 1, seed=5)[0]
     pol, p_default = _probs(grid, stored, obs, buffer, robot)
     assert pol.idleness_weight == 5.0
@@ -97,7 +91,7 @@ def test_the_models_stored_weight_is_the_default_and_an_explicit_one_wins(tmp_pa
     assert pol.idleness_weight == 0.0
     np.testing.assert_array_equal(p_off, _probs(grid, plain, obs, buffer, robot)[1])
     assert np.abs(p_off - p_default).max() > 1e-3
-    bad = _model(tmp_path, "bad.pt", idleness_weight="lots")
+    bad = model_file(tmp_path, "bad.pt", idleness_weight="lots")
     with pytest.raises(PolicyError, match="idleness_weight"):
         _probs(grid, bad, obs, buffer, robot)
     with pytest.raises(PolicyError, match="idleness_weight"):

@@ -11,23 +11,17 @@ import pytest
 from patrol_sim.evaluation import resolve_policies
 from patrol_sim.policy import PolicyError
 
-from patrol_policy.checkpoint import load_model, save_checkpoint
+from patrol_policy.checkpoint import load_model
 from patrol_policy.ppo import PPOConfig, adapt_ent_coef
 
-from policy_support import make_net, plugin_probs as _probs
+from policy_support import model_file, plugin_probs as _probs
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 
 
-def _model(tmp_path, name, **meta):
-    path = tmp_path / name
-    save_checkpoint(path, make_net(seed=4), {"map": "grid", "robots": 3, **meta})
-    return str(path)
-
-
 def test_model_temperature_is_the_default_and_an_explicit_one_wins(tmp_path, grid):
-    hot = _model(tmp_path, "hot.pt", temperature=3.0)
-    plain = _model(tmp_path, "plain.pt")  # same weights, no calibrated temperature
+    hot = model_file(tmp_path, "hot.pt", temperature=3.0)
+    plain = model_file(tmp_path, "plain.pt")  # same weights, no calibrated temperature
     pol, p_default = _probs(grid, hot)
     assert pol.temperature == 3.0
     _, p_plain_t3 = _probs(grid, plain, temperature=3.0)
@@ -44,7 +38,7 @@ def test_model_temperature_is_the_default_and_an_explicit_one_wins(tmp_path, gri
 
 
 def test_bad_model_temperature_is_a_one_line_policy_error(tmp_path, grid):
-    bad = _model(tmp_path, "bad.pt", temperature=-1.0)
+    bad = model_file(tmp_path, "bad.pt", temperature=-1.0)
     with pytest.raises(PolicyError, match="temperature"):
         _probs(grid, bad)
     with pytest.raises(PolicyError, match="temperature"):

@@ -123,31 +123,30 @@ def load_cached(path: Path):
     return hit[1], hit[2]
 
 
+def _stored_number(meta: dict, key: str, default: float, zero_ok: bool) -> float:
+    """A decoder default a model file carries: a finite number, positive (or >= 0 if
+    `zero_ok`), `default` when the file has none."""
+    v = meta.get(key, default)
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        raise PolicyError(f"gat_mat: model {key} {v!r} is not a number") from None
+    if not ((v >= 0 if zero_ok else v > 0) and np.isfinite(v)):
+        raise PolicyError(f"gat_mat: model {key} {v!r} is not "
+                          f"{'a non-negative number' if zero_ok else 'positive'}")
+    return v
+
+
 def model_temperature(meta: dict) -> float:
     """The calibrated default temperature a model file carries, 1 without one."""
-    t = meta.get("temperature", 1.0)
-    try:
-        t = float(t)
-    except (TypeError, ValueError):
-        raise PolicyError(f"gat_mat: model temperature {t!r} is not a number") from None
-    if not (t > 0 and np.isfinite(t)):
-        raise PolicyError(f"gat_mat: model temperature {t!r} is not positive")
-    return t
+    return _stored_number(meta, "temperature", 1.0, zero_ok=False)
 
 
 def model_idleness_weight(meta: dict, requested: float) -> float:
     """The idleness weight a policy runs with: the requested one (>= 0), else the model's
     stored one, else 0."""
-    if requested >= 0:
-        return requested
-    w = meta.get("idleness_weight", 0.0)
-    try:
-        w = float(w)
-    except (TypeError, ValueError):
-        raise PolicyError(f"gat_mat: model idleness_weight {w!r} is not a number") from None
-    if not (w >= 0 and np.isfinite(w)):
-        raise PolicyError(f"gat_mat: model idleness_weight {w!r} is not a non-negative number")
-    return w
+    return requested if requested >= 0 else _stored_number(meta, "idleness_weight", 0.0,
+                                                          zero_ok=True)
 
 
 def model_targets(meta: dict, net, requested: str) -> str:
