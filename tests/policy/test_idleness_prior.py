@@ -138,3 +138,75 @@ def test_frontier_sweeps_the_temperature_at_a_given_idleness_weight(tmp_path):
             spec = resolve_policies([f"gat_mat:model=universal,temperature={t},"
                                      f"idleness_weight={kappa}"])[0]
             assert (run_one(strip, 2, spec, 0, 300).metrics.agi == pytest.approx(agi)) == same
+
+
+def _prior_trainer(kappa, **kw):
+    from patrol_policy.ppo import PPOConfig, Trainer
+
+    return Trainer(PPOConfig(map="grid", robots=3, seed=4, episodes=2, num_envs=2, steps=60,
+                             feature_set="history", idleness_weight=kappa, **kw))
+
+
+def test_training_samples_from_the_network_times_the_prior():
+    tr = _prior_trainer(1e4)  # the prior swamps the untrained network: greedy's choice
+    (part,) = tr.collect()
+    inp, ctx = part.rollout.inputs, tr.ctx
+    slots = ctx.nbr_idx[inp.own]
+    idle = np.take_along_axis(inp.x[:, :, 2], slots, axis=1)  # I(v) / R of each slot
+    idle[~ctx.nbr_mask[inp.own]] = -np.inf
+    np.testing.assert_allclose(part.logit_prior[ctx.nbr_mask[inp.own]],
+                               1e4 * idle[ctx.nbr_mask[inp.own]], rtol=1e-6)
+    chosen = idle[np.arange(len(idle)), part.rollout.action]
+    assert len(chosen) > 20 and np.all(chosen == idle.max(axis=1))
+    assert np.ptp(idle[np.isfinite(idle)]) > 0  # there were idleness differences to follow
+
+
+@pytest.mark.parametrize("kappa", [0.0, 3.0])
+def test_the_update_scores_the_policy_the_rollout_sampled_from(kappa):
+    # one epoch, one minibatch: its ratios are taken before the only optimiser step, so they
+    # are 1 exactly when the update's policy is the rollout's, prior included
+    tr = _prior_trainer(kappa, update_epochs=1, minibatches=1)
+    stats = tr.update(tr.collect())
+    assert abs(stats["approx_kl"]) < 1e-5 and stats["clip_fraction"] == 0.0
+    if kappa:  # the same rollout scored without its prior is far from it
+        parts = tr.collect()
+        for p in parts:
+            p.logit_prior = None
+        assert tr.update(parts)["approx_kl"] > 1e-3
+
+
+def test_train_with_the_prior_stores_it_and_a_resume_must_keep_it(tmp_path):
+    out = tmp_path / "k.pt"
+    base = ["train", "--map", "grid", "--robots", "3", "--episodes", "4", "--envs", "2",
+            "--steps", "40", "--seed", "5", "--no-progress"]
+    run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
+    proc = run("--idleness-weight", "2.5", "--stop-after", "2", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    net, meta = load_model(out)
+    assert meta["idleness_weight"] == 2.5
+    state = __import__("torch").load(out, weights_only=False)["train"]["config"]
+    assert state["idleness_weight"] == 2.5
+    proc = run("--resume", str(out), "--out", str(out))  # no --idleness-weight: not the same
+    assert proc.returncode == 2 and "idleness_weight=2.5" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = run("--resume", str(out), "--idleness-weight", "2.5", "--default-idleness-weight",
+               "8", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert load_model(out)[1]["idleness_weight"] == 8.0  # the explicit default wins
+    proc = run("--idleness-weight", "-1", "--out", str(tmp_path / "bad.pt"))
+    assert proc.returncode == 2 and "--idleness-weight" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "bad.pt").exists()
+
+
+def test_a_fine_tuning_says_when_it_leaves_its_init_models_prior_out(tmp_path):
+    base = ["train", "--init", "universal", "--map", "strip", "--robots", "2", "--episodes",
+            "2", "--envs", "2", "--steps", "40", "--seed", "5", "--no-progress"]
+    run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
+    proc = run("--out", str(tmp_path / "a.pt"))
+    assert proc.returncode == 0, proc.stderr
+    assert "decodes with idleness_weight 16" in proc.stderr
+    assert "idleness_weight" not in load_model(tmp_path / "a.pt")[1]
+    proc = run("--idleness-weight", "16", "--out", str(tmp_path / "b.pt"))
+    assert proc.returncode == 0, proc.stderr
+    assert "decodes with" not in proc.stderr
+    assert load_model(tmp_path / "b.pt")[1]["idleness_weight"] == 16.0

@@ -137,6 +137,12 @@ def train_command(sub, name):
                    help="train one weight-conditioned model for every λ in [--hg-weight, "
                         "LAMBDA]: each episode draws its λ and the network reads it, and "
                         "gat_mat's hg_weight picks it at run time (default 0 = one λ)")
+    p.add_argument("--idleness-weight", type=_nonnegative_float, default=d.idleness_weight,
+                   metavar="KAPPA",
+                   help="train gat_mat with its idleness prior: the policy is softmax of the "
+                        "network's logits + KAPPA · idleness / (lap / N), in the rollouts and "
+                        "the update, and the model stores KAPPA as its default idleness_weight "
+                        "(default 0 = the network alone)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
     p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
@@ -248,6 +254,7 @@ def _model_shape(args, defaults, net: dict, source: str) -> dict:
 
 
 def _run_train(args):
+    from patrol_policy.plugin import model_idleness_weight
     from patrol_policy.ppo import PPOConfig, Trainer
 
     out = Path(args.out)
@@ -277,7 +284,7 @@ def _run_train(args):
                     gamma=args.gamma, gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
-                    hg_weight_max=args.hg_weight_max,
+                    hg_weight_max=args.hg_weight_max, idleness_weight=args.idleness_weight,
                     exclusive_targets=args.targets == "exclusive", update_epochs=args.epochs,
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
@@ -301,8 +308,13 @@ def _run_train(args):
         old = _model_meta(args.resume)
     # the training the --init weights came from, so the whole recipe stays on record (read
     # before the training: --out may be the --init file)
-    init_training = (_training_record(_model_meta(cfg.init))
-                     if cfg.init and not args.resume else None)
+    init_meta = _model_meta(cfg.init) if cfg.init and not args.resume else None
+    init_training = _training_record(init_meta) if init_meta is not None else None
+    init_prior = model_idleness_weight(init_meta, -1.0) if init_meta is not None else 0.0
+    if init_prior and not cfg.idleness_weight:
+        print(f"note: the --init model decodes with idleness_weight {init_prior:g}; this "
+              f"training runs the network alone (--idleness-weight {init_prior:g} trains with "
+              "its prior)", file=sys.stderr)
     command = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     start = time.perf_counter()
     last = trainer.train(out, progress=not args.no_progress)

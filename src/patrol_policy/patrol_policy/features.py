@@ -286,6 +286,18 @@ def decision_inputs(ctx: MapContext, feature_set: str, robots: int, decisions,
     return DecisionInputs(x, own, buf_target, buf_feat, buf_len)
 
 
+def idleness_prior(ctx: MapContext, own: np.ndarray, idleness: np.ndarray, weight: float,
+                   scale: float) -> np.ndarray:
+    """gat_mat's idleness prior (plugin.py): weight · idleness / scale of each neighbour slot of
+    each decision's node, (B, D), 0 at padded slots (whose logits are -inf and stay so).
+    `idleness` is (B, M): raw idleness with scale = the time scale (the plugin), or the
+    features' idleness column, already over the time scale, with scale = 1 (the trainer)."""
+    nbrs = ctx.nbr_idx[own]
+    prior = weight * np.take_along_axis(idleness, nbrs, axis=1) / scale
+    prior[~ctx.nbr_mask[own]] = 0
+    return prior
+
+
 def observation_decision(obs, robot: int, buffer, memory: VisitMemory | None = None):
     """The decision tuple of `decision_inputs` from a `patrol_sim.policy.Observation`."""
     return (obs.idleness, obs.robot_node, obs.robot_target, obs.robot_remaining, robot, buffer,

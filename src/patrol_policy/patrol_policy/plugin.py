@@ -225,7 +225,7 @@ class GatMatPolicy(Policy):
 
     def probabilities(self, obs, buffer) -> np.ndarray:
         """Action distribution over the neighbour slots of the robot's node (float64)."""
-        from patrol_policy.features import decision_inputs, observation_decision
+        from patrol_policy.features import decision_inputs, idleness_prior, observation_decision
 
         if self.memory is not None:  # idempotent: a second call for one observation adds nothing
             self.memory.update(obs.last_visit)
@@ -239,8 +239,8 @@ class GatMatPolicy(Policy):
                                   self.ctx.nbr_idx, self.ctx.nbr_mask, self.exclusive)[0]
         z = logits.astype(np.float64) / self.temperature
         if self.idleness_weight > 0:  # masked slots are -inf and stay so
-            nbrs = self.map.neighbours[obs.robot_node[self.robot_id]]
-            z[:len(nbrs)] += self.idleness_weight * obs.idleness[nbrs] / self.ctx.time_scale
+            z += idleness_prior(self.ctx, inp.own, np.asarray(obs.idleness)[None],
+                                self.idleness_weight, self.ctx.time_scale)[0]
         e = np.exp(z - z.max())
         return e / e.sum()
 

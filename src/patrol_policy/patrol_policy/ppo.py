@@ -32,6 +32,9 @@
   time scale), so returns are O(1) on every map. The log adds, per family (or map file), the
   mean AGI of its episodes and that AGI over the map's ideal revisit interval.
 - `init`: the weights start from a model file (fine-tuning); the architecture is the model's.
+- `idleness_weight` κ > 0: the policy trained is gat_mat's with its idleness prior, softmax of
+  logits + κ · I(v) / R (plugin.py), in the rollouts and in the update's ratios and entropy, so
+  the network learns what to add to the prior; the model stores κ as its default.
 Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
 nothing and are left out of the loss.
 """
@@ -57,7 +60,7 @@ from patrol_sim.maps import check_team, load_map
 from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
 from patrol_policy.distribution import MapDistribution
 from patrol_policy.fast_forward import NumpyGatMat
-from patrol_policy.features import check_feature_set, map_context
+from patrol_policy.features import check_feature_set, idleness_prior, map_context
 from patrol_policy.network import GatMatNet, GraphTensors, InputTensors, NetConfig
 from patrol_policy.vec_env import EpisodeBatch, Rollout, VecPatrolEnv
 
@@ -131,6 +134,7 @@ class PPOConfig:
     map_pool: int = 64  # generated maps per family that episodes draw from
     envs_per_map: int = 1  # consecutive episodes that share one draw (acting batched over them)
     init: str = ""  # model file the weights start from (fine-tuning); "" = random weights
+    idleness_weight: float = 0.0  # κ of the idleness prior in the policy trained; 0 = none
 
     @property
     def weight_conditioned(self) -> bool:
@@ -183,9 +187,10 @@ class PPOConfig:
             raise ValueError(f"target_tau must be in (0, 1] (got {self.target_tau})")
         if self.lr <= 0:
             raise ValueError(f"lr must be positive (got {self.lr})")
-        if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus, self.hg_weight) < 0:
-            raise ValueError("ent_coef, target_entropy, ent_lr, hg_bonus and hg_weight must not "
-                             "be negative")
+        if min(self.ent_coef, self.target_entropy, self.ent_lr, self.hg_bonus, self.hg_weight,
+               self.idleness_weight) < 0:
+            raise ValueError("ent_coef, target_entropy, ent_lr, hg_bonus, hg_weight and "
+                             "idleness_weight must not be negative")
         if self.hg_weight_max and not self.hg_weight_max > self.hg_weight:
             raise ValueError(f"hg_weight_max must be 0 or above hg_weight {self.hg_weight} (got "
                              f"{self.hg_weight_max})")
@@ -211,6 +216,7 @@ class RolloutPart:
     time_scale: float  # the map's ideal revisit interval for that team
     graph: GraphTensors
     rollout: Rollout
+    logit_prior: np.ndarray | None = None  # (n, D) the idleness prior of each decision, or None
 
 
 def masked_entropy(logits: torch.Tensor) -> torch.Tensor:
@@ -326,7 +332,7 @@ class Trainer:
         for key in ("map", "robots", "feature_set", "d_model", "heads", "gat_blocks", "d_ff",
                     "critic_time", "global_blocks", "weight_conditioned", "exclusive_targets",
                     "families", "nodes_min", "nodes_max", "maps_dir", "robots_max", "map_pool",
-                    "envs_per_map"):
+                    "envs_per_map", "idleness_weight"):
             if getattr(old, key) != getattr(self.cfg, key):
                 raise CheckpointError(f"cannot resume '{path}': it was trained with {key}="
                                       f"{getattr(old, key)!r}, not {getattr(self.cfg, key)!r}")
@@ -355,6 +361,8 @@ class Trainer:
             meta["distribution"] = self.cfg.describe()
         if self.cfg.init:
             meta["init"] = self.cfg.init
+        if self.cfg.idleness_weight > 0:  # decode as trained (extra_meta may override it)
+            meta = {"idleness_weight": self.cfg.idleness_weight, **meta}
         state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
                  "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
                  "update": self.update_index, "episodes": self.episodes_done,
@@ -375,12 +383,19 @@ class Trainer:
         logits = fast.logits(h, inp_np.own, inp_np.buf_target, inp_np.buf_feat, inp_np.buf_len,
                              ctx.nbr_idx, ctx.nbr_mask)
         value = fast.value(h, inp_np.own, inp_np.time)
+        if self.cfg.idleness_weight > 0:
+            logits = logits + self._prior(inp_np, ctx)
         z = logits - logits.max(-1, keepdims=True)  # every robot has a neighbour: max finite
         logp_all = z - np.log(np.exp(z).sum(-1, keepdims=True))
         probs = torch.from_numpy(np.exp(logp_all))
         slot = torch.multinomial(probs, 1, generator=self.gen).squeeze(-1).numpy()
         logp = logp_all[np.arange(len(slot)), slot]
         return slot, logp.astype(np.float32), value.astype(np.float32)
+
+    def _prior(self, inp_np, ctx) -> np.ndarray:
+        """The idleness prior of a batch of decisions from their inputs (the features' idleness
+        column is I(v) / R already)."""
+        return idleness_prior(ctx, inp_np.own, inp_np.x[:, :, 2], self.cfg.idleness_weight, 1.0)
 
     def _numpy_net(self) -> NumpyGatMat:
         """The numpy mirror of the current weights, rebuilt after any change to them (an
@@ -412,7 +427,8 @@ class Trainer:
                 ctx = env.ctx
                 ro = env.run_until(batch, stop, lambda inp, ctx=ctx: self.act(inp, ctx))
                 graph = self.graph if self.dist is None else GraphTensors.from_context(ctx)
-                parts.append(RolloutPart(label, ctx.time_scale, graph, ro))
+                prior = self._prior(ro.inputs, ctx) if self.cfg.idleness_weight > 0 else None
+                parts.append(RolloutPart(label, ctx.time_scale, graph, ro, prior))
             return parts
 
     def _start(self, seeds, weights) -> list:
@@ -473,6 +489,8 @@ class Trainer:
         y_t = torch.from_numpy(y.astype(np.float32))
         act_t = torch.from_numpy(np.concatenate([p.rollout.action for p in parts]))
         logp_old = torch.from_numpy(np.concatenate([p.rollout.logp for p in parts]))
+        priors = [None if p.logit_prior is None else torch.from_numpy(p.logit_prior)
+                  for p in parts]
         self.net.train()
         stats = {"policy_loss": [], "value_loss": [], "policy_entropy": [], "approx_kl": [],
                  "clip_fraction": []}
@@ -489,8 +507,10 @@ class Trainer:
                 mb = torch.from_numpy(np.concatenate([rows for _, rows in by_part]))
                 new_logp, value, ent = [], [], []
                 for k, rows in by_part:
-                    logits, v = self.net(inps[k].index(torch.from_numpy(rows - starts[k])),
-                                         parts[k].graph)
+                    local = torch.from_numpy(rows - starts[k])
+                    logits, v = self.net(inps[k].index(local), parts[k].graph)
+                    if priors[k] is not None:  # the policy the rollout sampled from
+                        logits = logits + priors[k][local]
                     logp_all = torch.log_softmax(logits, -1)
                     new_logp.append(logp_all.gather(1, act_t[rows][:, None]).squeeze(-1))
                     value.append(v)
