@@ -175,38 +175,70 @@ def test_the_update_scores_the_policy_the_rollout_sampled_from(kappa):
         assert tr.update(parts)["approx_kl"] > 1e-3
 
 
-def test_train_with_the_prior_stores_it_and_a_resume_must_keep_it(tmp_path):
+def test_a_model_trained_with_the_prior_has_it_before_the_temperature(tmp_path, grid):
+    plain_path = model_file(tmp_path, "plain.pt")
+    trained_path = model_file(tmp_path, "trained.pt", trained_idleness_weight=2.0)
+    R = ideal_revisit_interval(grid, 3)
+    checked = 0
+    for obs, buffer, robot in _states(grid, 3, 10, seed=8):
+        nbrs = grid.neighbours[obs.robot_node[robot]]
+        k = len(nbrs)
+        _, plain = _probs(grid, plain_path, obs, buffer, robot, temperature=1.0,
+                          idleness_weight=0.0)
+        logits = np.log(plain[:k])  # the network's logits up to a constant
+        for t, kappa in ((1.0, 0.0), (0.25, 0.0), (0.5, 3.0)):
+            pol, p = _probs(grid, trained_path, obs, buffer, robot, temperature=t,
+                            idleness_weight=kappa)
+            assert pol.trained_idleness_weight == 2.0
+            z = (logits + 2.0 * obs.idleness[nbrs] / R) / t + kappa * obs.idleness[nbrs] / R
+            by_hand = np.exp(z - z[np.isfinite(z)].max())
+            np.testing.assert_allclose(p[:k], by_hand / by_hand.sum(), rtol=1e-7, atol=1e-12)
+        checked += np.ptp(obs.idleness[nbrs]) > 0
+    assert checked >= 5
+    bad = model_file(tmp_path, "bad.pt", trained_idleness_weight=-2.0)
+    obs, buffer, robot = _states(grid, 3, 1, seed=1)[0]
+    with pytest.raises(PolicyError, match="trained_idleness_weight"):
+        _probs(grid, bad, obs, buffer, robot)
+
+
+def test_train_with_the_prior_records_it_and_a_resume_keeps_it(tmp_path):
     out = tmp_path / "k.pt"
-    base = ["train", "--map", "grid", "--robots", "3", "--episodes", "4", "--envs", "2",
+    base = ["train", "--map", "grid", "--robots", "3", "--episodes", "6", "--envs", "2",
             "--steps", "40", "--seed", "5", "--no-progress"]
     run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
+    config = lambda path: __import__("torch").load(path, weights_only=False)["train"]["config"]
     proc = run("--idleness-weight", "2.5", "--stop-after", "2", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    net, meta = load_model(out)
-    assert meta["idleness_weight"] == 2.5
-    state = __import__("torch").load(out, weights_only=False)["train"]["config"]
-    assert state["idleness_weight"] == 2.5
-    proc = run("--resume", str(out), "--out", str(out))  # no --idleness-weight: not the same
+    meta = load_model(out)[1]
+    assert meta["trained_idleness_weight"] == 2.5 and "idleness_weight" not in meta
+    assert config(out)["idleness_weight"] == 2.5
+    proc = run("--resume", str(out), "--idleness-weight", "3", "--out", str(out))
     assert proc.returncode == 2 and "idleness_weight=2.5" in proc.stderr
     assert "Traceback" not in proc.stderr
-    proc = run("--resume", str(out), "--idleness-weight", "2.5", "--default-idleness-weight",
-               "8", "--out", str(out))
+    proc = run("--resume", str(out), "--stop-after", "4", "--out", str(out))  # kept, not given
     assert proc.returncode == 0, proc.stderr
-    assert load_model(out)[1]["idleness_weight"] == 8.0  # the explicit default wins
+    assert config(out)["idleness_weight"] == 2.5 and config(out)["stop_after"] == 4
+    proc = run("--resume", str(out), "--default-idleness-weight", "8", "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    meta = load_model(out)[1]
+    assert meta["idleness_weight"] == 8.0 and meta["trained_idleness_weight"] == 2.5
     proc = run("--idleness-weight", "-1", "--out", str(tmp_path / "bad.pt"))
     assert proc.returncode == 2 and "--idleness-weight" in proc.stderr
     assert "Traceback" not in proc.stderr and not (tmp_path / "bad.pt").exists()
 
 
-def test_a_fine_tuning_says_when_it_leaves_its_init_models_prior_out(tmp_path):
-    base = ["train", "--init", "universal", "--map", "strip", "--robots", "2", "--episodes",
-            "2", "--envs", "2", "--steps", "40", "--seed", "5", "--no-progress"]
+def test_a_fine_tuning_keeps_a_trained_prior_and_says_when_it_leaves_a_decoding_one_out(tmp_path):
+    base = ["train", "--map", "strip", "--robots", "2", "--episodes", "2", "--envs", "2",
+            "--steps", "40", "--seed", "5", "--no-progress"]
     run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
-    proc = run("--out", str(tmp_path / "a.pt"))
+    proc = run("--init", "universal", "--out", str(tmp_path / "a.pt"))
     assert proc.returncode == 0, proc.stderr
     assert "decodes with idleness_weight 16" in proc.stderr
-    assert "idleness_weight" not in load_model(tmp_path / "a.pt")[1]
-    proc = run("--idleness-weight", "16", "--out", str(tmp_path / "b.pt"))
+    assert "trained_idleness_weight" not in load_model(tmp_path / "a.pt")[1]
+    proc = run("--init", "universal", "--idleness-weight", "16", "--out", str(tmp_path / "b.pt"))
     assert proc.returncode == 0, proc.stderr
     assert "decodes with" not in proc.stderr
-    assert load_model(tmp_path / "b.pt")[1]["idleness_weight"] == 16.0
+    assert load_model(tmp_path / "b.pt")[1]["trained_idleness_weight"] == 16.0
+    proc = run("--init", str(tmp_path / "b.pt"), "--out", str(tmp_path / "c.pt"))
+    assert proc.returncode == 0, proc.stderr  # b's weights mean a policy with the prior
+    assert load_model(tmp_path / "c.pt")[1]["trained_idleness_weight"] == 16.0

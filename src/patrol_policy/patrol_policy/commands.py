@@ -137,12 +137,13 @@ def train_command(sub, name):
                    help="train one weight-conditioned model for every λ in [--hg-weight, "
                         "LAMBDA]: each episode draws its λ and the network reads it, and "
                         "gat_mat's hg_weight picks it at run time (default 0 = one λ)")
-    p.add_argument("--idleness-weight", type=_nonnegative_float, default=d.idleness_weight,
+    p.add_argument("--idleness-weight", type=_nonnegative_float, default=None,
                    metavar="KAPPA",
                    help="train gat_mat with its idleness prior: the policy is softmax of the "
                         "network's logits + KAPPA · idleness / (lap / N), in the rollouts and "
-                        "the update, and the model stores KAPPA as its default idleness_weight "
-                        "(default 0 = the network alone)")
+                        "the update, and the model records it as part of its policy (default: "
+                        "the resumed training's, else the --init model's, else 0 = the network "
+                        "alone)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
     p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
@@ -284,7 +285,8 @@ def _run_train(args):
                     gamma=args.gamma, gae_lambda=args.gae_lambda, ent_coef=args.ent_coef,
                     target_entropy=args.target_entropy, ent_lr=args.ent_lr,
                     hg_bonus=args.hg_bonus, hg_weight=args.hg_weight, hg_credit=args.hg_credit,
-                    hg_weight_max=args.hg_weight_max, idleness_weight=args.idleness_weight,
+                    hg_weight_max=args.hg_weight_max,
+                    idleness_weight=args.idleness_weight or 0.0,
                     exclusive_targets=args.targets == "exclusive", update_epochs=args.epochs,
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
@@ -292,6 +294,10 @@ def _run_train(args):
         from dataclasses import replace
 
         cfg = replace(cfg, **init)
+    if args.idleness_weight is None:  # the resumed training's, else the --init model's prior
+        from dataclasses import replace
+
+        cfg = replace(cfg, idleness_weight=_inherited_prior(args.resume, cfg.init))
     if args.default_hg_weight is not None:
         if not args.hg_weight_max:
             raise CLIError("--default-hg-weight is for weight-conditioned trainings "
@@ -311,7 +317,7 @@ def _run_train(args):
     init_meta = _model_meta(cfg.init) if cfg.init and not args.resume else None
     init_training = _training_record(init_meta) if init_meta is not None else None
     init_prior = model_idleness_weight(init_meta, -1.0) if init_meta is not None else 0.0
-    if init_prior and not cfg.idleness_weight:
+    if init_prior and not cfg.idleness_weight:  # it decodes with a prior, trained without
         print(f"note: the --init model decodes with idleness_weight {init_prior:g}; this "
               f"training runs the network alone (--idleness-weight {init_prior:g} trains with "
               "its prior)", file=sys.stderr)
@@ -345,6 +351,19 @@ def _run_train(args):
           f"(training time in total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")
     print(f"wrote {out}, {out.with_suffix('.csv')}, {out.with_suffix('.png')}")
     return 0
+
+
+def _inherited_prior(resume: str | None, init: str) -> float:
+    """The idleness prior of the policy a training continues: the resumed training's, else the
+    one the --init model was trained with, else 0."""
+    from patrol_policy.checkpoint import read_checkpoint
+    from patrol_policy.plugin import model_trained_idleness_weight
+    from patrol_policy.ppo import PPOConfig
+
+    if resume:
+        config = (read_checkpoint(resume).get("train") or {}).get("config") or {}
+        return PPOConfig.from_dict(config).idleness_weight
+    return model_trained_idleness_weight(_model_meta(init)) if init else 0.0
 
 
 def _model_meta(path) -> dict:

@@ -26,7 +26,10 @@ the product of the model at its temperature and `softmax` at temperature 1 / κ,
 greedy's choice that grows with κ (greedy's argmax in the limit). Masked neighbours stay
 masked. A negative value (the default) means the model's stored `meta["idleness_weight"]` (set
 by `patrol train --default-idleness-weight`), 0 for a model without one; 0 is the paper's
-decoder.
+decoder. A model trained with the prior (`patrol train --idleness-weight K`, recorded as
+`meta["trained_idleness_weight"]`) has it in its policy: K · I(v) / R is added to its logits
+before the temperature divides them, so T = 1 is the policy it was trained as and a low
+temperature its most likely moves; `idleness_weight` adds to that.
 
 `hg_weight` is for weight-conditioned models (`patrol train --hg-weight-max`): the λ of the H_G
 reward the model acts for (AGI per nat of H_G), within the range it was trained on; 0 (the
@@ -149,6 +152,12 @@ def model_idleness_weight(meta: dict, requested: float) -> float:
                                                           zero_ok=True)
 
 
+def model_trained_idleness_weight(meta: dict) -> float:
+    """The idleness prior a model was trained with (`patrol train --idleness-weight`), 0 for
+    one trained as the network alone: part of its policy, added before the temperature."""
+    return _stored_number(meta, "trained_idleness_weight", 0.0, zero_ok=True)
+
+
 def model_targets(meta: dict, net, requested: str) -> str:
     """The target rule a policy runs with: the requested one, else the model's stored one,
     else the one it was trained with."""
@@ -218,6 +227,7 @@ class GatMatPolicy(Policy):
         self.temperature = self.p.temperature or model_temperature(self.meta)
         self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
         self.idleness_weight = model_idleness_weight(self.meta, self.p.idleness_weight)
+        self.trained_idleness_weight = model_trained_idleness_weight(self.meta)
         self.exclusive = model_targets(self.meta, self.net, self.p.targets) == "exclusive"
         from patrol_policy.features import VisitMemory, uses_memory
 
@@ -237,10 +247,15 @@ class GatMatPolicy(Policy):
         h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
         logits = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
                                   self.ctx.nbr_idx, self.ctx.nbr_mask, self.exclusive)[0]
-        z = logits.astype(np.float64) / self.temperature
+        z = logits.astype(np.float64)
+        idleness = np.asarray(obs.idleness)[None]
+        if self.trained_idleness_weight > 0:  # the policy the weights were trained as
+            z = z + idleness_prior(self.ctx, inp.own, idleness, self.trained_idleness_weight,
+                                   self.ctx.time_scale)[0]
+        z = z / self.temperature
         if self.idleness_weight > 0:  # masked slots are -inf and stay so
-            z += idleness_prior(self.ctx, inp.own, np.asarray(obs.idleness)[None],
-                                self.idleness_weight, self.ctx.time_scale)[0]
+            z += idleness_prior(self.ctx, inp.own, idleness, self.idleness_weight,
+                                self.ctx.time_scale)[0]
         e = np.exp(z - z.max())
         return e / e.sum()
 

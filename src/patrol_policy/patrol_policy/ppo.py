@@ -32,9 +32,10 @@
   time scale), so returns are O(1) on every map. The log adds, per family (or map file), the
   mean AGI of its episodes and that AGI over the map's ideal revisit interval.
 - `init`: the weights start from a model file (fine-tuning); the architecture is the model's.
-- `idleness_weight` κ > 0: the policy trained is gat_mat's with its idleness prior, softmax of
-  logits + κ · I(v) / R (plugin.py), in the rollouts and in the update's ratios and entropy, so
-  the network learns what to add to the prior; the model stores κ as its default.
+- `idleness_weight` κ > 0: the policy trained is softmax of logits + κ · I(v) / R (the idleness
+  prior of plugin.py), in the rollouts and in the update's ratios and entropy, so the network
+  learns what to add to the prior. The model records κ as `trained_idleness_weight`: its
+  weights mean that policy, so gat_mat adds the prior before the temperature divides.
 Decisions whose robot has no next decision before T (each robot's last one) bootstrap from
 nothing and are left out of the loss.
 """
@@ -361,8 +362,8 @@ class Trainer:
             meta["distribution"] = self.cfg.describe()
         if self.cfg.init:
             meta["init"] = self.cfg.init
-        if self.cfg.idleness_weight > 0:  # decode as trained (extra_meta may override it)
-            meta = {"idleness_weight": self.cfg.idleness_weight, **meta}
+        if self.cfg.idleness_weight > 0:  # part of the policy its weights were trained for
+            meta["trained_idleness_weight"] = self.cfg.idleness_weight
         state = {"config": asdict(self.cfg), "target": self.target.state_dict(),
                  "optimizer": self.opt.state_dict(), "generator": self.gen.get_state(),
                  "update": self.update_index, "episodes": self.episodes_done,
