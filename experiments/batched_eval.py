@@ -36,7 +36,8 @@ from patrol_sim.policy import PolicyError
 from patrol_policy.checkpoint import load_model
 from patrol_policy.features import map_context
 from patrol_policy.fast_forward import NumpyGatMat
-from patrol_policy.plugin import TARGET_RULES, model_hg_weight, model_targets
+from patrol_policy.plugin import (TARGET_RULES, model_hg_weight, model_idleness_weight,
+                                  model_targets, model_trained_idleness_weight)
 from patrol_policy.vec_env import VecPatrolEnv
 
 
@@ -74,6 +75,13 @@ def main() -> None:
         rules = rules or [model_targets(meta, net, "")]
     except PolicyError as exc:
         raise SystemExit(f"error: {exc}") from None
+    try:
+        prior = max(model_idleness_weight(meta, -1.0), model_trained_idleness_weight(meta))
+    except PolicyError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    if prior > 0:  # its decisions would not be gat_mat's
+        raise SystemExit(f"error: {args.model} runs an idleness prior, which this script does "
+                         "not; use `patrol eval`")
     fast = NumpyGatMat(net)  # the plugin's numpy mirror of the network, batched
     lines = []
     for temperature, weight, rule in ((float(t), w, r) for t in args.temperature.split(",")

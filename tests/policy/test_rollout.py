@@ -202,3 +202,20 @@ def test_batched_eval_script_makes_the_runs_of_patrol_eval(tmp_path, irregular):
         assert r["agi"] == res.metrics.agi and r["entropy"] == res.metrics.entropy
         assert r["intervals"] == res.intervals
     assert any(a["intervals"] != b["intervals"] for a, b in zip(runs[:3], runs[3:]))  # the rule acted
+
+
+def test_batched_eval_script_refuses_a_model_with_an_idleness_prior(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[2] / "experiments" / "batched_eval.py"
+    for name, meta in (("decodes.pt", {"idleness_weight": 16.0}),
+                       ("trained.pt", {"trained_idleness_weight": 4.0})):
+        path = tmp_path / name
+        save_checkpoint(path, make_net("history", seed=4), {"map": "grid", "robots": 3, **meta})
+        proc = subprocess.run([sys.executable, str(script), "--map", "grid", "--robots", "3",
+                               "--model", str(path), "--runs", "1", "--steps", "50", "--out",
+                               str(tmp_path / "runs.jsonl")], capture_output=True, text=True)
+        assert proc.returncode != 0 and "idleness prior" in proc.stderr
+        assert "Traceback" not in proc.stderr and not (tmp_path / "runs.jsonl").exists()
