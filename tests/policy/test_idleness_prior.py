@@ -12,7 +12,7 @@ from patrol_sim.evaluation import resolve_policies
 from patrol_sim.policy import PolicyError, make_policy
 from patrol_sim.tour import ideal_revisit_interval
 
-from patrol_policy.checkpoint import load_model
+from patrol_policy.checkpoint import load_model, read_checkpoint
 
 from policy_support import deciding_robot, model_file
 
@@ -206,7 +206,7 @@ def test_train_with_the_prior_records_it_and_a_resume_keeps_it(tmp_path):
     base = ["train", "--map", "grid", "--robots", "3", "--episodes", "6", "--envs", "2",
             "--steps", "40", "--seed", "5", "--no-progress"]
     run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
-    config = lambda path: __import__("torch").load(path, weights_only=False)["train"]["config"]
+    config = lambda path: read_checkpoint(path)["train"]["config"]
     proc = run("--idleness-weight", "2.5", "--stop-after", "2", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     meta = load_model(out)[1]

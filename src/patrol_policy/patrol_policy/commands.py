@@ -255,6 +255,8 @@ def _model_shape(args, defaults, net: dict, source: str) -> dict:
 
 
 def _run_train(args):
+    from dataclasses import replace
+
     from patrol_policy.plugin import model_idleness_weight
     from patrol_policy.ppo import PPOConfig, Trainer
 
@@ -291,12 +293,8 @@ def _run_train(args):
                     minibatches=args.minibatches,
                     max_minutes=args.max_minutes, stop_after=args.stop_after, threads=args.threads)
     if init:
-        from dataclasses import replace
-
         cfg = replace(cfg, **init)
     if args.idleness_weight is None:  # the resumed training's, else the --init model's prior
-        from dataclasses import replace
-
         cfg = replace(cfg, idleness_weight=_inherited_prior(args.resume, cfg.init))
     if args.default_hg_weight is not None:
         if not args.hg_weight_max:

@@ -428,6 +428,7 @@ class Trainer:
                 ctx = env.ctx
                 ro = env.run_until(batch, stop, lambda inp, ctx=ctx: self.act(inp, ctx))
                 graph = self.graph if self.dist is None else GraphTensors.from_context(ctx)
+                # the update's prior, from the inputs the rollout keeps (act's is not kept)
                 prior = self._prior(ro.inputs, ctx) if self.cfg.idleness_weight > 0 else None
                 parts.append(RolloutPart(label, ctx.time_scale, graph, ro, prior))
             return parts
