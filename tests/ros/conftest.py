@@ -19,13 +19,28 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from ros_support import BIN, SCRIPTS, Stack  # noqa: E402
+from ros_support import BIN, SCRIPTS, Stack, worker_domains  # noqa: E402
 
 # Domains 1..100 (Fast DDS maps each to its own ports); start from this process's id so that two
 # test sessions running at once are unlikely to share one. PATROL_TEST_DOMAINS=LO-HI gives a test
 # session a range of its own (for several checkouts tested at once on one machine).
 _DOMAIN_RANGE = tuple(int(x) for x in os.environ.get("PATROL_TEST_DOMAINS", "1-100").split("-"))
+# Under pytest-xdist (`./dev test` runs the suite on every core) each worker takes its own slice
+# of the range, so that no two workers' tests can ever share a domain.
+if os.environ.get("PYTEST_XDIST_WORKER", "").startswith("gw"):
+    _DOMAIN_RANGE = worker_domains(_DOMAIN_RANGE, int(os.environ["PYTEST_XDIST_WORKER"][2:]),
+                                   int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
 _DOMAINS = itertools.count((os.getpid() * 7) % (_DOMAIN_RANGE[1] - _DOMAIN_RANGE[0] + 1))
+
+
+def pytest_collection_modifyitems(config, items):
+    """The ROS tests run one at a time (on one xdist worker) beside the other tests: each starts
+    several node processes whose start-up deadlines assume a core they need not share with
+    another stack."""
+    here = Path(__file__).parent
+    for item in items:
+        if here in Path(item.path).parents:
+            item.add_marker(pytest.mark.xdist_group("ros"))
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)

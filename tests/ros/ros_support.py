@@ -18,6 +18,16 @@ SCRIPTS = {"sim": "patrol_sim_node", "metrics": "patrol_metrics_node",
 STOP_DEADLINE_S = 10.0
 
 
+def worker_domains(domains: tuple[int, int], worker: int, workers: int) -> tuple[int, int]:
+    """Worker `worker`'s slice (low, high) of the domain range `domains`, out of `workers`
+    equal slices that never overlap (a remainder of the range goes unused)."""
+    low, high = domains
+    size = (high - low + 1) // workers
+    if size < 1 or not 0 <= worker < workers:
+        raise ValueError(f"no domain slice {worker} of {workers} in {low}-{high}")
+    return low + worker * size, low + (worker + 1) * size - 1
+
+
 def ros_params(params: dict) -> list[str]:
     out = ["--ros-args"]
     for k, v in params.items():
