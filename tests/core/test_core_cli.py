@@ -112,6 +112,44 @@ def test_eval_box_plots_are_pngs(eval_run):
                                                      "summary.json"]
 
 
+def test_eval_team_runs_one_spec_per_robot(patrol, tmp_path):
+    from patrol_sim.engine import Engine, run_episode
+    from patrol_sim.policy import make_policy
+
+    team = "greedy;cbls:lookahead_weight=0.5;random"
+    out = tmp_path / "res"
+    r = patrol("eval", "--map", "grid", "--robots", "3", "--policy", "cbls", "--team", team,
+               "--team", "cbls;cbls;cbls", "--runs", "2", "--steps", "300", "--seed", "4",
+               "--out", out, "--no-progress")
+    assert r.returncode == 0, r.stderr
+    for label in ("cbls", team, "cbls;cbls;cbls"):
+        assert any(line.startswith(label + " ") for line in r.stdout.splitlines()), r.stdout
+    records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
+    cbls, mixed, all_cbls = records[0:2], records[2:4], records[4:6]
+    # the runs' keys are those of `patrol launch` with one --policy per robot
+    for k, rec in enumerate(mixed):
+        assert RUN_KEYS | {"policies"} <= set(rec)
+        assert rec["policy"] == "mixed" and rec["policies"] == ["greedy", "cbls", "random"]
+        assert sorted(rec["params"]) == ["0", "1", "2"]
+        assert rec["params"]["1"]["lookahead_weight"] == 0.5
+        m = metrics_from_intervals(rec["intervals"], 300)
+        assert rec["agi"] == pytest.approx(m.agi, abs=1e-9)
+        # the same team put together by hand: robot r runs spec r with its own stream
+        grid = load_map("grid")
+        engine = Engine(grid, 3, seed=4 + k, steps=300)
+        hand = run_episode(engine, [make_policy("greedy", grid, 0, 3, 4 + k),
+                                    make_policy("cbls", grid, 1, 3, 4 + k, {"lookahead_weight": 0.5}),
+                                    make_policy("random", grid, 2, 3, 4 + k)], "mixed")
+        assert (hand.intervals, hand.start_nodes) == (rec["intervals"], rec["start_nodes"])
+        assert rec["start_nodes"] == cbls[k]["start_nodes"]
+        assert rec["intervals"] != cbls[k]["intervals"]
+    # a team whose robots all run one policy is that policy
+    assert all_cbls == cbls
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["policies"]) == ["cbls", team, "cbls;cbls;cbls"]
+    assert summary["policies"][team]["policy"] == "mixed"
+
+
 def test_run_k_uses_seed_plus_k(eval_run, patrol, tmp_path):
     _, out = eval_run
     records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
@@ -172,6 +210,10 @@ BAD_INPUTS = {
     "start nodes out of range": with_flag("--start-nodes", "0,1,25"),
     "start nodes count": with_flag("--start-nodes", "0,1"),
     "start nodes not ints": with_flag("--start-nodes", "a,b,c"),
+    "team of another size": GOOD + ["--team", "greedy;cbls"],
+    "team with an empty spec": GOOD + ["--team", "greedy;;cbls"],
+    "team with an unknown policy": GOOD + ["--team", "greedy;tabu;cbls"],
+    "same team twice": GOOD + ["--team", "greedy;cbls;random", "--team", "greedy;cbls;random"],
 }
 
 

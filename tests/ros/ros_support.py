@@ -142,27 +142,16 @@ def read_results(path: Path) -> dict:
 # -- offline reference -------------------------------------------------------------------------
 def offline(map_name: str, robots: int, policies, seed: int, steps: int, order: str = "id",
             start_nodes=None, attack_durations=None) -> dict:
-    """`patrol eval --runs 1` for one policy spec, or per-robot specs (a list), as a record
-    (attack figures at `attack_durations`, default: the map's)."""
-    from patrol_sim.attacks import attacks_record
-    from patrol_sim.engine import Engine, run_episode
-    from patrol_sim.evaluation import attack_durations_for, resolve_policies, run_one
+    """`patrol eval --runs 1` for one policy spec, or `patrol eval --team` for per-robot specs
+    (a list), as a record (attack figures at `attack_durations`, default: the map's)."""
+    from patrol_sim.evaluation import resolve_policies, resolve_team, run_one
     from patrol_sim.maps import load_map
-    from patrol_sim.policy import make_policy, parse_policy_spec
 
     m = load_map(map_name)
-    if isinstance(policies, str):
-        return run_one(m, robots, resolve_policies([policies])[0], seed, steps, order,
-                       start_nodes, attack_durations=attack_durations).record()
-    engine = Engine(m, robots, seed=seed, steps=steps, start_nodes=start_nodes, order=order)
-    built = []
-    for r, spec in enumerate(policies):
-        name, raw = parse_policy_spec(spec)
-        built.append(make_policy(name, m, r, robots, seed, raw))
-    result = run_episode(engine, built, "mixed")
-    result.attacks = attacks_record(result.intervals, steps,
-                                    attack_durations_for(m, robots, attack_durations))
-    return result.record()
+    spec = (resolve_policies([policies])[0] if isinstance(policies, str)
+            else resolve_team(";".join(policies), robots))
+    return run_one(m, robots, spec, seed, steps, order, start_nodes,
+                   attack_durations=attack_durations).record()
 
 
 METRIC_KEYS = ("agi", "entropy", "worst_idleness")

@@ -52,13 +52,12 @@ def test_launch_lockstep_equals_offline(stack, tmp_path, map_name, robots, polic
     assert_same_run(ros, ref)  # the attack figures included
     if durations:
         assert list(ros["attacks"]) == [str(d) for d in sorted(durations)]
-    assert set(ros) == set(ref) - {"policies"} | ({"policies"} if len(policies) > 1 else set())
+    assert set(ros) == set(ref)  # a mixed team's `policies` too (`patrol eval --team`)
     assert ros["order"] == order and ros["map"] == map_name and ros["robots"] == robots
-    if len(policies) == 1:
-        assert (ros["policy"], ros["params"]) == (ref["policy"], ref["params"])
-    else:
+    assert (ros["policy"], ros["params"]) == (ref["policy"], ref["params"])
+    if len(policies) > 1:
         assert ros["policy"] == "mixed"
-        assert ros["policies"] == [p.split(":")[0] for p in policies]
+        assert ros["policies"] == ref["policies"] == [p.split(":")[0] for p in policies]
         assert ros["params"]["1"]["lookahead_weight"] == 0.5
     # the launcher prints the metrics it got from the results file
     assert f"AGI {ref['agi']:.3f}" in text and f"worst idleness {ref['worst_idleness']}" in text

@@ -197,6 +197,9 @@ def eval_command(sub, name):
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn per run")
     p.add_argument("--trace", action="store_true", help="also record every visit in runs.jsonl")
+    p.add_argument("--team", action="append", metavar="SPEC;SPEC;...",
+                   help="a mixed team, one policy spec per robot (robot 0 first), compared like a "
+                        "--policy; repeat for more teams")
     add_attack_argument(p)
     p.add_argument("--out", help="directory for summary.json, runs.jsonl, agi.png, entropy.png")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -208,11 +211,15 @@ def _run_eval(args):
 
     from patrol_sim.engine import check_start_nodes
     from patrol_sim.evaluation import (evaluate, format_attack_table, format_table, policy_notes,
-                                       resolve_policies, summarize, write_results)
+                                       resolve_policies, resolve_team, summarize, write_results)
     from patrol_sim.files import prepare_output_dir
 
     m = load_team_map(args)
-    specs = resolve_policies(args.policy or ["greedy"])
+    specs = resolve_policies(args.policy or ([] if args.team else ["greedy"]))
+    specs += [resolve_team(team, args.robots) for team in args.team or []]
+    labels = [s.label for s in specs]
+    if len(set(labels)) < len(labels):
+        raise CLIError(f"'{next(x for x in labels if labels.count(x) > 1)}' given twice")
     for note in policy_notes(m, args.robots, specs):
         print(note, file=sys.stderr)
     if args.start_nodes is not None:

@@ -49,14 +49,42 @@ def resolve_policies(specs: list[str]) -> list[PolicySpec]:
     return out
 
 
+@dataclass
+class TeamSpec(PolicySpec):
+    """A mixed team: robot r runs `members[r]`. Its runs are recorded as `patrol launch` records
+    a team with one --policy per robot: policy "mixed", params per robot index, `policies`."""
+
+    members: tuple[PolicySpec, ...] = ()
+
+    def build(self, patrol_map: PatrolMap, robots: int, seed: int) -> list[Policy]:
+        return [m.cls(patrol_map, r, robots, robot_stream(seed, r), **m.params)
+                for r, m in enumerate(self.members)]
+
+
+def resolve_team(team: str, robots: int) -> PolicySpec:
+    """`SPEC;SPEC;...`, one policy spec per robot, labelled by that text. A team whose robots
+    all run the same policy with the same parameters is that policy (as in `patrol launch`)."""
+    specs = [spec.strip() for spec in team.split(";")]
+    if "" in specs:
+        raise ValueError(f"team '{team}': an empty policy spec (one spec per robot, separated by ';')")
+    if len(specs) != robots:
+        raise ValueError(f"team '{team}' has {len(specs)} policies for {robots} robots")
+    members = tuple(resolve_policies([spec])[0] for spec in specs)
+    first = members[0]
+    if all((m.name, m.params) == (first.name, first.params) for m in members):
+        return PolicySpec(first.name, first.params, team, first.cls)
+    return TeamSpec("mixed", {str(r): m.params for r, m in enumerate(members)}, team, None, members)
+
+
 def policy_notes(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec]) -> list[str]:
     """The notes the policies make about their own set-up on this map and team (gat_mat: the
     model it chose), once each, from one robot's instance of each policy."""
     notes = []
     for spec in specs:
-        note = spec.cls(patrol_map, 0, robots, robot_stream(0, 0), **spec.params).note
-        if note and note not in notes:
-            notes.append(note)
+        for member in getattr(spec, "members", ()) or (spec,):
+            note = member.cls(patrol_map, 0, robots, robot_stream(0, 0), **member.params).note
+            if note and note not in notes:
+                notes.append(note)
     return notes
 
 
@@ -77,6 +105,8 @@ def run_one(patrol_map: PatrolMap, robots: int, spec: PolicySpec, seed: int, ste
                     order=order, trace=trace, bin_width=bin_width)
     result = run_episode(engine, spec.build(patrol_map, robots, seed), spec.name, spec.params,
                          spec.label)
+    if isinstance(spec, TeamSpec):
+        result.policies = [m.name for m in spec.members]
     if not attacks:
         return result
     return add_attacks(result, attack_durations_for(patrol_map, robots, attack_durations))
