@@ -10,13 +10,33 @@ import matplotlib.pyplot as plt  # noqa: E402
 from patrol_sim.maps import PatrolMap  # noqa: E402
 
 
+def tick_label(label: str, width: int = 24) -> str:
+    """A policy label in lines that fit under its box: one line per robot of a team (`;`), and
+    lines longer than `width` broken after a parameter's comma."""
+    lines = []
+    parts = label.split(";")
+    for i, part in enumerate(parts):
+        pieces = part.split(",")
+        line = pieces[0]
+        for piece in pieces[1:]:
+            if line and len(line) + 1 + len(piece) > width:
+                lines.append(line + ",")
+                line = piece
+            else:
+                line = f"{line},{piece}"
+        lines.append(line + (";" if i < len(parts) - 1 else ""))
+    return "\n".join(lines)
+
+
 def metric_boxplot(values: dict[str, list[float]], title: str, ylabel: str, path: str,
                    reference: dict[str, float] | None = None) -> None:
-    labels = list(values)
-    fig, ax = plt.subplots(figsize=(max(4.0, 1.3 * len(labels) + 1.5), 4.0))
-    ax.boxplot([values[k] for k in labels], widths=0.5, showmeans=True,
+    labels = [tick_label(k) for k in values]
+    lines = max(label.count("\n") + 1 for label in labels)
+    fig, ax = plt.subplots(figsize=(max(4.0, 1.6 * len(labels) + 1.5), 4.0 + 0.15 * lines))
+    ax.boxplot(list(values.values()), widths=0.5, showmeans=True,
                meanprops={"marker": "^", "markerfacecolor": "white", "markeredgecolor": "black"})
-    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20 if len(labels) > 4 else 0)
+    ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=8 if lines > 1 else None,
+                  rotation=20 if len(labels) > 4 and lines == 1 else 0)
     for name, y in (reference or {}).items():
         ax.axhline(y, linestyle="--", color="tab:gray", linewidth=1)
         ax.text(0.55, y, f" {name}", va="bottom", fontsize=8, color="tab:gray")
