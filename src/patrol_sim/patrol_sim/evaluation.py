@@ -81,7 +81,7 @@ def policy_notes(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec]) ->
     model it chose), once each, from one robot's instance of each policy."""
     notes = []
     for spec in specs:
-        for member in getattr(spec, "members", ()) or (spec,):
+        for member in spec.members if isinstance(spec, TeamSpec) else (spec,):
             note = member.cls(patrol_map, 0, robots, robot_stream(0, 0), **member.params).note
             if note and note not in notes:
                 notes.append(note)
