@@ -33,6 +33,11 @@ if os.environ.get("PYTEST_XDIST_WORKER", "").startswith("gw"):
 _DOMAINS = itertools.count((os.getpid() * 7) % (_DOMAIN_RANGE[1] - _DOMAIN_RANGE[0] + 1))
 
 
+def pytest_configure(config):
+    # xdist declares its mark itself; without it (`-p no:xdist`) the mark would be unknown
+    config.addinivalue_line("markers", "xdist_group(name): tests that run on one xdist worker")
+
+
 def pytest_collection_modifyitems(config, items):
     """The ROS tests run one at a time (on one xdist worker) beside the other tests: each starts
     several node processes whose start-up deadlines assume a core they need not share with
