@@ -73,9 +73,6 @@ def main() -> None:
         raise SystemExit(f"error: --targets must be {' and/or '.join(TARGET_RULES)}")
     try:
         rules = rules or [model_targets(meta, net, "")]
-    except PolicyError as exc:
-        raise SystemExit(f"error: {exc}") from None
-    try:
         prior = max(model_idleness_weight(meta, -1.0), model_trained_idleness_weight(meta))
     except PolicyError as exc:
         raise SystemExit(f"error: {exc}") from None
