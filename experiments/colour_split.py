@@ -48,9 +48,22 @@ def label(run: dict) -> str:
     return f"{run['policy']}:{params}" if params else run["policy"]
 
 
-def runs_by_start(paths, need_intervals: bool = False):
+def add_map_files(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--map-file", action="append", default=[], metavar="PATH",
+                    help="a .yaml/.graph map the runs name but that is not bundled "
+                         "(e.g. cumberland.graph); repeat for more")
+
+
+def map_loader(map_files):
+    """name -> Map: a map file given with --map-file whose map has that name, else a bundled map."""
+    files = {m.name: m for m in (load_map(path) for path in map_files)}
+    return lambda name: files[name] if name in files else load_map(name)
+
+
+def runs_by_start(paths, need_intervals: bool = False, map_files=()):
     """Every run of the runs.jsonl files with its start group: "one colour" when all robots
     start on one colour of a bipartite map, "mixed" when not, "all" on other maps."""
+    load = map_loader(map_files)
     sides_of: dict[str, list | None] = {}
     for path in paths:
         with open(path) as f:
@@ -61,7 +74,7 @@ def runs_by_start(paths, need_intervals: bool = False):
                 name = run["map"]
                 if name not in sides_of:
                     try:
-                        sides_of[name] = colour_sides(load_map(name))
+                        sides_of[name] = colour_sides(load(name))
                     except SystemExit:  # not bipartite: no colour split
                         sides_of[name] = None
                 sides = sides_of[name]

@@ -45,25 +45,40 @@ def max_entropy(mean: float, second: float, support: np.ndarray) -> float:
 
 
 def max_entropy_distribution(mean: float, second: float, support: np.ndarray) -> np.ndarray:
-    """p on `support` with the given first two moments and the largest entropy, p ∝ exp(a·x + b·x²)."""
+    """p on `support` with the given first two moments and the largest entropy, p ∝ exp(a·x + b·x²).
+
+    θ = (a, b) minimises the convex dual log Σ exp(θ·φ(x)) − θ·(mean, second); Newton's steps
+    are halved until the dual falls, so they converge from any start."""
     x = support / mean  # scaled so that Newton's steps are well conditioned
+    feats = np.stack([x, x ** 2])
     target = np.array([1.0, second / mean ** 2])
-    theta = np.zeros(2)
+
+    def dual(theta):
+        s = theta @ feats
+        top = s.max()
+        return top + np.log(np.exp(s - top).sum()) - theta @ target, s
+
+    # Start from the Gaussian with these moments, ln p = (x − 1)² / (−2 var): from zero, a narrow
+    # distribution (a spread of a few percent) takes many steps to reach.
+    var = target[1] - 1.0
+    theta = np.array([1.0 / var, -0.5 / var]) if var > 0 else np.zeros(2)
+    value, s = dual(theta)
     for _ in range(200):
-        s = theta[0] * x + theta[1] * x ** 2
         p = np.exp(s - s.max())
         p /= p.sum()
-        feats = np.stack([x, x ** 2])
         moments = feats @ p
         grad = moments - target
         if np.abs(grad).max() < 1e-10:
-            break
+            return p
         cov = (feats * p) @ feats.T - np.outer(moments, moments)
         step = np.linalg.solve(cov + 1e-12 * np.eye(2), grad)
-        theta -= step if np.abs(step).max() < 5 else 5 * step / np.abs(step).max()
-    else:
-        raise ValueError(f"no distribution on the support has mean {mean} and E[Δ²] {second}")
-    return p
+        for _ in range(60):
+            new_value, new_s = dual(theta - step)
+            if new_value <= value + 1e-12:  # near the optimum the dual moves less than rounding
+                break
+            step = step / 2
+        theta, value, s = theta - step, new_value, new_s
+    raise ValueError(f"no distribution on the support has mean {mean} and E[Δ²] {second}")
 
 
 def node_entropy_limit(agi: float, interval_mean: float, visits: float, steps: int,

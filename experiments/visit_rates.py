@@ -30,9 +30,8 @@ from collections import defaultdict
 
 import numpy as np
 
-from patrol_sim.maps import load_map
 
-from colour_split import label, runs_by_start
+from colour_split import add_map_files, label, map_loader, runs_by_start
 
 
 def run_terms(intervals: list[list[int]], degrees: list[int]) -> tuple[float, float, float, dict]:
@@ -54,11 +53,13 @@ def run_terms(intervals: list[list[int]], degrees: list[int]) -> tuple[float, fl
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="runs.jsonl files with per-run intervals")
+    add_map_files(ap)
     args = ap.parse_args()
+    load_map = map_loader(args.map_file)
     degrees_of: dict[str, list[int]] = {}
     terms: dict[tuple[str, str], list] = defaultdict(list)
     per_degree: dict[tuple[str, str], dict] = defaultdict(lambda: defaultdict(list))
-    for run, group in runs_by_start(args.runs, need_intervals=True):
+    for run, group in runs_by_start(args.runs, need_intervals=True, map_files=args.map_file):
         if run["map"] not in degrees_of:
             degrees_of[run["map"]] = [len(n) for n in load_map(run["map"]).neighbours]
         rate, spread, equal, by_degree = run_terms(run["intervals"], degrees_of[run["map"]])
