@@ -150,6 +150,26 @@ def test_eval_team_runs_one_spec_per_robot(patrol, tmp_path):
     assert summary["policies"][team]["policy"] == "mixed"
 
 
+def test_eval_with_jobs_writes_the_runs_of_one_process(eval_run, patrol, tmp_path):
+    """--jobs 2 runs the batch in two worker processes; every run is seeded, so runs.jsonl
+    (in its order) and summary.json are those of the serial batch, a team included."""
+    args = ["eval", "--map", "grid", "--robots", "3", "--policy", "greedy", "--policy", "cbls",
+            "--policy", "cbls:lookahead_weight=0.5", "--runs", "3", "--steps", "400", "--seed", "5",
+            "--trace", "--no-progress"]
+    r = patrol(*args, "--jobs", "2", "--out", tmp_path / "par", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    _, serial = eval_run
+    assert (tmp_path / "par" / "runs.jsonl").read_text() == (serial / "runs.jsonl").read_text()
+    assert json.loads((tmp_path / "par" / "summary.json").read_text()) == \
+        json.loads((serial / "summary.json").read_text())
+    team = ["eval", "--map", "grid", "--robots", "3", "--team", "greedy;cbls;random", "--runs", "2",
+            "--steps", "300", "--no-progress"]
+    one = patrol(*team, "--out", tmp_path / "t1", cwd=tmp_path)
+    two = patrol(*team, "--jobs", "3", "--out", tmp_path / "t2", cwd=tmp_path)
+    assert one.returncode == two.returncode == 0, (one.stderr, two.stderr)
+    assert (tmp_path / "t1" / "runs.jsonl").read_text() == (tmp_path / "t2" / "runs.jsonl").read_text()
+
+
 def test_run_k_uses_seed_plus_k(eval_run, patrol, tmp_path):
     _, out = eval_run
     records = [json.loads(line) for line in (out / "runs.jsonl").read_text().splitlines()]
@@ -214,6 +234,8 @@ BAD_INPUTS = {
     "team with an empty spec": GOOD + ["--team", "greedy;;cbls"],
     "team with an unknown policy": GOOD + ["--team", "greedy;tabu;cbls"],
     "same team twice": GOOD + ["--team", "greedy;cbls;random", "--team", "greedy;cbls;random"],
+    "jobs 0": with_flag("--jobs", "0"),
+    "jobs not a number": with_flag("--jobs", "all"),
 }
 
 

@@ -59,6 +59,18 @@ def test_calibrate_measures_what_eval_measures_and_applies_the_rule():
     assert "chosen: temperature" in text and text.count("**yes**") == 1
 
 
+def test_calibrate_in_worker_processes_gives_the_serial_result():
+    strip = load_map("strip")
+    kwargs = dict(temperatures=(0.1, 1.0, 8.0), runs=2, steps=300, seed=11)
+    serial = calibrate(strip, 2, "universal", **kwargs)
+    seen = []
+    parallel = calibrate(strip, 2, "universal", jobs=2, progress=lambda label, run: seen.append(label), **kwargs)
+    assert parallel == serial
+    assert len(seen) == 2 * (1 + 3)  # every run of the baseline and of each candidate
+    with pytest.raises(ValueError, match="jobs"):
+        calibrate(strip, 2, "universal", jobs=0, **kwargs)
+
+
 def test_a_wide_budget_admits_every_candidate_and_a_tight_one_none():
     strip = load_map("strip")
     wide = calibrate(strip, 2, "universal", temperatures=(0.1, 8.0), runs=1, steps=300,
@@ -117,6 +129,7 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     (["--out", "x.pt", "--targets", "both"], "target rules"),
     (["--out", "x.pt", "--temperature", "0,1"], "temperatures must be positive"),
     (["--out", "x.pt", "--model", "no_such_model"], "no bundled model named 'no_such_model'"),
+    (["--out", "x.pt", "--jobs", "0"], "--jobs"),
 ])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message):
     proc = subprocess.run([PATROL, "calibrate", "--map", "strip", "--robots", "2", *args],

@@ -75,10 +75,10 @@ def model_rule(patrol_map: PatrolMap, robots: int, model: str) -> str:
 
 def calibrate(patrol_map: PatrolMap, robots: int, model: str, temperatures=TEMPERATURES,
               rules=None, budget: float = BUDGET, baseline: str = "greedy", runs: int = RUNS,
-              steps: int = STEPS, seed: int = SEED, progress=None) -> Calibration:
+              steps: int = STEPS, seed: int = SEED, progress=None, jobs: int = 1) -> Calibration:
     """Run the baseline and the model at every (rule, temperature) on seeds seed .. seed+runs-1
     and apply the rule. `rules` (default: the model's own) and `temperatures` are in sweep
-    order, rule-major."""
+    order, rule-major; `jobs` worker processes share the runs (the same result for any)."""
     if not budget > 0:
         raise ValueError(f"budget must be positive, got {budget}")
     if not temperatures or any(not t > 0 for t in temperatures):
@@ -87,7 +87,7 @@ def calibrate(patrol_map: PatrolMap, robots: int, model: str, temperatures=TEMPE
     rules = list(rules or [model_rule(patrol_map, robots, model)])
     specs = [gat_spec(model, t, r) for r in rules for t in temperatures]
     results = evaluate(patrol_map, robots, [base_spec, *specs], runs, steps, seed,
-                       progress=progress, attacks=False)
+                       progress=progress, attacks=False, jobs=jobs)
 
     def means(label):
         batch = results[label]

@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 
 from patrol_sim.cli import CLIError
-from patrol_sim.commands import add_attack_argument, any_int, nonnegative_int, positive_int
+from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, nonnegative_int,
+                                 positive_int)
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random", "softmax")  # softmax: its default temperature
@@ -378,7 +379,7 @@ def _training_record(meta: dict) -> dict:
 
 
 # -- shared evaluation helpers ----------------------------------------------------------------
-def _evaluate_with_bar(m, robots, specs, runs, steps, seed, bar, attack_durations=None):
+def _evaluate_with_bar(m, robots, specs, runs, steps, seed, bar, attack_durations=None, jobs=1):
     from patrol_sim.evaluation import evaluate
 
     def progress(label, result):
@@ -386,7 +387,7 @@ def _evaluate_with_bar(m, robots, specs, runs, steps, seed, bar, attack_duration
         bar.update(1)
 
     return evaluate(m, robots, specs, runs, steps, seed, progress=progress,
-                    attack_durations=attack_durations)
+                    attack_durations=attack_durations, jobs=jobs)
 
 
 def _mean_std(key):
@@ -430,6 +431,7 @@ def reproduce_command(sub, name):
     p.add_argument("--temperature", type=_positive_float, default=None,
                    help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
     add_attack_argument(p)
+    add_jobs_argument(p)
     p.add_argument("--out", required=True, help="directory for the table, plots and runs")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_reproduce)
@@ -463,7 +465,7 @@ def _run_reproduce(args):
                                           dynamic_ncols=True) as bar:
         for m, robots in maps:
             results = _evaluate_with_bar(m, robots, specs, args.runs, args.steps, args.seed, bar,
-                                         args.attack_durations)
+                                         args.attack_durations, args.jobs)
             inputs = {"map": m.name, "robots": robots, "runs": args.runs, "steps": args.steps,
                       "seed": args.seed, "policies": [s.label for s in specs]}
             summary = summarize(results, inputs)
@@ -517,6 +519,7 @@ def frontier_command(sub, name):
     p.add_argument("--steps", type=positive_int, default=5000)
     p.add_argument("--seed", type=any_int, default=0)
     add_attack_argument(p)
+    add_jobs_argument(p)
     p.add_argument("--out", required=True,
                    help="directory for frontier.png, frontier_attack.png, frontier.md, summary.json")
     p.add_argument("--no-progress", action="store_true")
@@ -551,7 +554,7 @@ def _run_frontier(args):
     with tqdm(total=args.runs * len(specs), desc="frontier", unit="run",
               disable=args.no_progress or None, file=sys.stderr, dynamic_ncols=True) as bar:
         results = _evaluate_with_bar(m, args.robots, specs, args.runs, args.steps, args.seed, bar,
-                                     args.attack_durations)
+                                     args.attack_durations, args.jobs)
     summary = summarize(results, {"map": m.name, "robots": args.robots, "runs": args.runs,
                                   "steps": args.steps, "seed": args.seed, "temperatures": temps,
                                   "softmax_temperatures": soft_temps,
@@ -714,6 +717,7 @@ def calibrate_command(sub, name):
                    help=f"horizon T (default {cal.STEPS})")
     p.add_argument("--seed", type=any_int, default=cal.SEED,
                    help=f"base seed; run k uses seed + k (default {cal.SEED})")
+    add_jobs_argument(p)
     p.add_argument("--out", required=True, help="the calibrated model file to write (.pt)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_calibrate)
@@ -746,7 +750,7 @@ def _run_calibrate(args):
               file=sys.stderr, dynamic_ncols=True) as bar:
         result = calibrate(m, args.robots, str(source), temps, rules, args.budget,
                            args.baseline, args.runs, args.steps, args.seed,
-                           progress=lambda label, run: bar.update(1))
+                           progress=lambda label, run: bar.update(1), jobs=args.jobs)
     record = result.record()
     record["model"] = args.model or source.stem
     # every candidate ran with the model's own idleness prior, which the written file keeps

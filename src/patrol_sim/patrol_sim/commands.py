@@ -62,6 +62,12 @@ def add_attack_argument(p: argparse.ArgumentParser) -> None:
                         "(default: R/2 and R, R = the map's ideal revisit interval lap/N)")
 
 
+def add_jobs_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--jobs", type=positive_int, default=1, metavar="J",
+                   help="worker processes for the runs, e.g. the machine's cores (default 1); "
+                        "the results are the same for every J")
+
+
 def add_run_arguments(p: argparse.ArgumentParser, policy: bool = True) -> None:
     """Flags shared by the commands that run the simulator."""
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
@@ -201,6 +207,7 @@ def eval_command(sub, name):
                    help="a mixed team, one policy spec per robot (robot 0 first), compared like a "
                         "--policy; repeat for more teams")
     add_attack_argument(p)
+    add_jobs_argument(p)
     p.add_argument("--out", help="directory for summary.json, runs.jsonl, agi.png, entropy.png")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(run=_run_eval)
@@ -235,7 +242,7 @@ def _run_eval(args):
 
         results = evaluate(m, args.robots, specs, args.runs, args.steps, args.seed, args.order,
                            args.trace, args.entropy_bin, args.start_nodes, progress,
-                           args.attack_durations)
+                           args.attack_durations, jobs=args.jobs)
     inputs = {"map": m.name, "robots": args.robots, "runs": args.runs, "steps": args.steps,
               "seed": args.seed, "order": args.order, "entropy_bin": args.entropy_bin,
               "start_nodes": args.start_nodes, "policies": [s.label for s in specs]}

@@ -130,21 +130,58 @@ def check_batch(patrol_map: PatrolMap, robots: int, runs: int, steps: int, bin_w
 def evaluate(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec], runs: int, steps: int,
              seed: int = 0, order: str = "id", trace: bool = False,
              bin_width: int = DEFAULT_ENTROPY_BIN, start_nodes=None, progress=None,
-             attack_durations=None, attacks: bool = True) -> dict[str, list[RunResult]]:
+             attack_durations=None, attacks: bool = True, jobs: int = 1) -> dict[str, list[RunResult]]:
     """Run k of every policy uses seed `seed + k` (so every policy sees the same start nodes);
-    `attacks` false leaves out the attack figures."""
+    `attacks` false leaves out the attack figures. `jobs` > 1 spreads the runs over that many
+    worker processes; every run is seeded, so the results are the same as with one (`progress`
+    then sees the runs as they finish)."""
     check_batch(patrol_map, robots, runs, steps, bin_width)
+    if not (isinstance(jobs, int) and jobs >= 1):
+        raise ValueError(f"jobs must be a positive integer (got {jobs!r})")
     durations = attack_durations_for(patrol_map, robots, attack_durations) if attacks else None
-    results: dict[str, list[RunResult]] = {}
-    for spec in specs:
-        batch = []
-        for k in range(runs):
-            batch.append(run_one(patrol_map, robots, spec, seed + k, steps, order, start_nodes,
-                                 trace, bin_width, durations, attacks))
+    tasks = [(spec, k) for spec in specs for k in range(runs)]
+    done: dict[tuple[int, int], RunResult] = {}
+    args = (steps, order, start_nodes, trace, bin_width, durations, attacks)
+    if jobs == 1 or len(tasks) == 1:
+        for i, (spec, k) in enumerate(tasks):
+            done[i // runs, k] = run_one(patrol_map, robots, spec, seed + k, *args)
             if progress is not None:
-                progress(spec.label, batch[-1])
-        results[spec.label] = batch
-    return results
+                progress(spec.label, done[i // runs, k])
+    else:
+        _evaluate_in_workers(patrol_map, robots, tasks, runs, seed, args, jobs, progress, done)
+    return {spec.label: [done[i, k] for k in range(runs)] for i, spec in enumerate(specs)}
+
+
+def _evaluate_in_workers(patrol_map, robots, tasks, runs, seed, args, jobs, progress, done):
+    # spawn, not fork: the parent may hold torch's thread pools, which a forked child inherits
+    # in an unusable state. The workers ignore SIGINT (a terminal's Ctrl-C reaches the whole
+    # process group): the parent stops them at once and raises the KeyboardInterrupt itself.
+    from multiprocessing import get_context
+
+    payloads = [(i // runs, k, patrol_map, robots, spec, seed + k, args) for i, (spec, k) in enumerate(tasks)]
+    pool = get_context("spawn").Pool(min(jobs, len(tasks)), initializer=_ignore_sigint)
+    try:
+        for i, k, result in pool.imap_unordered(_run_task, payloads):
+            done[i, k] = result
+            if progress is not None:
+                progress(tasks[i * runs + k][0].label, result)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+
+
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_task(payload):
+    i, k, patrol_map, robots, spec, seed, args = payload
+    return i, k, run_one(patrol_map, robots, spec, seed, *args)
 
 
 def _stats(values) -> dict:
