@@ -43,7 +43,8 @@ AGI ratio (if none meets, the smallest worst-case ratio of all).
 `patrol calibrate` does with its defaults (its own seeds, never the run's) and records them in
 every line of that case.
 
-`--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes.
+`--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes;
+`--jobs J` spreads each case's runs over J worker processes instead (the same runs).
 The table gives each policy's mean AGI and H_G per case, the AGI ratio to the baseline (the
 second file; its standard error from the paired per-seed differences) and whether the case
 meets the target (AGI at most 1.03 x the baseline's and H_G above it); its last line counts
@@ -148,10 +149,11 @@ def run(args) -> int:
         for label, patrol_map, robots in todo:
             case_spec, chosen = spec, {}
             if getattr(args, "calibrate", False):  # `patrol calibrate`'s rule and defaults
-                c = calibration.calibrate(patrol_map, robots, spec.params["model"])
+                c = calibration.calibrate(patrol_map, robots, spec.params["model"], jobs=args.jobs)
                 chosen = {"temperature": c.chosen.temperature, "targets": c.chosen.targets}
                 case_spec = calibration.gat_spec(spec.params["model"], **chosen)
-            results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed)
+            results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed,
+                               jobs=args.jobs)
             for k, r in enumerate(results[case_spec.label]):
                 f.write(json.dumps({"case": label, "policy": args.policy, "seed": args.seed + k,
                                     "steps": args.steps, "agi": r.metrics.agi,
@@ -278,7 +280,7 @@ def calibrate(args) -> int:
                 if not out.exists():
                     run(argparse.Namespace(policy=spec, set=args.set, runs=args.runs,
                                            steps=args.steps, seed=args.seed, shard="0/1",
-                                           reference=None, out=str(out)))
+                                           reference=None, out=str(out), jobs=args.jobs))
                 key = (rule, t) if w is None else (rule, t, w)
                 candidates[key] = read_runs(str(out))[1]
                 print(f"targets {rule}, T = {t:g}" + ("" if w is None else f", idleness weight "
@@ -311,6 +313,7 @@ def main(argv=None) -> int:
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")
     p.add_argument("--out", required=True, help="JSON lines file, appended to")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes for each case's runs")
     p.set_defaults(func=run)
     p = sub.add_parser("calibrate", help="choose a model's default temperature and target "
                        "rule on the validation set against a baseline's runs there")
@@ -329,6 +332,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--seed", type=int, default=60000)
     p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes for each case's runs")
     p.set_defaults(func=calibrate)
     p = sub.add_parser("structure", help="dead ends and edge travel times of the reference "
                        "buildings and the generated families")

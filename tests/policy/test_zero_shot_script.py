@@ -127,7 +127,8 @@ def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_pa
     out = tmp_path / "cal.jsonl"
     proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
                            "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
-                           "--runs", "1", "--steps", "300", "--calibrate", "--out", str(out)],
+                           "--runs", "1", "--steps", "300", "--calibrate", "--jobs", "2",
+                           "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     (row,) = [json.loads(line) for line in out.read_text().splitlines()]
