@@ -20,6 +20,7 @@ import argparse
 import json
 from collections import defaultdict
 from math import comb
+from pathlib import Path
 
 import networkx as nx
 import numpy as np
@@ -43,8 +44,11 @@ def one_colour_share(sides, robots: int) -> float:
 
 
 def label(run: dict) -> str:
-    params = ",".join(f"{k}={v}" for k, v in sorted(run.get("params", {}).items())
-                      if k in ("model", "temperature", "hg_weight", "targets"))
+    """The policy and the parameters that tell its runs apart; gat_mat records its unset ones
+    ("" and 0: the model's own defaults) too, which are left out, and a model file by its name."""
+    params = ",".join(f"{k}={Path(v).name if k == 'model' else v}"
+                      for k, v in sorted(run.get("params", {}).items())
+                      if k in ("model", "temperature", "hg_weight", "targets") and v not in ("", 0, 0.0))
     return f"{run['policy']}:{params}" if params else run["policy"]
 
 

@@ -23,3 +23,19 @@ def test_split_and_reweighting_by_hand(run_experiment_script):
     share = 506 / 2300
     assert float(row[11]) == pytest.approx(share * 40 + (1 - share) * 45, abs=0.01)
     assert float(row[13]) == pytest.approx(share * 50 + (1 - share) * 61, abs=0.01)
+
+
+def test_labels_leave_out_unset_parameters():
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "experiments"))
+    from colour_split import label
+
+    # what gat_mat records for model=universal with nothing else given
+    unset = {"model": "universal", "temperature": 0.0, "targets": "", "idleness_weight": -1.0,
+             "hg_weight": 0.0}
+    assert label({"policy": "gat_mat", "params": unset}) == "gat_mat:model=universal"
+    given = dict(unset, model="/runs/ft/p4b.pt", temperature=1.0, targets="exclusive")
+    assert label({"policy": "gat_mat", "params": given}) == \
+        "gat_mat:model=p4b.pt,targets=exclusive,temperature=1.0"
+    assert label({"policy": "greedy", "params": {}}) == "greedy"
