@@ -1,9 +1,12 @@
 """`evaluate(..., jobs=J)`: the runs of a batch spread over worker processes give the batch of
 one process, record for record; a failing run stops the batch with its own error."""
 
+import os
+import signal
+
 import pytest
 
-from patrol_sim.evaluation import PolicySpec, evaluate, resolve_policies, resolve_team
+from patrol_sim.evaluation import EvaluationError, PolicySpec, evaluate, resolve_policies, resolve_team
 from patrol_sim.maps import load_map
 from patrol_sim.policy import Policy, PolicyError
 
@@ -20,6 +23,21 @@ class FailsOnSeedSeven(Policy):
     def decide(self, obs, buffer):
         if self.seed_seven and obs.t > 20:
             raise PolicyError("fails_on_seed_seven: seed 7 reached t = 21")
+        return self.map.neighbours[obs.robot_node[self.robot_id]][0]
+
+
+class KilledOnSeedSix(FailsOnSeedSeven):
+    """Its worker process is killed mid-run (as by the kernel when out of memory)."""
+
+    name = "killed_on_seed_six"
+
+    def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
+        super().__init__(patrol_map, robot_id, num_robots, rng, **params)
+        self.seed_six = rng.bit_generator.seed_seq.entropy[0] == 6
+
+    def decide(self, obs, buffer):
+        if self.seed_six and obs.t > 20:
+            os.kill(os.getpid(), signal.SIGKILL)
         return self.map.neighbours[obs.robot_node[self.robot_id]][0]
 
 
@@ -47,6 +65,12 @@ def test_a_run_that_fails_in_a_worker_raises_its_error():
     grid = load_map("grid")
     with pytest.raises(PolicyError, match="seed 7 reached t = 21"):
         evaluate(grid, 3, [spec], runs=4, steps=100, seed=5, jobs=2, attacks=False)
+
+
+def test_a_worker_that_dies_is_an_error_not_a_hang():
+    spec = PolicySpec("killed_on_seed_six", {}, "killed_on_seed_six", KilledOnSeedSix)
+    with pytest.raises(EvaluationError, match="ended abruptly"):
+        evaluate(load_map("grid"), 3, [spec], runs=4, steps=100, seed=5, jobs=2, attacks=False)
 
 
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, "2"])

@@ -41,10 +41,11 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
 
 def user_errors() -> tuple[type[BaseException], ...]:
     from patrol_sim.engine import EngineError
+    from patrol_sim.evaluation import EvaluationError
     from patrol_sim.maps import MapError
     from patrol_sim.policy import PolicyError
 
-    return (CLIError, MapError, PolicyError, EngineError, ValueError, OSError)
+    return (CLIError, MapError, PolicyError, EngineError, EvaluationError, ValueError, OSError)
 
 
 def main(argv=None) -> int:

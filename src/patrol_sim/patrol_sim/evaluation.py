@@ -152,36 +152,46 @@ def evaluate(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec], runs: 
     return {spec.label: [done[i, k] for k in range(runs)] for i, spec in enumerate(specs)}
 
 
+class EvaluationError(RuntimeError):
+    """A batch that could not finish for a reason outside its runs (a worker process died)."""
+
+
 def _evaluate_in_workers(patrol_map, robots, tasks, runs, seed, args, jobs, progress, done):
     # spawn, not fork: the parent may hold torch's thread pools, which a forked child inherits
     # in an unusable state. The workers ignore SIGINT (a terminal's Ctrl-C reaches the whole
-    # process group): the parent stops them at once and raises the KeyboardInterrupt itself.
+    # process group); on Ctrl-C or a run's error the parent stops them at once and raises. A
+    # worker that dies (killed, out of memory) breaks the pool: an error, not a hang.
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
     from multiprocessing import get_context
 
-    payloads = [(i // runs, k, patrol_map, robots, spec, seed + k, args) for i, (spec, k) in enumerate(tasks)]
-    pool = get_context("spawn").Pool(min(jobs, len(tasks)), initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=get_context("spawn"),
+                               initializer=_ignore_sigint)
     try:
-        for i, k, result in pool.imap_unordered(_run_task, payloads):
-            done[i, k] = result
+        futures = {pool.submit(run_one, patrol_map, robots, spec, seed + k, *args): (i // runs, k, spec)
+                   for i, (spec, k) in enumerate(tasks)}
+        for future in as_completed(futures):
+            i, k, spec = futures[future]
+            done[i, k] = future.result()
             if progress is not None:
-                progress(tasks[i * runs + k][0].label, result)
-        pool.close()
-    except BaseException:
-        pool.terminate()
+                progress(spec.label, done[i, k])
+    except BaseException as exc:
+        # Python < 3.14 has no public way to end the workers of a ProcessPoolExecutor
+        for process in list((getattr(pool, "_processes", None) or {}).values()):
+            process.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        if isinstance(exc, BrokenProcessPool):
+            raise EvaluationError(
+                f"a worker process of --jobs {jobs} ended abruptly (killed, out of memory, or a "
+                f"script that calls evaluate without `if __name__ == \"__main__\":`)") from exc
         raise
-    finally:
-        pool.join()
+    pool.shutdown(wait=True)
 
 
 def _ignore_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _run_task(payload):
-    i, k, patrol_map, robots, spec, seed, args = payload
-    return i, k, run_one(patrol_map, robots, spec, seed, *args)
 
 
 def _stats(values) -> dict:
