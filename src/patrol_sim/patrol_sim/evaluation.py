@@ -139,24 +139,30 @@ def evaluate(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec], runs: 
     if not (isinstance(jobs, int) and jobs >= 1):
         raise ValueError(f"jobs must be a positive integer (got {jobs!r})")
     durations = attack_durations_for(patrol_map, robots, attack_durations) if attacks else None
-    tasks = [(spec, k) for spec in specs for k in range(runs)]
+    # (policy index, run index, run_one's arguments) for every run of the batch
+    tasks = [(i, k, (patrol_map, robots, spec, seed + k, steps, order, start_nodes, trace,
+                     bin_width, durations, attacks))
+             for i, spec in enumerate(specs) for k in range(runs)]
     done: dict[tuple[int, int], RunResult] = {}
-    args = (steps, order, start_nodes, trace, bin_width, durations, attacks)
-    if jobs == 1 or len(tasks) == 1:
-        for i, (spec, k) in enumerate(tasks):
-            done[i // runs, k] = run_one(patrol_map, robots, spec, seed + k, *args)
-            if progress is not None:
-                progress(spec.label, done[i // runs, k])
-    else:
-        _evaluate_in_workers(patrol_map, robots, tasks, runs, seed, args, jobs, progress, done)
+    finished = _in_this_process(tasks) if jobs == 1 or len(tasks) == 1 else _in_workers(tasks, jobs)
+    for i, k, result in finished:
+        done[i, k] = result
+        if progress is not None:
+            progress(specs[i].label, result)
     return {spec.label: [done[i, k] for k in range(runs)] for i, spec in enumerate(specs)}
+
+
+def _in_this_process(tasks):
+    for i, k, arguments in tasks:
+        yield i, k, run_one(*arguments)
 
 
 class EvaluationError(RuntimeError):
     """A batch that could not finish for a reason outside its runs (a worker process died)."""
 
 
-def _evaluate_in_workers(patrol_map, robots, tasks, runs, seed, args, jobs, progress, done):
+def _in_workers(tasks, jobs: int):
+    """The tasks' runs in `jobs` worker processes, yielded as they finish."""
     # spawn, not fork: the parent may hold torch's thread pools, which a forked child inherits
     # in an unusable state. The workers ignore SIGINT (a terminal's Ctrl-C reaches the whole
     # process group); on Ctrl-C or a run's error the parent stops them at once and raises. A
@@ -168,14 +174,10 @@ def _evaluate_in_workers(patrol_map, robots, tasks, runs, seed, args, jobs, prog
     pool = ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=get_context("spawn"),
                                initializer=_ignore_sigint)
     try:
-        futures = {pool.submit(run_one, patrol_map, robots, spec, seed + k, *args): (i // runs, k, spec)
-                   for i, (spec, k) in enumerate(tasks)}
+        futures = {pool.submit(run_one, *arguments): (i, k) for i, k, arguments in tasks}
         for future in as_completed(futures):
-            i, k, spec = futures[future]
-            done[i, k] = future.result()
-            if progress is not None:
-                progress(spec.label, done[i, k])
-    except BaseException as exc:
+            yield (*futures[future], future.result())
+    except BaseException as exc:  # also GeneratorExit: the caller stopped on an error of its own
         # Python < 3.14 has no public way to end the workers of a ProcessPoolExecutor
         for process in list((getattr(pool, "_processes", None) or {}).values()):
             process.terminate()
