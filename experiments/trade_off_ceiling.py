@@ -64,11 +64,12 @@ def node_ceiling(n: float, mean: float, forced: dict[int, float], bin_width: int
     forced_sum = sum(length * c for length, c in forced.items())
     forced_cost = sum(length * (length - 1) / 2 * c for length, c in forced.items())
     free = n - k
+    forced_bins = max(forced) // bin_width + 1 if forced else 1
+    q_forced = np.full(forced_bins, 1.0 / forced_bins)
     if free < 1 or n * mean - forced_sum < free:  # every interval is forced (or nearly)
-        return np.array([forced_cost]), np.array([0.0]), np.array([0.0])
+        return np.array([forced_cost]), np.array([entropy_of(q_forced)]), np.array([entropy_of(q_forced)])
     free_mean = (n * mean - forced_sum) / free
     f = k / n
-    q_forced = np.full(max(forced) // bin_width + 1, 1.0 / (max(forced) // bin_width + 1)) if forced else np.zeros(1)
     support = np.arange(1, int(np.ceil(free_mean * (1 + 12 * SPREADS[-1]))) + 1, dtype=float)
     bins = (support // bin_width).astype(int)
     frac = free_mean - np.floor(free_mean)
@@ -111,11 +112,11 @@ def ceiling(nodes, M: int, steps: int):
 
 
 def dead_ends(m) -> dict[int, list[int]]:
-    """c -> the travel times of the dead ends whose one neighbour is c."""
+    """c -> the dead ends (patrol nodes with one neighbour) whose neighbour is c."""
     out: dict[int, list[int]] = defaultdict(list)
     for d, nbrs in enumerate(m.neighbours):
         if len(nbrs) == 1:
-            out[nbrs[0]].append(m.travel[d][0])
+            out[nbrs[0]].append(d)
     return out
 
 
@@ -124,7 +125,7 @@ def node_tables(m, runs: list[dict], bin_width: int):
     mean share of intervals the dead ends force."""
     counts = np.array([[len(iv) for iv in r["intervals"]] for r in runs], dtype=float).mean(axis=0)
     means = [float(np.mean([d for r in runs for d in r["intervals"][v]])) for v in range(m.num_patrol)]
-    ends = {c: [d for d, nbrs in enumerate(m.neighbours) if nbrs == [c]] for c in dead_ends(m)}
+    ends = dead_ends(m)
     tables, forced_total = [], 0.0
     for v in range(m.num_patrol):
         forced: dict[int, float] = defaultdict(float)

@@ -35,9 +35,12 @@ def test_forced_returns_by_hand():
     costs, entropy, _ = node_ceiling(4, 20.0, {12: 2}, 10)
     assert costs[0] == pytest.approx(2 * 12 * 11 / 2 + 2 * 28 * 27 / 2)
     assert entropy[0] == pytest.approx(1.5 * math.log(2))
-    # a node whose every interval is forced has no free one to vary
+    # a node whose every interval is forced has no free one to vary: what is left is the forced
+    # returns' own spread over their bins (one bin for 6 steps, two for 12)
     costs, entropy, _ = node_ceiling(2, 6.0, {6: 2}, 10)
     assert list(entropy) == [0.0] and costs[0] == pytest.approx(30.0)
+    costs, entropy, _ = node_ceiling(2, 12.0, {12: 2}, 10)
+    assert entropy[0] == pytest.approx(math.log(2)) and costs[0] == pytest.approx(132.0)
 
 
 def test_the_ceiling_grows_with_the_cost_and_approaches_the_gaussian():
@@ -56,8 +59,8 @@ def test_dead_ends_of_cumberland():
     m = load_map(str(CUMBERLAND))
     ends = dead_ends(m)
     assert sum(len(v) for v in ends.values()) == sum(len(n) == 1 for n in m.neighbours) > 0
-    for c, lengths in ends.items():
-        assert all(length >= 1 for length in lengths) and len(m.neighbours[c]) > 1
+    for c, nodes in ends.items():
+        assert all(m.neighbours[d] == [c] for d in nodes) and len(m.neighbours[c]) > 1
 
 
 def test_real_runs_stay_under_their_ceiling(tmp_path, run_experiment_script):
