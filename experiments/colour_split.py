@@ -64,10 +64,10 @@ def map_loader(map_files):
     return lambda name: files[name] if name in files else load_map(name)
 
 
-def runs_by_start(paths, need_intervals: bool = False, map_files=()):
+def runs_by_start(paths, need_intervals: bool = False, load=load_map):
     """Every run of the runs.jsonl files with its start group: "one colour" when all robots
-    start on one colour of a bipartite map, "mixed" when not, "all" on other maps."""
-    load = map_loader(map_files)
+    start on one colour of a bipartite map, "mixed" when not, "all" on other maps. `load`
+    finds a map by the name a run records (`map_loader` for maps given as files)."""
     sides_of: dict[str, list | None] = {}
     for path in paths:
         with open(path) as f:

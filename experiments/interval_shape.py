@@ -33,7 +33,7 @@ import numpy as np
 
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, node_entropy
 
-from colour_split import add_map_files, label, runs_by_start
+from colour_split import add_map_files, label, map_loader, runs_by_start
 from entropy_limit import max_entropy_distribution
 
 
@@ -65,7 +65,7 @@ def main() -> None:
     add_map_files(ap)
     args = ap.parse_args()
     rows: dict[tuple[str, str], list] = defaultdict(list)
-    for run, group in runs_by_start(args.runs, need_intervals=True, map_files=args.map_file):
+    for run, group in runs_by_start(args.runs, need_intervals=True, load=map_loader(args.map_file)):
         for iv in run["intervals"]:
             numbers = node_numbers(iv, args.bin)
             if numbers is not None:

@@ -30,7 +30,6 @@ from collections import defaultdict
 
 import numpy as np
 
-
 from colour_split import add_map_files, label, map_loader, runs_by_start
 
 
@@ -59,7 +58,7 @@ def main() -> None:
     degrees_of: dict[str, list[int]] = {}
     terms: dict[tuple[str, str], list] = defaultdict(list)
     per_degree: dict[tuple[str, str], dict] = defaultdict(lambda: defaultdict(list))
-    for run, group in runs_by_start(args.runs, need_intervals=True, map_files=args.map_file):
+    for run, group in runs_by_start(args.runs, need_intervals=True, load=load_map):
         if run["map"] not in degrees_of:
             degrees_of[run["map"]] = [len(n) for n in load_map(run["map"]).neighbours]
         rate, spread, equal, by_degree = run_terms(run["intervals"], degrees_of[run["map"]])

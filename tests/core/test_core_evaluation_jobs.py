@@ -11,32 +11,28 @@ from patrol_sim.maps import load_map
 from patrol_sim.policy import Policy, PolicyError
 
 
+def _run_seed(rng) -> int:
+    return rng.bit_generator.seed_seq.entropy[0]  # robot_stream(seed, r) seeds with [seed, 3, r]
+
+
 class FailsOnSeedSeven(Policy):
     """Defined at module level so that a spawned worker can import it by name."""
 
     name = "fails_on_seed_seven"
 
-    def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
-        super().__init__(patrol_map, robot_id, num_robots, rng, **params)
-        self.seed_seven = rng.bit_generator.seed_seq.entropy[0] == 7  # robot_stream(seed, r)
-
     def decide(self, obs, buffer):
-        if self.seed_seven and obs.t > 20:
+        if _run_seed(self.rng) == 7 and obs.t > 20:
             raise PolicyError("fails_on_seed_seven: seed 7 reached t = 21")
         return self.map.neighbours[obs.robot_node[self.robot_id]][0]
 
 
-class KilledOnSeedSix(FailsOnSeedSeven):
+class KilledOnSeedSix(Policy):
     """Its worker process is killed mid-run (as by the kernel when out of memory)."""
 
     name = "killed_on_seed_six"
 
-    def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
-        super().__init__(patrol_map, robot_id, num_robots, rng, **params)
-        self.seed_six = rng.bit_generator.seed_seq.entropy[0] == 6
-
     def decide(self, obs, buffer):
-        if self.seed_six and obs.t > 20:
+        if _run_seed(self.rng) == 6 and obs.t > 20:
             os.kill(os.getpid(), signal.SIGKILL)
         return self.map.neighbours[obs.robot_node[self.robot_id]][0]
 
