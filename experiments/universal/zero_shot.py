@@ -13,7 +13,9 @@ Their generated maps come from the five families of the universal training (`SET
 fixed before the `wing` family was added. Two more sets have wing maps: `validation-wing`
 (map seed 777: 50 nodes with N = 4, 20 nodes with N = 2), for choosing among models trained
 with wing maps, and `wing`, a diagnostic (map seed 31337: 12 nodes with N = 2 and 4, 27 with
-N = 4 and 8, 40 with N = 2 and 4). `--set a,b` takes the cases of both.
+N = 4 and 8, 40 with N = 2 and 4). `validation-dense` (map seed 2718, never used before it)
+has twelve dense teams of every family, ideal revisit intervals R = lap / N of 13-64 steps, for
+choosing a default temperature by R. `--set a,b` takes the cases of both.
 
 And `small`, a diagnostic that decides nothing: one generated map of each family at 12 nodes
 with N = 4 and N = 2 and at 40 nodes with N = 2 (map seed 31337), the sizes and teams of the
@@ -73,8 +75,14 @@ TEAMS = (2, 4, 8)
 # the sets' generated maps come from the five families the universal model was trained on; the
 # sets were fixed before the `wing` family existed and stay as they were
 SET_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
-SETS = ("test", "validation", "validation-wing", "small", "wing")
+SETS = ("test", "validation", "validation-wing", "validation-dense", "small", "wing")
 TEST_MAP_SEED, VALIDATION_MAP_SEED, SMALL_MAP_SEED = 4242, 777, 31337
+DENSE_MAP_SEED = 2718
+# (family, patrol nodes, robots) of `validation-dense`: short ideal revisit intervals
+# (R = lap / N from 13 to 64 steps), where a default temperature for dense teams is chosen
+DENSE_CASES = (("wing", 12, 4), ("wing", 16, 8), ("wing", 24, 8), ("wing", 30, 4),
+               ("office", 16, 8), ("office", 24, 8), ("office", 30, 8), ("grid", 16, 8),
+               ("ring", 16, 8), ("tree", 16, 8), ("tree", 20, 8), ("geometric", 16, 8))
 AGI_TOLERANCE = 1.03
 
 
@@ -108,6 +116,10 @@ def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
         out += generated(SET_FAMILIES, ((50, 4),), VALIDATION_MAP_SEED)
     elif which == "validation-wing":  # the wing family's validation maps
         out += generated(("wing",), ((50, 4), (20, 2)), VALIDATION_MAP_SEED)
+    elif which == "validation-dense":  # dense teams: the default temperature by revisit interval
+        out += [(f"{family}-{nodes}/{robots}",
+                 map_from_dict(generate_map(family, nodes, DENSE_MAP_SEED)), robots)
+                for family, nodes, robots in DENSE_CASES]
     elif which == "small":  # a diagnostic of the test's misses on small maps, never a choice
         out += generated(SET_FAMILIES, ((12, 4), (12, 2), (40, 2)), SMALL_MAP_SEED)
     elif which == "wing":  # a diagnostic: does the wing family reproduce the test's misses?
@@ -327,7 +339,7 @@ def main(argv=None) -> int:
     p.add_argument("--baseline", required=True, help="the baseline's validation run file")
     p.add_argument("--set", default="validation",
                    help="the validation cases (default: validation; validation,validation-wing "
-                        "adds the wing family's)")
+                        "adds the wing family's; validation-dense: dense teams)")
     p.add_argument("--runs", type=int, default=10)
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--seed", type=int, default=60000)
