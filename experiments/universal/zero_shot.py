@@ -307,6 +307,70 @@ def calibrate(args) -> int:
     return 0
 
 
+def meets(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple[float, float]]) -> bool:
+    """The target on one case: mean AGI at most 1.03 x the baseline's and mean H_G above it,
+    over the seeds the runs have."""
+    agi, hg = case_means(runs)
+    agi_base, hg_base = case_means({s: baseline[s] for s in runs})
+    return agi <= AGI_TOLERANCE * agi_base and hg > hg_base
+
+
+def choose_dense_rule(revisit: dict[str, float], met: dict[float, set[str]], default: float,
+                      max_bound: float) -> tuple[float, float, int, int]:
+    """The rule fixed before the dense-team runs (docs/experiments.md, 2026-12-23): of the rules
+    "temperature T_d where R < R0, else `default`" (T_d a measured temperature above the default,
+    R0 a midpoint between consecutive revisit intervals of the cases, at most `max_bound`), the
+    one under which the most cases meet the target; ties: the lower T_d, then the smaller R0.
+    `revisit`: case -> R; `met`: temperature -> the cases meeting at it. Returns (T_d, R0, its
+    count, the default's count)."""
+    values = sorted(set(revisit.values()))
+    bounds = [(a + b) / 2 for a, b in zip(values, values[1:])] + [values[-1] + 1]
+    bounds = [r0 for r0 in bounds if r0 <= max_bound]
+    base = len(met[default])
+    best = None
+    for t_dense in sorted(t for t in met if t > default):
+        for r0 in bounds:
+            count = sum(case in met[t_dense if r < r0 else default]
+                        for case, r in revisit.items())
+            if best is None or count > best[2]:  # strictly more: ties keep the earlier
+                best = (t_dense, r0, count, base)
+    return best
+
+
+def dense_rule(args) -> int:
+    from patrol_sim.tour import ideal_revisit_interval
+
+    baseline = read_runs(args.baseline)[1]
+    revisit = {label: ideal_revisit_interval(m, robots)
+               for label, m, robots in cases(args.set, reference_dir(args.reference))}
+    runs_at = {}
+    for item in args.runs_at:
+        t, _, path = item.partition("=")
+        runs_at[float(t)] = read_runs(path)[1]
+    if args.default not in runs_at:
+        raise SystemExit(f"zero_shot: no runs at the default temperature {args.default:g}")
+    met = {t: {case for case in revisit if meets(by_case[case], baseline[case])}
+           for t, by_case in runs_at.items()}
+    temps = sorted(runs_at)
+    print("| case | R (steps) | " + " | ".join(f"T = {t:g}: AGI / greedy, H_G − greedy's"
+                                                for t in temps) + " |")
+    print("|---|---|" + "---|" * len(temps))
+    for case in sorted(revisit, key=revisit.get):
+        cells = []
+        for t in temps:
+            agi, hg = case_means(runs_at[t][case])
+            agi_base, hg_base = case_means({s: baseline[case][s] for s in runs_at[t][case]})
+            cells.append(f"{agi / agi_base:.3f}, {hg - hg_base:+.2f}"
+                         + (" ✓" if case in met[t] else ""))
+        print(f"| {case} | {revisit[case]:.1f} | " + " | ".join(cells) + " |")
+    t_dense, r0, count, base = choose_dense_rule(revisit, met, args.default, args.max_bound)
+    print(f"\nat T = {args.default:g} everywhere: {base} of {len(revisit)} meet; the rule "
+          f"T = {t_dense:g} where R < {r0:g}, else {args.default:g}: {count} of {len(revisit)}; "
+          + ("adopted (at least 2 more)" if count >= base + 2 else "not adopted (fewer than 2 "
+                                                                    "more)"))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -346,6 +410,18 @@ def main(argv=None) -> int:
     p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes for each case's runs")
     p.set_defaults(func=calibrate)
+    p = sub.add_parser("dense-rule", help="choose a default temperature for dense teams (a "
+                       "temperature below a revisit interval) from runs at several temperatures")
+    p.add_argument("--baseline", required=True, help="the baseline's run file on the set")
+    p.add_argument("--runs-at", nargs="+", required=True, metavar="T=FILE",
+                   help="the model's run file at each temperature")
+    p.add_argument("--default", type=float, default=0.5, help="the shipped default temperature")
+    p.add_argument("--max-bound", type=float, default=92.0,
+                   help="the largest R0 allowed (below the old validation set's R)")
+    p.add_argument("--set", default="validation-dense")
+    p.add_argument("--reference",
+                   help="patrolling_sim's map folder (default: shared/reference/...)")
+    p.set_defaults(func=dense_rule)
     p = sub.add_parser("structure", help="dead ends and edge travel times of the reference "
                        "buildings and the generated families")
     p.add_argument("--reference",

@@ -138,3 +138,23 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message):
     assert message in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) <= 2  # usage line + the error
     assert not (tmp_path / "x.pt").exists() and not (tmp_path / "x.yaml").exists()
+
+
+def test_a_calibrated_file_runs_at_its_chosen_temperature_not_a_dense_team_one(tmp_path):
+    """The source model carries a dense-team temperature that applies to grid with 3 robots
+    (R = 78 < 80); the calibrated file runs at the temperature chosen for that team."""
+    from policy_support import model_file
+
+    source = model_file(tmp_path, "dense.pt", temperature=0.5, temperature_below=[[80, 4]])
+    grid = load_map("grid")
+    assert make_policy("gat_mat", grid, 0, 3, 0, {"model": source}).temperature == 4.0
+    out = tmp_path / "grid_calibrated.pt"
+    proc = subprocess.run([PATROL, "calibrate", "--map", "grid", "--robots", "3", "--model",
+                           source, "--temperature", "0.2", "--runs", "1", "--steps", "200",
+                           "--out", str(out), "--no-progress"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    meta = read_checkpoint(out)["meta"]
+    assert meta["temperature"] == 0.2 and "temperature_below" not in meta
+    policy = make_policy("gat_mat", grid, 0, 3, 0, {"model": str(out)})
+    assert policy.temperature == 0.2 and policy.note == ""

@@ -45,6 +45,60 @@ def test_bad_model_temperature_is_a_one_line_policy_error(tmp_path, grid):
         resolve_policies(["gat_mat:temperature=-2"])
 
 
+def test_dense_team_temperature_applies_below_its_revisit_bound(tmp_path, grid):
+    """grid with 3 robots: lap 234 steps, R = 78. A pair applies only where R is below its
+    bound, the smallest applying bound wins, and an explicit temperature beats it."""
+    from patrol_sim.tour import ideal_revisit_interval
+
+    assert ideal_revisit_interval(grid, 3) == 78
+    dense = model_file(tmp_path, "dense.pt", temperature=0.5, temperature_below=[[50, 2], [80, 4]])
+    pol, p_dense = _probs(grid, dense)
+    assert pol.temperature == 4.0
+    assert "ideal revisit interval 78.0 steps, below 80" in pol.note and "\n" not in pol.note
+    _, p_t4 = _probs(grid, dense, temperature=4.0)
+    np.testing.assert_allclose(p_dense, p_t4, rtol=1e-12)
+    pol, _ = _probs(grid, dense, temperature=0.5)  # explicit: no dense-team temperature
+    assert pol.temperature == 0.5 and pol.note == ""
+    at_bound = model_file(tmp_path, "at.pt", temperature=0.5, temperature_below=[[78, 4]])
+    pol, p_at = _probs(grid, at_bound)  # R = 78 is not below 78: the model's one temperature
+    assert pol.temperature == 0.5 and pol.note == ""
+    _, p_half = _probs(grid, at_bound, temperature=0.5)
+    np.testing.assert_allclose(p_at, p_half, rtol=1e-12)
+    assert np.abs(p_dense - p_half).max() > 1e-3
+
+
+@pytest.mark.parametrize("pairs", [[[80, -1]], [[80]], "x", [[80, 2], [50, 4]], [[0, 2]]])
+def test_bad_dense_team_temperatures_are_a_one_line_policy_error(tmp_path, grid, pairs):
+    bad = model_file(tmp_path, "bad.pt", temperature_below=pairs)
+    with pytest.raises(PolicyError, match="temperature_below") as err:
+        _probs(grid, bad)
+    assert "\n" not in str(err.value)
+
+
+def test_train_stores_dense_team_temperatures_and_a_resume_keeps_them(tmp_path):
+    out = tmp_path / "d.pt"
+    args = ["train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
+            "--steps", "40", "--seed", "5", "--no-progress"]
+    proc = subprocess.run([PATROL, *args, "--out", str(out), "--default-temperature-below",
+                           "80:4", "--default-temperature-below", "50:2"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    _, meta = load_model(out)
+    assert meta["temperature_below"] == [[50.0, 2.0], [80.0, 4.0]]  # sorted by R
+    proc = subprocess.run([PATROL, *args, "--resume", str(out), "--out", str(out),
+                           "--default-temperature", "0.7"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    _, meta = load_model(out)
+    assert meta["temperature_below"] == [[50.0, 2.0], [80.0, 4.0]] and meta["temperature"] == 0.7
+    for bad, says in ((["40"], "expected R:T"), (["40:0"], "positive"),
+                      (["40:2", "40:4"], "one R twice")):
+        flags = [a for value in bad for a in ("--default-temperature-below", value)]
+        proc = subprocess.run([PATROL, *args, "--out", str(tmp_path / "bad.pt"), *flags],
+                              capture_output=True, text=True)
+        assert proc.returncode == 2 and says in proc.stderr, (bad, proc.stderr)
+        assert "Traceback" not in proc.stderr and not (tmp_path / "bad.pt").exists()
+
+
 def test_entropy_coefficient_follows_the_target():
     cfg = PPOConfig(target_entropy=0.5, ent_lr=2.0, ent_coef=0.05)
     up = adapt_ent_coef(0.05, 0.3, cfg)  # too deterministic: stronger bonus

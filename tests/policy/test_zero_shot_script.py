@@ -163,3 +163,34 @@ def test_the_idleness_weight_rule_takes_the_smallest_worst_case_of_those_meeting
     none["exclusive", 0.2, 0.0] = _runs({"a": [(104.0, 11.0)] * 2, "b": [(50.0, 6.0)] * 2})
     key, why = zs.choose_with_idleness_weight(none, greedy)
     assert key == ("exclusive", 1.0, 32.0) and "none meets" in why
+
+
+def test_the_dense_set_has_short_revisit_intervals_and_its_rule_is_worked_by_hand():
+    from patrol_sim.tour import ideal_revisit_interval
+
+    zs = _module()
+    dense = zs.cases("validation-dense", DATA)
+    assert len(dense) == 12 and {label.split("-")[0] for label, _, _ in dense} == {
+        "office", "grid", "ring", "tree", "geometric", "wing"}
+    assert all(ideal_revisit_interval(m, n) < 92 for _, m, n in dense)  # all below the old set's
+    # four cases by R; at T = 0.5 only d (R 60) meets; at 2 a, b and c meet but d does not; at 8
+    # a and b. Best: T = 2 below R0 = (40 + 60) / 2 = 50 (all four), not 8 (a, b, d: three)
+    revisit = {"a": 10.0, "b": 20.0, "c": 40.0, "d": 60.0}
+    met = {0.5: {"d"}, 2.0: {"a", "b", "c"}, 8.0: {"a", "b"}}
+    assert zs.choose_dense_rule(revisit, met, 0.5, 92) == (2.0, 50.0, 4, 1)
+    # with c meeting nowhere, T = 2 below 30 and T = 8 below 30 tie at three: the lower T wins,
+    # and R0 = 30 beats R0 = 50, which gives the same three
+    met = {0.5: {"d"}, 2.0: {"a", "b"}, 8.0: {"a", "b"}}
+    assert zs.choose_dense_rule(revisit, met, 0.5, 92) == (2.0, 30.0, 3, 1)
+    # a bound above max_bound is not allowed: below 61 (every case) only with max_bound >= 61
+    met = {0.5: set(), 2.0: {"a", "b", "c", "d"}}
+    assert zs.choose_dense_rule(revisit, met, 0.5, 92) == (2.0, 61.0, 4, 0)
+    assert zs.choose_dense_rule(revisit, met, 0.5, 55) == (2.0, 50.0, 3, 0)
+
+
+def test_meets_needs_both_the_agi_budget_and_more_entropy():
+    zs = _module()
+    base = {0: (10.0, 5.0), 1: (10.0, 5.0)}
+    assert zs.meets({0: (10.3, 5.1), 1: (10.3, 5.1)}, base)
+    assert not zs.meets({0: (10.4, 6.0), 1: (10.4, 6.0)}, base)  # 1.04 x the AGI
+    assert not zs.meets({0: (9.0, 5.0), 1: (9.0, 5.0)}, base)  # equal H_G is not above

@@ -53,6 +53,15 @@ _nonnegative_float = _checked_float(lambda v: v >= 0 and v != float("inf"),
                                     "a non-negative number")
 
 
+def _revisit_temperature(text: str) -> tuple[float, float]:
+    """An argparse type: R:T, two positive numbers (a default temperature T below an ideal
+    revisit interval of R steps)."""
+    bound, sep, temperature = text.partition(":")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected R:T (e.g. 40:4), got '{text}'")
+    return _positive_float(bound), _positive_float(temperature)
+
+
 # -- patrol train ---------------------------------------------------------------------------
 def train_command(sub, name):
     from patrol_policy.features import FEATURE_SETS
@@ -158,6 +167,11 @@ def train_command(sub, name):
     p.add_argument("--default-temperature", type=_positive_float, default=None,
                    help="temperature stored in the model; gat_mat uses it when no temperature "
                         "is given (calibrate it on held-out seeds, not the reproduce ones)")
+    p.add_argument("--default-temperature-below", type=_revisit_temperature, action="append",
+                   default=None, metavar="R:T",
+                   help="for dense teams: gat_mat's default temperature is T where the map and "
+                        "team's ideal revisit interval lap / N is below R steps (repeat for "
+                        "several; the smallest R that applies wins); stored in the model")
     p.add_argument("--default-hg-weight", type=_positive_float, default=None, metavar="LAMBDA",
                    help="λ stored in a weight-conditioned model; gat_mat uses it when no "
                         "hg_weight is given (default: the middle of the training range)")
@@ -305,6 +319,9 @@ def _run_train(args):
             raise CLIError(f"--default-hg-weight {args.default_hg_weight} is outside the "
                            f"training range [--hg-weight, --hg-weight-max] = "
                            f"[{args.hg_weight}, {args.hg_weight_max}]")
+    bounds = [bound for bound, _ in args.default_temperature_below or []]
+    if len(set(bounds)) < len(bounds):
+        raise CLIError("--default-temperature-below gives one R twice")
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
     trainer = Trainer(cfg, resume=args.resume)
@@ -328,6 +345,8 @@ def _run_train(args):
         meta["init_training"] = init_training
     if args.default_temperature is not None:
         meta["temperature"] = args.default_temperature
+    if args.default_temperature_below is not None:
+        meta["temperature_below"] = [list(pair) for pair in sorted(args.default_temperature_below)]
     if args.default_hg_weight is not None:
         meta["hg_weight"] = args.default_hg_weight
     if args.default_targets is not None:
@@ -338,6 +357,7 @@ def _run_train(args):
         if old.get("command"):
             meta["command"] = f"{old['command']} ; {command}"
         for key, given in (("temperature", args.default_temperature),
+                           ("temperature_below", args.default_temperature_below),
                            ("hg_weight", args.default_hg_weight),
                            ("targets", args.default_targets),
                            ("idleness_weight", args.default_idleness_weight)):
@@ -756,8 +776,10 @@ def _run_calibrate(args):
     # every candidate ran with the model's own idleness prior, which the written file keeps
     record["idleness_weight"] = model_idleness_weight(meta, -1.0)
     record["command"] = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    calibrated = dict(meta, temperature=result.chosen.temperature,
-                      targets=result.chosen.targets, calibration=record)
+    # the chosen temperature is this map and team's: a dense-team rule would override it
+    calibrated = {k: v for k, v in meta.items() if k != "temperature_below"}
+    calibrated.update(temperature=result.chosen.temperature, targets=result.chosen.targets,
+                      calibration=record)
     save_checkpoint(out, net, calibrated)
     print(f"map {m.name}, {args.robots} robots; model {record['model']}, idleness weight "
           f"{record['idleness_weight']:g}")

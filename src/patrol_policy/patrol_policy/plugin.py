@@ -10,7 +10,10 @@ or team says so in the note too.
 `temperature` divides the logits (lower = more efficient, higher = less predictable); 0 (the
 default) means the model's calibrated temperature (`meta["temperature"]`, set by `patrol train
 --default-temperature` after calibration on held-out seeds, or by `patrol calibrate` for one
-map and team), or 1 for a model without one. The
+map and team), or 1 for a model without one. A model may also carry temperatures for dense
+teams (`meta["temperature_below"]`, [R, T] pairs set by `patrol train
+--default-temperature-below R:T`): where the map and team's ideal revisit interval lap / N is
+below R steps, the first such pair's T is the default instead, and the note says so. The
 action is drawn from the robot's own random stream, so a run is deterministic given the seed.
 
 `targets` is the decoder's rule for nodes other robots are heading to: "exclusive" masks every
@@ -145,6 +148,32 @@ def model_temperature(meta: dict) -> float:
     return _stored_number(meta, "temperature", 1.0, zero_ok=False)
 
 
+def temperatures_below(meta: dict) -> list[tuple[float, float]]:
+    """The model's default temperatures for dense teams: (R, T) pairs, R ascending, each
+    positive and finite ([] for a model without them)."""
+    pairs = meta.get("temperature_below") or []
+    try:
+        out = [(float(r), float(t)) for r, t in pairs]
+    except (TypeError, ValueError):
+        raise PolicyError(f"gat_mat: model temperature_below {pairs!r} is not a list of "
+                          f"[R, T] number pairs") from None
+    if not all(r > 0 and t > 0 and np.isfinite(r) and np.isfinite(t) for r, t in out) or any(
+            a[0] >= b[0] for a, b in zip(out, out[1:])):
+        raise PolicyError(f"gat_mat: model temperature_below {pairs!r} needs positive "
+                          f"numbers with R strictly ascending")
+    return out
+
+
+def default_temperature(meta: dict, revisit_interval: float) -> tuple[float, float | None]:
+    """(the temperature a model runs at when none is given, the R bound of its dense-team pair
+    that chose it, None when the model's one temperature did) for a team whose ideal revisit
+    interval is `revisit_interval` steps."""
+    for bound, temperature in temperatures_below(meta):
+        if revisit_interval < bound:
+            return temperature, bound
+    return model_temperature(meta), None
+
+
 def model_idleness_weight(meta: dict, requested: float) -> float:
     """The idleness weight a policy runs with: the requested one (>= 0), else the model's
     stored one, else 0."""
@@ -224,7 +253,14 @@ class GatMatPolicy(Policy):
                          f"not '{patrol_map.name}' with {num_robots}")
         self.feature_set = self.net.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
-        self.temperature = self.p.temperature or model_temperature(self.meta)
+        self.temperature = self.p.temperature
+        if not self.temperature:
+            self.temperature, bound = default_temperature(self.meta, self.ctx.time_scale)
+            if bound is not None:  # a dense team: say why this temperature
+                self.note = "; ".join(filter(None, (self.note, (
+                    f"gat_mat: ideal revisit interval {self.ctx.time_scale:.1f} steps, below "
+                    f"{bound:g}: the model's temperature {self.temperature:g} for dense "
+                    f"teams"))))
         self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
         self.idleness_weight = model_idleness_weight(self.meta, self.p.idleness_weight)
         self.trained_idleness_weight = model_trained_idleness_weight(self.meta)
