@@ -62,6 +62,7 @@ import statistics
 import sys
 from pathlib import Path
 
+from patrol_sim.commands import nonnegative_int, positive_int
 from patrol_sim.evaluation import evaluate, resolve_policies
 from patrol_sim.generator import FAMILIES, generate_map
 from patrol_sim.maps import load_map, map_from_dict
@@ -349,6 +350,9 @@ def dense_rule(args) -> int:
         runs_at[float(t)] = read_runs(path)[1]
     if args.default not in runs_at:
         raise SystemExit(f"zero_shot: no runs at the default temperature {args.default:g}")
+    if not any(t > args.default for t in runs_at):
+        raise SystemExit(f"zero_shot: no runs at a temperature above the default "
+                         f"{args.default:g}")
     met = {t: {case for case in revisit if meets(by_case[case], baseline[case])}
            for t, by_case in runs_at.items()}
     temps = sorted(runs_at)
@@ -379,9 +383,9 @@ def main(argv=None) -> int:
     p.add_argument("--set", default="test",
                    help=f"which cases: {', '.join(SETS)} or several, comma-separated "
                         f"(default: test)")
-    p.add_argument("--runs", type=int, default=20)
-    p.add_argument("--steps", type=int, default=5000)
-    p.add_argument("--seed", type=int, default=50000)
+    p.add_argument("--runs", type=positive_int, default=20)
+    p.add_argument("--steps", type=positive_int, default=5000)
+    p.add_argument("--seed", type=nonnegative_int, default=50000)
     p.add_argument("--calibrate", action="store_true",
                    help="gat_mat only: before each case, choose the temperature and target "
                         "rule for it as `patrol calibrate` does with its defaults")
@@ -389,7 +393,7 @@ def main(argv=None) -> int:
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")
     p.add_argument("--out", required=True, help="JSON lines file, appended to")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes for each case's runs")
+    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes for each case's runs")
     p.set_defaults(func=run)
     p = sub.add_parser("calibrate", help="choose a model's default temperature and target "
                        "rule on the validation set against a baseline's runs there")
@@ -404,11 +408,11 @@ def main(argv=None) -> int:
     p.add_argument("--set", default="validation",
                    help="the validation cases (default: validation; validation,validation-wing "
                         "adds the wing family's; validation-dense: dense teams)")
-    p.add_argument("--runs", type=int, default=10)
-    p.add_argument("--steps", type=int, default=3000)
-    p.add_argument("--seed", type=int, default=60000)
+    p.add_argument("--runs", type=positive_int, default=10)
+    p.add_argument("--steps", type=positive_int, default=3000)
+    p.add_argument("--seed", type=nonnegative_int, default=60000)
     p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes for each case's runs")
+    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes for each case's runs")
     p.set_defaults(func=calibrate)
     p = sub.add_parser("dense-rule", help="choose a default temperature for dense teams (a "
                        "temperature below a revisit interval) from runs at several temperatures")
