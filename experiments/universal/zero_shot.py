@@ -210,7 +210,7 @@ def table(args) -> int:
         (agi_mine, hg_mine), (agi_base, hg_base) = means[0], means[1]
         diffs = [mine[case][s][0] - base[case][s][0] for s in seeds]
         se = statistics.stdev(diffs) / math.sqrt(len(diffs)) / agi_base if len(diffs) > 1 else 0.0
-        ok = agi_mine <= AGI_TOLERANCE * agi_base and hg_mine > hg_base
+        ok = meets(mine[case], base[case])
         passed += ok
         total += 1
         ratios.append(agi_mine / agi_base)
@@ -393,7 +393,8 @@ def main(argv=None) -> int:
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")
     p.add_argument("--out", required=True, help="JSON lines file, appended to")
-    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes for each case's runs")
+    p.add_argument("--jobs", type=positive_int, default=1,
+                   help="worker processes for each case's runs")
     p.set_defaults(func=run)
     p = sub.add_parser("calibrate", help="choose a model's default temperature and target "
                        "rule on the validation set against a baseline's runs there")
@@ -412,7 +413,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=positive_int, default=3000)
     p.add_argument("--seed", type=nonnegative_int, default=60000)
     p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
-    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes for each case's runs")
+    p.add_argument("--jobs", type=positive_int, default=1,
+                   help="worker processes for each case's runs")
     p.set_defaults(func=calibrate)
     p = sub.add_parser("dense-rule", help="choose a default temperature for dense teams (a "
                        "temperature below a revisit interval) from runs at several temperatures")
