@@ -57,6 +57,9 @@ def test_dense_team_temperature_applies_below_its_revisit_bound(tmp_path, grid):
     assert "ideal revisit interval 78.0 steps, below 80" in pol.note and "\n" not in pol.note
     _, p_t4 = _probs(grid, dense, temperature=4.0)
     np.testing.assert_allclose(p_dense, p_t4, rtol=1e-12)
+    both = model_file(tmp_path, "both.pt", temperature=0.5, temperature_below=[[80, 4], [100, 8]])
+    pol, _ = _probs(grid, both)  # 78 is below both bounds: the smaller one, 80, wins
+    assert pol.temperature == 4.0 and "below 80" in pol.note
     pol, _ = _probs(grid, dense, temperature=0.5)  # explicit: no dense-team temperature
     assert pol.temperature == 0.5 and pol.note == ""
     at_bound = model_file(tmp_path, "at.pt", temperature=0.5, temperature_below=[[78, 4]])
