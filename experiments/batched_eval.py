@@ -79,7 +79,7 @@ def main() -> None:
     if prior > 0:  # its decisions would not be gat_mat's
         raise SystemExit(f"error: {args.model} runs an idleness prior, which this script does "
                          "not; use `patrol eval`")
-    fast = NumpyGatMat(net)  # the plugin's numpy mirror of the network, batched
+    fast = NumpyGatMat.from_net(net)  # the plugin's numpy mirror of the network, batched
     lines = []
     for temperature, weight, rule in ((float(t), w, r) for t in args.temperature.split(",")
                                       for w in weights for r in rules):

@@ -42,8 +42,8 @@ takes, of the settings meeting the target on every case, the one with the smalle
 AGI ratio (if none meets, the smallest worst-case ratio of all).
 
 `run --calibrate` (gat_mat only) first picks each case's temperature and target rule as
-`patrol calibrate` does with its defaults (its own seeds, never the run's) and records them in
-every line of that case.
+`patrol calibrate` does with its defaults (its own seeds, never the run's; its runs and horizon
+with `--calibration-runs` / `--calibration-steps`) and records them in every line of that case.
 
 `--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes;
 `--jobs J` spreads each case's runs over J worker processes instead (the same runs).
@@ -162,7 +162,9 @@ def run(args) -> int:
         for label, patrol_map, robots in todo:
             case_spec, chosen = spec, {}
             if getattr(args, "calibrate", False):  # `patrol calibrate`'s rule and defaults
-                c = calibration.calibrate(patrol_map, robots, spec.params["model"], jobs=args.jobs)
+                c = calibration.calibrate(patrol_map, robots, spec.params["model"],
+                                          runs=args.calibration_runs,
+                                          steps=args.calibration_steps, jobs=args.jobs)
                 chosen = {"temperature": c.chosen.temperature, "targets": c.chosen.targets}
                 case_spec = calibration.gat_spec(spec.params["model"], **chosen)
             results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed,
@@ -389,6 +391,10 @@ def main(argv=None) -> int:
     p.add_argument("--calibrate", action="store_true",
                    help="gat_mat only: before each case, choose the temperature and target "
                         "rule for it as `patrol calibrate` does with its defaults")
+    p.add_argument("--calibration-runs", type=positive_int, default=calibration.RUNS,
+                   help=f"with --calibrate: runs per candidate (default {calibration.RUNS})")
+    p.add_argument("--calibration-steps", type=positive_int, default=calibration.STEPS,
+                   help=f"with --calibrate: their horizon T (default {calibration.STEPS})")
     p.add_argument("--shard", default="0/1", help="I/K: every K-th case from the I-th")
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")

@@ -12,7 +12,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={package_name: ["models/*.pt"]},
+    package_data={package_name: ["models/*.pt", "models/*.npz"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),
@@ -37,6 +37,7 @@ setup(
             "reproduce = patrol_policy.commands:reproduce_command",
             "frontier = patrol_policy.commands:frontier_command",
             "calibrate = patrol_policy.commands:calibrate_command",
+            "export = patrol_policy.commands:export_command",
             "launch = patrol_policy.launcher:launch_command",
         ],
     },

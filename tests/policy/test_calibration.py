@@ -124,7 +124,7 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--out", "x.yaml"], "--out must name a .pt file"),
+    (["--out", "x.yaml"], "--out must name a .pt or .npz file"),
     (["--out", "x.pt", "--budget", "0"], "--budget"),
     (["--out", "x.pt", "--targets", "both"], "target rules"),
     (["--out", "x.pt", "--temperature", "0,1"], "temperatures must be positive"),

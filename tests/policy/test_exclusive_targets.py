@@ -53,7 +53,7 @@ def test_the_rule_takes_exactly_the_claimed_neighbours_away(mapname, robots):
     with torch.no_grad():
         p_shared = torch.softmax(shared(InputTensors.from_numpy(inp), graph)[0], -1).numpy()
         p_excl = torch.softmax(exclusive(InputTensors.from_numpy(inp), graph)[0], -1).numpy()
-    fast = NumpyGatMat(shared)  # the mirror: the rule switched on for a model without it
+    fast = NumpyGatMat.from_net(shared)  # the mirror: the rule switched on for a model without it
     h = fast.encode(inp.x, ctx.gat_idx, ctx.gat_mask)
     u = fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len, ctx.nbr_idx,
                     ctx.nbr_mask, exclusive=True)

@@ -30,7 +30,7 @@ def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global
     with torch.no_grad():
         for p in net.parameters():
             p.add_(torch.randn_like(p) * 0.1)
-    fast = NumpyGatMat(net)
+    fast = NumpyGatMat.from_net(net)
     inp = decision_inputs(ctx, feature_set, robots, random_decisions(m, robots, 60, seed=3), weight)
     if critic_time:
         inp.time = np.random.default_rng(4).uniform(0, 1, len(inp.own)).astype(np.float32)

@@ -122,13 +122,14 @@ def test_the_wing_sets_have_their_maps_and_a_comma_joins_sets():
 def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_path):
     from patrol_sim.evaluation import run_one
 
-    from patrol_policy.calibration import gat_spec
+    from patrol_policy.calibration import calibrate, gat_spec
 
     out = tmp_path / "cal.jsonl"
     proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
                            "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
-                           "--runs", "1", "--steps", "300", "--calibrate", "--jobs", "2",
-                           "--out", str(out)],
+                           "--runs", "1", "--steps", "300", "--calibrate",
+                           "--calibration-runs", "2", "--calibration-steps", "400",
+                           "--jobs", "2", "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     (row,) = [json.loads(line) for line in out.read_text().splitlines()]
@@ -136,6 +137,9 @@ def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_pa
     assert row["case"] == label and f"calibrated: T = {row['temperature']:g}" in proc.stdout
     spec = gat_spec("universal", row["temperature"], row["targets"])
     assert run_one(patrol_map, robots, spec, row["seed"], 300).metrics.agi == row["agi"]
+    # the calibration ran with the runs and horizon given
+    chosen = calibrate(patrol_map, robots, "universal", runs=2, steps=400).chosen
+    assert (chosen.temperature, chosen.targets) == (row["temperature"], row["targets"])
     refused = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy", "greedy",
                               "--calibrate", "--out", str(tmp_path / "g.jsonl")],
                              capture_output=True, text=True, timeout=120)

@@ -14,11 +14,11 @@ the config) raises CheckpointError with one line naming the file.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
+
+from patrol_sim.files import write_atomically
 
 from patrol_policy.features import FEATURE_SETS
 from patrol_policy.network import GatMatNet, NetConfig
@@ -39,16 +39,7 @@ def save_checkpoint(path, net: GatMatNet, meta: dict, train_state: dict | None =
             "meta": dict(meta)}
     if train_state is not None:
         data["train"] = train_state
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(data, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomically(path, lambda tmp: torch.save(data, tmp))
 
 
 def read_checkpoint(path) -> dict:

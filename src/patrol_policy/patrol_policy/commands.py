@@ -719,8 +719,8 @@ def calibrate_command(sub, name):
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
     p.add_argument("--robots", type=positive_int, required=True, help="team size N")
     p.add_argument("--model", default="",
-                   help="model file or bundled model name (default: the one gat_mat takes for "
-                   "this map and team)")
+                   help="model file (.pt or .npz) or bundled model name (default: the one "
+                   "gat_mat takes for this map and team)")
     p.add_argument("--temperature", type=_float_list, default=list(cal.TEMPERATURES),
                    help="comma-separated candidate temperatures (default "
                    + ",".join(f"{t:g}" for t in cal.TEMPERATURES) + ")")
@@ -738,7 +738,8 @@ def calibrate_command(sub, name):
     p.add_argument("--seed", type=any_int, default=cal.SEED,
                    help=f"base seed; run k uses seed + k (default {cal.SEED})")
     add_jobs_argument(p)
-    p.add_argument("--out", required=True, help="the calibrated model file to write (.pt)")
+    p.add_argument("--out", required=True, help="the calibrated model file to write: .pt, or "
+                   ".npz for an inference file (patrol export)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_calibrate)
 
@@ -749,21 +750,23 @@ def _run_calibrate(args):
     from patrol_sim.commands import load_team_map
 
     from patrol_policy.calibration import calibrate, calibration_markdown
-    from patrol_policy.checkpoint import save_checkpoint
     from patrol_policy.plugin import (load_cached, model_idleness_weight, model_targets,
                                       resolve_model)
 
     m = load_team_map(args)
     out = Path(args.out)
-    if out.suffix != ".pt":
-        raise CLIError(f"--out must name a .pt file, got '{args.out}'")
+    if out.suffix not in (".pt", ".npz"):
+        raise CLIError(f"--out must name a .pt or .npz file, got '{args.out}'")
     source, note = resolve_model(args.model, m.name, args.robots)
     if source.exists() and out.exists() and out.resolve() == source.resolve():
         raise CLIError(f"--out '{args.out}' is the model being calibrated; write a new file")
-    (net, _), meta = load_cached(source)
+    if out.suffix == ".pt" and source.suffix == ".npz":
+        raise CLIError(f"--out: a model file (.pt) needs a .pt model to start from, and "
+                       f"'{source}' is an inference file; write --out as .npz")
+    (cfg, _), meta = load_cached(source)
     if note:
         print(note, file=sys.stderr)
-    rules = args.targets or [model_targets(meta, net, "")]
+    rules = args.targets or [model_targets(meta, cfg, "")]
     temps = list(dict.fromkeys(args.temperature))
     total = args.runs * (1 + len(temps) * len(rules))
     with tqdm(total=total, desc="calibrate", unit="run", disable=args.no_progress or None,
@@ -780,10 +783,54 @@ def _run_calibrate(args):
     calibrated = {k: v for k, v in meta.items() if k != "temperature_below"}
     calibrated.update(temperature=result.chosen.temperature, targets=result.chosen.targets,
                       calibration=record)
-    save_checkpoint(out, net, calibrated)
+    _write_model(source, out, calibrated)
     print(f"map {m.name}, {args.robots} robots; model {record['model']}, idleness weight "
           f"{record['idleness_weight']:g}")
     print(calibration_markdown(result), end="")
     print(f"wrote {out} (gat_mat:model={out} runs at temperature "
           f"{result.chosen.temperature:g}, targets {result.chosen.targets})")
+    return 0
+
+
+def _write_model(source: Path, out: Path, meta: dict | None = None) -> None:
+    """The weights of `source` with `meta` (default: its own) as a model file (.pt) or an
+    inference file (.npz)."""
+    from patrol_policy.inference_model import read_inference_model, save_inference_model
+
+    if source.suffix == ".npz":
+        cfg, weights, own = read_inference_model(source)
+        save_inference_model(out, cfg, weights, own if meta is None else meta)
+        return
+    from patrol_policy.checkpoint import load_model, save_checkpoint
+    from patrol_policy.fast_forward import state_arrays
+
+    net, own = load_model(source)
+    if out.suffix == ".npz":
+        save_inference_model(out, net.cfg, state_arrays(net), own if meta is None else meta)
+    else:
+        save_checkpoint(out, net, own if meta is None else meta)
+
+
+# -- patrol export --------------------------------------------------------------------------
+def export_command(sub, name):
+    p = sub.add_parser(name, help="write a model as an inference file (.npz) that gat_mat "
+                       "decodes without torch")
+    p.add_argument("--model", required=True,
+                   help="model file (.pt) or bundled model name, e.g. universal")
+    p.add_argument("--out", required=True, help="the inference file to write (.npz)")
+    p.set_defaults(run=_run_export)
+
+
+def _run_export(args):
+    from patrol_policy.plugin import bundled_model_named, is_model_name
+
+    source = bundled_model_named(args.model) if is_model_name(args.model) else Path(args.model)
+    out = Path(args.out)
+    if source.suffix != ".pt":
+        raise CLIError(f"--model must be a model file (.pt) or a bundled model's name, got "
+                       f"'{args.model}'")
+    if out.suffix != ".npz":
+        raise CLIError(f"--out must name a .npz file, got '{args.out}'")
+    _write_model(source, out)
+    print(f"wrote {out} (gat_mat:model={out} decodes it without torch)")
     return 0

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from patrol_policy.network import GatMatNet
+from patrol_policy.net_config import NetConfig
 
 
 def _layer_norm(x, p, eps=1e-5):
@@ -56,13 +56,15 @@ def _unclaimed_slots(nbr, nmask, buf_target, buf_len):
 
 
 class NumpyGatMat:
-    def __init__(self, net: GatMatNet):
-        self.cfg = net.cfg
-        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
-        self.p = _nest(sd)
+    """The network of shape `cfg` with `weights`, its state dict as float32 arrays (from a
+    torch network: `from_net`; from an inference model file: inference_model.py)."""
+
+    def __init__(self, cfg: NetConfig, weights: dict[str, np.ndarray]):
+        self.cfg = cfg
+        self.p = _nest({k: np.asarray(v, dtype=np.float32) for k, v in weights.items()})
         # the GAT blocks' weights in the arrangement of `GATBlock.attention`, combined once
-        K, d = net.cfg.heads, net.cfg.d_model
-        for b in range(net.cfg.gat_blocks):
+        K, d = cfg.heads, cfg.d_model
+        for b in range(cfg.gat_blocks):
             p = self.p["blocks"][str(b)]
             w = p["W"]["weight"].reshape(K, d, d)  # W^k, (out, in)
             # (2K, d): a_dst^k . W^k h, then a_src^k . W^k h, as one linear map of h
@@ -70,6 +72,11 @@ class NumpyGatMat:
                                                      np.einsum("ko,koi->ki", p["a_src"], w)])}
             # Σ_k W^k (·)_k / K on the heads' mixed inputs, (K d) -> d, as (out, in)
             p["mix"] = {"weight": np.ascontiguousarray(w.transpose(1, 0, 2).reshape(d, K * d) / K)}
+
+    @classmethod
+    def from_net(cls, net) -> "NumpyGatMat":
+        """The mirror of a torch `GatMatNet`, with its present weights."""
+        return cls(net.cfg, state_arrays(net))
 
     def _mha(self, p, query, keys, key_mask, heads):
         """query (B, Lq, d), keys (B, Lk, d), key_mask (B, Lk)."""
@@ -151,6 +158,11 @@ class NumpyGatMat:
         p = self.p["value_head"]
         hidden = np.maximum(_linear(np.concatenate(parts, -1), p["0"]), 0)
         return _linear(hidden, p["2"])[:, 0]
+
+
+def state_arrays(net) -> dict[str, np.ndarray]:
+    """A torch network's state dict as float32 numpy arrays."""
+    return {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
 
 
 def _nest(flat: dict) -> dict:

@@ -35,34 +35,14 @@ merged per sample (B stays the leading axis everywhere), so samples of a batch n
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-from patrol_policy.features import FEATURE_SETS, DecisionInputs, MapContext
-
-
-@dataclass
-class NetConfig:
-    feature_set: str = "paper"
-    d_model: int = 32  # d_h
-    heads: int = 4  # K
-    gat_blocks: int = 1
-    d_ff: int = 64
-    tanh_clip: float = 10.0  # C
-    critic_time: bool = False  # the value head also reads t / T
-    global_blocks: int = 0  # self-attention blocks over all nodes after the GAT blocks
-    weight_input: bool = False  # one more node column: the H_G reward's λ (features.py)
-    exclusive_targets: bool = False  # mask neighbours claimed in the buffer (unclaimed_slots)
-
-    @property
-    def in_features(self) -> int:
-        return FEATURE_SETS[self.feature_set] + int(self.weight_input)
-
-    def as_dict(self) -> dict:
-        return asdict(self)
+from patrol_policy.features import DecisionInputs, MapContext
+from patrol_policy.net_config import NetConfig
 
 
 @dataclass

@@ -70,8 +70,8 @@ def _bundled_list() -> str:
 
 
 def is_model_name(model: str) -> bool:
-    """A bare name (no folder, no .pt): a bundled model's, e.g. `universal` or `grid_n3`."""
-    return bool(model) and "/" not in model and os.sep not in model and not model.endswith(".pt")
+    """A bare name (no folder, no .pt or .npz): a bundled model's, e.g. `universal` or `grid_n3`."""
+    return bool(model) and "/" not in model and os.sep not in model and not model.endswith((".pt", ".npz"))
 
 
 def bundled_model_named(name: str) -> Path:
@@ -79,7 +79,7 @@ def bundled_model_named(name: str) -> Path:
     path = MODELS_DIR / f"{name}.pt"
     if not path.is_file():
         raise PolicyError(f"gat_mat: no bundled model named '{name}' (bundled: "
-                          f"{_bundled_list()}); give a model file (.pt) instead")
+                          f"{_bundled_list()}); give a model file (.pt or .npz) instead")
     return path
 
 
@@ -107,11 +107,42 @@ def resolve_model(model: str, map_name: str, robots: int) -> tuple[Path, str]:
                        f"using the universal model (model=universal)")
 
 
-def load_cached(path: Path):
-    """((torch net, numpy mirror), meta), loaded once per file and process (reloaded if the
-    file changes)."""
+def inference_path(path: Path) -> Path:
+    """The file gat_mat decodes from: for a bundled model its inference form (.npz, no torch
+    needed; inference_model.py) when that is shipped, else the file itself."""
+    if path.suffix == ".pt" and path.parent == MODELS_DIR and path.with_suffix(".npz").is_file():
+        return path.with_suffix(".npz")
+    return path
+
+
+def _read_model(path: Path):
+    """(network shape, numpy mirror, meta) of a model file: an inference file without torch, a
+    model file (.pt) through torch."""
+    from patrol_policy.fast_forward import NumpyGatMat
+
+    if path.suffix == ".npz":
+        from patrol_policy.inference_model import InferenceModelError, read_inference_model
+
+        try:
+            cfg, weights, meta = read_inference_model(path)
+            return cfg, NumpyGatMat(cfg, weights), meta
+        except InferenceModelError as exc:
+            raise PolicyError(f"gat_mat: {exc}") from None
+        except (KeyError, ValueError) as exc:  # weights that do not fit the network's shape
+            raise PolicyError(f"gat_mat: model file '{path}' does not fit its network "
+                              f"({str(exc)[:120]})") from None
     from patrol_policy.checkpoint import CheckpointError, load_model
 
+    try:
+        net, meta = load_model(path)
+    except CheckpointError as exc:
+        raise PolicyError(f"gat_mat: {exc}") from None
+    return net.cfg, NumpyGatMat.from_net(net), meta
+
+
+def load_cached(path: Path):
+    """((network shape, numpy mirror), meta), loaded once per file and process (reloaded if the
+    file changes)."""
     key = str(path.resolve()) if path.exists() else str(path)
     try:
         mtime = path.stat().st_mtime
@@ -119,13 +150,8 @@ def load_cached(path: Path):
         mtime = None
     hit = _models.get(key)
     if hit is None or hit[0] != mtime:
-        try:
-            net, meta = load_model(path)
-        except CheckpointError as exc:
-            raise PolicyError(f"gat_mat: {exc}") from None
-        from patrol_policy.fast_forward import NumpyGatMat
-
-        hit = _models[key] = (mtime, (net, NumpyGatMat(net)), meta)
+        cfg, fast, meta = _read_model(path)
+        hit = _models[key] = (mtime, (cfg, fast), meta)
     return hit[1], hit[2]
 
 
@@ -187,10 +213,10 @@ def model_trained_idleness_weight(meta: dict) -> float:
     return _stored_number(meta, "trained_idleness_weight", 0.0, zero_ok=True)
 
 
-def model_targets(meta: dict, net, requested: str) -> str:
+def model_targets(meta: dict, cfg, requested: str) -> str:
     """The target rule a policy runs with: the requested one, else the model's stored one,
     else the one it was trained with."""
-    rule = requested or meta.get("targets") or ("exclusive" if net.cfg.exclusive_targets
+    rule = requested or meta.get("targets") or ("exclusive" if cfg.exclusive_targets
                                                  else "shared")
     if rule not in TARGET_RULES:
         raise PolicyError(f"gat_mat: model target rule {rule!r} is not one of "
@@ -198,10 +224,10 @@ def model_targets(meta: dict, net, requested: str) -> str:
     return rule
 
 
-def model_hg_weight(meta: dict, net, requested: float) -> float | None:
+def model_hg_weight(meta: dict, cfg, requested: float) -> float | None:
     """The λ a weight-conditioned model acts for (None for other models), checked against the
     range it was trained on."""
-    if not net.cfg.weight_input:
+    if not cfg.weight_input:
         if requested:
             raise PolicyError("gat_mat: hg_weight is only for weight-conditioned models "
                               "(patrol train --hg-weight-max); this model has no λ input")
@@ -221,8 +247,9 @@ def model_hg_weight(meta: dict, net, requested: float) -> float | None:
 class GatMatPolicy(Policy):
     name = "gat_mat"
     params = {
-        "model": Param(str, "", "model file or bundled model name (universal, grid_n3, ...); "
-                       "empty = the bundled model for this map and team size, else universal"),
+        "model": Param(str, "", "model file (.pt, or .npz from `patrol export`) or bundled "
+                       "model name (universal, grid_n3, ...); empty = the bundled model for "
+                       "this map and team size, else universal"),
         "temperature": Param(float, 0.0, "divides the logits: < 1 more efficient, > 1 less "
                              "predictable; 0 = the model's calibrated one (1 if it has none)",
                              check=lambda v: v >= 0, check_doc="non-negative"),
@@ -244,14 +271,14 @@ class GatMatPolicy(Policy):
         from patrol_policy.features import map_context
 
         self.model_path, self.note = resolve_model(self.p.model, patrol_map.name, num_robots)
-        (self.net, self.fast), self.meta = load_cached(self.model_path)
+        (self.cfg, self.fast), self.meta = load_cached(inference_path(self.model_path))
         calibrated = self.meta.get("calibration")  # `patrol calibrate` chose its temperature
         if calibrated and (calibrated.get("map"), calibrated.get("robots")) != (
                 patrol_map.name, num_robots):
             self.note = (f"gat_mat: model {self.model_path.name} was calibrated for map "
                          f"'{calibrated.get('map')}' with {calibrated.get('robots')} robots, "
                          f"not '{patrol_map.name}' with {num_robots}")
-        self.feature_set = self.net.cfg.feature_set
+        self.feature_set = self.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
         self.temperature = self.p.temperature
         if not self.temperature:
@@ -261,10 +288,10 @@ class GatMatPolicy(Policy):
                     f"gat_mat: ideal revisit interval {self.ctx.time_scale:.1f} steps, below "
                     f"{bound:g}: the model's temperature {self.temperature:g} for dense "
                     f"teams"))))
-        self.hg_weight = model_hg_weight(self.meta, self.net, self.p.hg_weight)
+        self.hg_weight = model_hg_weight(self.meta, self.cfg, self.p.hg_weight)
         self.idleness_weight = model_idleness_weight(self.meta, self.p.idleness_weight)
         self.trained_idleness_weight = model_trained_idleness_weight(self.meta)
-        self.exclusive = model_targets(self.meta, self.net, self.p.targets) == "exclusive"
+        self.exclusive = model_targets(self.meta, self.cfg, self.p.targets) == "exclusive"
         from patrol_policy.features import VisitMemory, uses_memory
 
         self.memory = VisitMemory(patrol_map.num_patrol) if uses_memory(self.feature_set) else None

@@ -403,7 +403,7 @@ class Trainer:
         optimiser step, a resume, a test's edit: each bumps the changed tensor's version)."""
         version = tuple(p._version for p in self._params)
         if self._fast is None or self._fast[0] != version:
-            self._fast = (version, NumpyGatMat(self.net))
+            self._fast = (version, NumpyGatMat.from_net(self.net))
         return self._fast[1]
 
     def collect(self) -> list["RolloutPart"]:

@@ -31,6 +31,24 @@ def _umask_file_mode() -> int:
     return 0o666 & ~mask
 
 
+def write_atomically(path: str | os.PathLike, write) -> None:
+    """`write(tmp)` fills a temporary file beside `path`, which then takes its place with the
+    mode an ordinary open() would give it; on any error the temporary file is removed and
+    `path` is untouched."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, _umask_file_mode())  # mkstemp makes 0600 files
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
 class StagedFiles:
     """Collect files under temporary names; `commit()` renames them all into place."""
 

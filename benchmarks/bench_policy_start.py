@@ -1,0 +1,78 @@
+"""What a gat_mat policy process pays to start: a bundled model read from its inference file
+(.npz, no torch), against the same model read from its model file (.pt, through torch), and
+greedy as the floor. Every sample is a fresh interpreter, as a ROS policy node is.
+
+    .venv/bin/python benchmarks/bench_policy_start.py [--repeats 5] [--map grid --robots 3]
+
+Each child imports the simulator, builds the policy for robot 0 and takes one decision; it
+reports the wall seconds from before its first import to after that decision, and its peak
+resident memory (ru_maxrss). Prints the medians and the ratios to the .pt path.
+"""
+
+import argparse
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+
+CHILD = textwrap.dedent("""
+    import time
+    start = time.perf_counter()
+    import json, resource, sys
+    from patrol_sim.engine import Engine
+    from patrol_sim.maps import load_map
+    from patrol_sim.policy import make_policy, parse_policy_spec
+    m = load_map(sys.argv[1])
+    robots = int(sys.argv[2])
+    name, params = parse_policy_spec(sys.argv[3])
+    policy = make_policy(name, m, 0, robots, 0, params)
+    engine = Engine(m, robots, seed=0, steps=0)
+    policy.decide(engine.observation(), [])
+    print(json.dumps({"seconds": time.perf_counter() - start, "torch": "torch" in sys.modules,
+                      "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+""")
+
+
+def sample(spec: str, map_name: str, robots: int) -> dict:
+    proc = subprocess.run([sys.executable, "-c", CHILD, map_name, str(robots), spec],
+                          capture_output=True, text=True, check=True)
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--map", default="grid")
+    ap.add_argument("--robots", type=int, default=3)
+    args = ap.parse_args()
+    from patrol_policy.plugin import resolve_model
+
+    model, _ = resolve_model("", args.map, args.robots)
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / model.name  # outside the bundle: gat_mat reads the .pt itself
+        shutil.copy(model, copy)
+        specs = {"greedy": "greedy", f"gat_mat ({model.stem}.npz)": "gat_mat",
+                 f"gat_mat ({model.stem}.pt)": f"gat_mat:model={copy}"}
+        runs = {label: [] for label in specs}
+        for _ in range(args.repeats):  # interleaved, so a slow spell of the machine hits all
+            for label, spec in specs.items():
+                runs[label].append(sample(spec, args.map, args.robots))
+    pt = list(specs)[-1]
+    base_s = statistics.median(r["seconds"] for r in runs[pt])
+    base_mb = statistics.median(r["rss_mb"] for r in runs[pt])
+    print(f"map {args.map}, {args.robots} robots; {args.repeats} fresh processes each "
+          f"(median; ratio to the .pt path)")
+    for label, rs in runs.items():
+        s = statistics.median(r["seconds"] for r in rs)
+        mb = statistics.median(r["rss_mb"] for r in rs)
+        print(f"{label:28s} start {s:6.2f} s ({s / base_s:4.2f})  peak memory {mb:6.0f} MB "
+              f"({mb / base_mb:4.2f})  torch imported: {rs[0]['torch']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
