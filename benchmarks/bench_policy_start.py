@@ -7,6 +7,10 @@ greedy as the floor. Every sample is a fresh interpreter, as a ROS policy node i
 Each child imports the simulator, builds the policy for robot 0 and takes one decision; it
 reports the wall seconds from before its first import to after that decision, and its peak
 resident memory (ru_maxrss). Prints the medians and the ratios to the .pt path.
+
+With `--ros`, the same three policies through the whole ROS 2 stack instead: one `patrol
+launch` of 300 steps each (ROS discovery on this machine, a domain and log folder of its own),
+and the peak resident memory (VmHWM) of its policy nodes, sampled from /proc (Linux).
 """
 
 import argparse
@@ -43,11 +47,43 @@ def sample(spec: str, map_name: str, robots: int) -> dict:
     return json.loads(proc.stdout.splitlines()[-1])
 
 
+def ros_peaks(spec: str, map_name: str, robots: int) -> list[int]:
+    """Peak MB of each policy node of one `patrol launch`."""
+    import os
+    import random
+    import time
+
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_DOMAIN_ID=str(random.randint(120, 200)), ROS_LOG_DIR=tempfile.mkdtemp())
+    with tempfile.TemporaryDirectory() as out:
+        launch = subprocess.Popen([str(Path(sys.executable).parent / "patrol"), "launch", "--map",
+                                   map_name, "--robots", str(robots), "--policy", spec,
+                                   "--steps", "300", "--out", out],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+        peak: dict[str, int] = {}
+        while launch.poll() is None:
+            for pid in filter(str.isdigit, os.listdir("/proc")):
+                try:
+                    if "policy_node" not in Path(f"/proc/{pid}/cmdline").read_text():
+                        continue
+                    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                        if line.startswith("VmHWM:"):
+                            peak[pid] = max(peak.get(pid, 0), int(line.split()[1]) // 1024)
+                except OSError:  # the process ended between the listing and the read
+                    pass
+            time.sleep(0.1)
+    if launch.returncode != 0:
+        raise SystemExit(f"patrol launch with {spec} failed ({launch.returncode})")
+    return sorted(peak.values())
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--map", default="grid")
     ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--ros", action="store_true",
+                    help="peak memory of the policy nodes of one patrol launch per policy")
     args = ap.parse_args()
     from patrol_policy.plugin import resolve_model
 
@@ -57,6 +93,11 @@ def main() -> int:
         shutil.copy(model, copy)
         specs = {"greedy": "greedy", f"gat_mat ({model.stem}.npz)": "gat_mat",
                  f"gat_mat ({model.stem}.pt)": f"gat_mat:model={copy}"}
+        if args.ros:
+            for label, spec in specs.items():
+                print(f"{label:28s} policy nodes' peak memory (MB): "
+                      f"{ros_peaks(spec, args.map, args.robots)}")
+            return 0
         runs = {label: [] for label in specs}
         for _ in range(args.repeats):  # interleaved, so a slow spell of the machine hits all
             for label, spec in specs.items():

@@ -64,15 +64,15 @@ def main() -> None:
     ctx = map_context(m, args.robots)
     seeds = list(range(args.seed, args.seed + args.runs))
     try:
-        weights = [model_hg_weight(meta, net, float(w)) for w in args.hg_weight.split(",") if w] \
-            or [model_hg_weight(meta, net, 0.0)]
+        weights = [model_hg_weight(meta, net.cfg, float(w))
+                   for w in args.hg_weight.split(",") if w] or [model_hg_weight(meta, net.cfg, 0.0)]
     except (PolicyError, ValueError) as exc:
         raise SystemExit(f"error: --hg-weight: {exc}") from None
     rules = [r for r in args.targets.split(",") if r]
     if any(r not in TARGET_RULES for r in rules):
         raise SystemExit(f"error: --targets must be {' and/or '.join(TARGET_RULES)}")
     try:
-        rules = rules or [model_targets(meta, net, "")]
+        rules = rules or [model_targets(meta, net.cfg, "")]
         prior = max(model_idleness_weight(meta, -1.0), model_trained_idleness_weight(meta))
     except PolicyError as exc:
         raise SystemExit(f"error: {exc}") from None

@@ -5,6 +5,7 @@ import json
 import statistics
 import subprocess
 import sys
+import textwrap
 from dataclasses import replace
 from pathlib import Path
 
@@ -232,6 +233,35 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr, proc.stderr
     assert not (tmp_path / "o").exists() and not (tmp_path / "x.pt").exists()
+
+
+def test_bad_train_flags_are_refused_before_torch_is_imported(tmp_path):
+    """Flags, maps and teams are checked before the trainer (and torch) is imported: one
+    process runs the command's main on each bad command line in turn."""
+    script = textwrap.dedent("""
+        import json, sys
+        from patrol_sim.cli import main
+        seen = []
+        for args in json.loads(sys.argv[1]):
+            try:
+                code = main(args)
+            except SystemExit as stop:  # argparse's own errors and --help
+                code = stop.code
+            seen.append([code, "torch" in sys.modules])
+        print(json.dumps(seen))
+    """)
+    base = ["train", "--map", "grid", "--robots", "3", "--out", "x.pt"]
+    bad = [["train", "--map", "nowhere", "--robots", "3", "--out", "x.pt"],
+           ["train", "--map", "grid", "--robots", "30", "--out", "x.pt"],
+           [*base, "--gamma", "0"], [*base, "--d-model", "30"], [*base, "--features", "idle"],
+           [*base, "--default-hg-weight", "0.5"], [*base[:-1], "x.txt"], ["train", "--help"]]
+    proc = subprocess.run([sys.executable, "-c", script, json.dumps(bad)], capture_output=True,
+                          text=True, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    seen = json.loads(proc.stdout.splitlines()[-1])
+    assert [code for code, _ in seen] == [2] * (len(bad) - 1) + [0]
+    assert not any(torch for _, torch in seen)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_frontier_and_reproduce_write_their_results(tmp_path):

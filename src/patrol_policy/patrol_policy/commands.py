@@ -66,7 +66,7 @@ def _revisit_temperature(text: str) -> tuple[float, float]:
 def train_command(sub, name):
     from patrol_policy.features import FEATURE_SETS
     from patrol_policy.plugin import TARGET_RULES
-    from patrol_policy.ppo import PPOConfig
+    from patrol_policy.ppo_config import PPOConfig
     from patrol_policy.vec_env import HG_CREDITS
 
     from patrol_sim.generator import FAMILIES
@@ -272,8 +272,10 @@ def _model_shape(args, defaults, net: dict, source: str) -> dict:
 def _run_train(args):
     from dataclasses import replace
 
+    from patrol_sim.maps import check_team, load_map
+
     from patrol_policy.plugin import model_idleness_weight
-    from patrol_policy.ppo import PPOConfig, Trainer
+    from patrol_policy.ppo_config import PPOConfig
 
     out = Path(args.out)
     if out.suffix != ".pt":
@@ -322,6 +324,11 @@ def _run_train(args):
     bounds = [bound for bound, _ in args.default_temperature_below or []]
     if len(set(bounds)) < len(bounds):
         raise CLIError("--default-temperature-below gives one R twice")
+    cfg.check()
+    if not cfg.distributed:
+        check_team(load_map(cfg.map), cfg.robots)
+    from patrol_policy.ppo import Trainer  # torch: only once the flags are known to be good
+
     if not args.resume:
         out.with_suffix(".csv").unlink(missing_ok=True)  # a fresh log for a fresh training
     trainer = Trainer(cfg, resume=args.resume)
@@ -375,11 +382,12 @@ def _run_train(args):
 def _inherited_prior(resume: str | None, init: str) -> float:
     """The idleness prior of the policy a training continues: the resumed training's, else the
     one the --init model was trained with, else 0."""
-    from patrol_policy.checkpoint import read_checkpoint
     from patrol_policy.plugin import model_trained_idleness_weight
-    from patrol_policy.ppo import PPOConfig
+    from patrol_policy.ppo_config import PPOConfig
 
     if resume:
+        from patrol_policy.checkpoint import read_checkpoint  # torch, so only when needed
+
         config = (read_checkpoint(resume).get("train") or {}).get("config") or {}
         return PPOConfig.from_dict(config).idleness_weight
     return model_trained_idleness_weight(_model_meta(init)) if init else 0.0

@@ -3,7 +3,9 @@
 `model` picks the weights: empty (default) = the bundled model trained for this map name and
 team size (models/<map>_n<N>.pt) when there is one, else the bundled `universal` model (trained
 over generated maps and teams of 2-8, docs/universal.md); a bundled model's name (`universal`,
-`grid_n3`); or a path to a model file from `patrol train` (a name has no folder and no .pt).
+`grid_n3`); or a path to a model file from `patrol train` (.pt) or an inference file from
+`patrol export` (.npz; a name has no folder and neither ending). A bundled model is decoded
+from its shipped inference file, and any .npz without importing torch (inference_model.py).
 With no model given, the policy's `note` says which one it chose; `patrol eval`, `patrol
 launch` and the policy node show it. A model file from `patrol calibrate` used on another map
 or team says so in the note too.
@@ -71,7 +73,8 @@ def _bundled_list() -> str:
 
 def is_model_name(model: str) -> bool:
     """A bare name (no folder, no .pt or .npz): a bundled model's, e.g. `universal` or `grid_n3`."""
-    return bool(model) and "/" not in model and os.sep not in model and not model.endswith((".pt", ".npz"))
+    return (bool(model) and "/" not in model and os.sep not in model
+            and not model.endswith((".pt", ".npz")))
 
 
 def bundled_model_named(name: str) -> Path:
