@@ -64,8 +64,11 @@ def main():
     gat = [make_policy("gat_mat", m, r, n, 0, params) for r in range(n)]
     greedy = [make_policy("greedy", m, r, n, 0) for r in range(n)]
 
+    from patrol_policy.checkpoint import load_model
     from patrol_policy.features import decision_inputs, observation_decision
     from patrol_policy.network import InputTensors
+
+    net = load_model(gat[0].model_path)[0]  # the torch network the plugin's numpy one mirrors
 
     def torch_decide(obs, buffer, r):
         p = gat[r]
@@ -77,7 +80,7 @@ def main():
             t = InputTensors.from_numpy(inp)
             from patrol_policy.network import GraphTensors
             g = GraphTensors.from_context(p.ctx)
-            p.net.logits(p.net.encode(t.x, g), t, g)
+            net.logits(net.encode(t.x, g), t, g)
 
     rows = [("gat_mat (plugin, numpy path)", time_it(lambda o, b, r: gat[r].decide(o, b), states)),
             ("gat_mat (torch forward)", time_it(torch_decide, states[: max(200, len(states) // 5)])),
