@@ -54,6 +54,7 @@ def weights_digest(weights: dict[str, np.ndarray]) -> str:
 
 def save_inference_model(path, cfg: NetConfig, weights: dict[str, np.ndarray],
                          meta: dict) -> None:
+    """Write the model of shape `cfg` with `weights` (its state dict) and `meta` to `path`."""
     path = Path(path)
     if path.suffix != SUFFIX:
         raise InferenceModelError(f"an inference model file ends in {SUFFIX}, got '{path}'")
@@ -63,6 +64,7 @@ def save_inference_model(path, cfg: NetConfig, weights: dict[str, np.ndarray],
                   net=np.array(json.dumps(cfg.as_dict(), sort_keys=True)),
                   meta=np.array(json.dumps(meta, sort_keys=True)),
                   weights_sha256=np.array(weights_digest(weights)))
+
     def write(tmp):
         with open(tmp, "wb") as f:  # a file object: savez would add .npz to a name
             np.savez(f, **arrays)
@@ -84,10 +86,10 @@ def read_inference_model(path) -> tuple[NetConfig, dict[str, np.ndarray], dict]:
                                   f"({first})") from None
     if _text(data, "format") != FORMAT:
         raise InferenceModelError(f"model file '{path}' is not a gat_mat inference model")
-    if data.get("version", np.array(None)).tolist() != INFERENCE_VERSION:
-        raise InferenceModelError(f"model file '{path}' has inference version "
-                                  f"{data.get('version', np.array(None)).tolist()!r}, this code "
-                                  f"reads version {INFERENCE_VERSION}")
+    version = data["version"].tolist() if "version" in data else None
+    if version != INFERENCE_VERSION:
+        raise InferenceModelError(f"model file '{path}' has inference version {version!r}, "
+                                  f"this code reads version {INFERENCE_VERSION}")
     weights = {k[len(_WEIGHT):]: v for k, v in data.items() if k.startswith(_WEIGHT)}
     if weights_digest(weights) != _text(data, "weights_sha256"):
         raise InferenceModelError(f"model file '{path}': its weights do not match their digest "
