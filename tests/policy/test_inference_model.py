@@ -182,3 +182,13 @@ def test_calibrate_reads_and_writes_inference_files(tmp_path):
                              text=True, timeout=120)
     assert refused.returncode == 2 and "write --out as .npz" in refused.stderr
     assert not (tmp_path / "cal.pt").exists()
+
+
+def test_training_refuses_an_inference_file_in_one_line(tmp_path):
+    source = tmp_path / "u.npz"
+    source.write_bytes((MODELS_DIR / "universal.npz").read_bytes())
+    proc = subprocess.run([PATROL, "train", "--map", "grid", "--robots", "3", "--init",
+                           str(source), "--out", str(tmp_path / "x.pt")], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and "is an inference file" in proc.stderr, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and not (tmp_path / "x.pt").exists()

@@ -46,6 +46,9 @@ def read_checkpoint(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"model file '{path}' does not exist")
+    if path.suffix == ".npz":  # inference_model.py: weights and metadata only
+        raise CheckpointError(f"model file '{path}' is an inference file, which only gat_mat "
+                              f"reads; give the model file (.pt) it was exported from")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
