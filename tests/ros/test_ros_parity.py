@@ -107,3 +107,30 @@ def test_launch_gat_mat_takes_the_universal_model_where_no_per_map_one_fits(stac
     assert ros["params"]["model"] == "universal"
     assert_same_run(ros, offline("grid", 3, "gat_mat:model=universal", 2, 150))
     assert ros["intervals"] != offline("grid", 3, "gat_mat", 2, 150)["intervals"]
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.skipif(not gat_mat_installed(), reason="the gat_mat policy is not installed")
+def test_policy_nodes_of_a_bundled_model_run_without_torch(stack, tmp_path):
+    """Robots 0 and 1 take grid's bundled model, which gat_mat decodes from its inference file;
+    robot 2 takes a copy of the same model's .pt, outside the bundle, which goes through torch.
+    After the run (which equals the offline one) only robot 2's process has torch's libraries
+    mapped (/proc/PID/maps)."""
+    from patrol_policy.plugin import MODELS_DIR
+    from ros_support import wait_for
+
+    copy = tmp_path / "grid_copy.pt"
+    copy.write_bytes((MODELS_DIR / "grid_n3.pt").read_bytes())
+    out = tmp_path / "run.json"
+    team = [stack.node("policy", robot_id=r, policy="gat_mat", __ns=f"/robot_{r}",
+                       **({"gat_mat.model": str(copy)} if r == 2 else {})) for r in range(3)]
+    stack.node("coordinator")
+    stack.node("sim", map="grid", robots=3, steps=300, seed=4)
+    stack.node("metrics", output=str(out))
+    wait_for(out.exists, 120, "the results file", stack)
+    specs = ["gat_mat", "gat_mat", f"gat_mat:model={copy}"]
+    assert read_results(out)["agi"] == offline("grid", 3, specs, 4, 300)["agi"]
+    torch_mapped = [any(lib in Path(f"/proc/{p.pid}/maps").read_text()
+                        for lib in ("libtorch", "libc10")) for p in team]
+    assert all(p.alive() for p in team), stack.logs()
+    assert torch_mapped == [False, False, True], stack.logs()
