@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from patrol_sim.evaluation import resolve_policies, run_one
+from patrol_sim.maps import load_map
 from patrol_sim.policy import PolicyError
 
 from patrol_policy.checkpoint import load_model, save_checkpoint
@@ -66,8 +67,6 @@ def test_a_bundled_model_decodes_without_torch_as_its_model_file_does(tmp_path, 
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout.splitlines()[-1])
     assert result["torch"] is False
-    from patrol_sim.maps import load_map
-
     for name, where, robots, (agi, entropy) in zip(
             ("irregular_n4", "universal"), (irregular, load_map(str(cumberland))), (4, 2),
             result["runs"]):

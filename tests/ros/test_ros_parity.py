@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from ros_support import BIN, assert_same_run, gat_mat_installed, offline, read_results
+from ros_support import BIN, assert_same_run, gat_mat_installed, offline, read_results, wait_for
 
 STEPS = 400
 
@@ -117,7 +117,6 @@ def test_policy_nodes_of_a_bundled_model_run_without_torch(stack, tmp_path):
     After the run (which equals the offline one) only robot 2's process has torch's libraries
     mapped (/proc/PID/maps)."""
     from patrol_policy.plugin import MODELS_DIR
-    from ros_support import wait_for
 
     copy = tmp_path / "grid_copy.pt"
     copy.write_bytes((MODELS_DIR / "grid_n3.pt").read_bytes())
@@ -129,7 +128,7 @@ def test_policy_nodes_of_a_bundled_model_run_without_torch(stack, tmp_path):
     stack.node("metrics", output=str(out))
     wait_for(out.exists, 120, "the results file", stack)
     specs = ["gat_mat", "gat_mat", f"gat_mat:model={copy}"]
-    assert read_results(out)["agi"] == offline("grid", 3, specs, 4, 300)["agi"]
+    assert_same_run(read_results(out), offline("grid", 3, specs, 4, 300))
     torch_mapped = [any(lib in Path(f"/proc/{p.pid}/maps").read_text()
                         for lib in ("libtorch", "libc10")) for p in team]
     assert all(p.alive() for p in team), stack.logs()
