@@ -464,8 +464,10 @@ class Trainer:
             last_save = self.update_index
             while self.episodes_done < cfg.episodes or self.in_progress:
                 if not self.in_progress:
-                    if cfg.max_minutes > 0 and self.wall_s >= 60.0 * cfg.max_minutes:
-                        break  # the wall-time budget: the checkpoint records the episodes done
+                    # the wall-time budget, compared in its own unit: 60 · (s / 60) can fall an
+                    # ulp short of s, so a budget of exactly the time spent would not stop
+                    if cfg.max_minutes > 0 and self.wall_s / 60.0 >= cfg.max_minutes:
+                        break  # the checkpoint records the episodes done
                     if 0 < cfg.stop_after <= self.episodes_done:
                         break
                 start = time.perf_counter()
