@@ -152,14 +152,29 @@ def test_a_damaged_or_foreign_inference_file_is_one_line(tmp_path, grid):
         save_inference_model(tmp_path / "x.pt", read_inference_model(good)[0], {}, {})
 
 
-def test_weights_that_do_not_fit_the_network_are_one_line(tmp_path, grid):
+def _transposed(weights, name):
+    weights[name] = weights[name].T.copy()
+
+
+@pytest.mark.parametrize("damage, expect", [
+    (lambda w: w.pop("blocks.0.W.weight"), "it lacks weights 'blocks.0.W"),
+    # decoder and critic weights are first read at a decision: found on reading all the same
+    (lambda w: w.pop("q_final.weight"), "it lacks weights 'q_final"),
+    (lambda w: w.pop("ln_buf.weight"), "it lacks weights 'ln_buf"),
+    (lambda w: w.pop("value_head.2.weight"), "it lacks weights 'value_head.2"),
+    (lambda w: _transposed(w, "context.weight"), "does not fit its network ("),
+    (lambda w: w.__setitem__("embed.weight", w["embed.weight"][:, :-1]),
+     "does not fit its network ("),
+])
+def test_weights_that_do_not_fit_the_network_are_one_line_on_reading(tmp_path, damage, expect):
     cfg, weights, meta = read_inference_model(MODELS_DIR / "grid_n3.npz")
-    del weights["blocks.0.W.weight"]
+    damage(weights)
     path = tmp_path / "short.npz"
-    save_inference_model(path, cfg, weights, meta)  # a consistent digest over too few weights
+    save_inference_model(path, cfg, weights, meta)  # a consistent digest over unfit weights
     with pytest.raises(PolicyError, match="does not fit its network") as err:
         load_cached(path)
-    assert "\n" not in str(err.value)
+    message = str(err.value)
+    assert expect in message and str(path) in message and "\n" not in message, message
     assert zipfile.is_zipfile(path)
 
 

@@ -148,6 +148,20 @@ class NumpyGatMat:
             nmask = _unclaimed_slots(nbr, nmask, buf_target, buf_len)
         return np.where(nmask, u, -np.inf)
 
+    def probe(self) -> None:
+        """One decision and value on a 3-node path: raises KeyError, ValueError, IndexError or
+        TypeError where the weights lack a tensor or one has the wrong shape, so that a file
+        fails on reading rather than at its first decision."""
+        x = np.zeros((1, 3, self.cfg.in_features), dtype=np.float32)
+        gat_idx = np.array([[0, 1, 0], [1, 0, 2], [2, 1, 2]])  # itself, then its neighbours
+        gat_mask = np.array([[True, True, False], [True, True, True], [True, True, False]])
+        nbr_idx, nbr_mask = np.array([[1, 1], [0, 2], [1, 1]]), gat_mask[:, 1:]
+        h = self.encode(x, gat_idx, gat_mask)
+        own, buf_len = np.array([1]), np.array([1])
+        self.logits(h, own, np.zeros((1, 1), dtype=np.int64), np.zeros((1, 1, 2), np.float32),
+                    buf_len, nbr_idx, nbr_mask)
+        self.value(h, own, np.zeros(1, dtype=np.float32))
+
     def value(self, h, own, time=None) -> np.ndarray:
         """V(o) (B,) of the critic for node embeddings h (B, M, d)."""
         parts = [h.mean(1), h[np.arange(h.shape[0]), own]]
@@ -165,12 +179,26 @@ def state_arrays(net) -> dict[str, np.ndarray]:
     return {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
 
 
+class _Weights(dict):
+    """One module's weights by name; a missing one raises KeyError with its dotted name in the
+    state dict (`blocks.0.W.weight`), so that an error says which weight a file lacks."""
+
+    def __init__(self, prefix: str = ""):
+        super().__init__()
+        self.prefix = prefix
+
+    def __missing__(self, key):
+        raise KeyError(f"{self.prefix}{key}")
+
+
 def _nest(flat: dict) -> dict:
-    out: dict = {}
+    out = _Weights()
     for key, v in flat.items():
         parts = key.split(".")
         node = out
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
+        for i, part in enumerate(parts[:-1]):
+            if part not in node:
+                node[part] = _Weights(".".join(parts[:i + 1]) + ".")
+            node = node[part]
         node[parts[-1]] = v
     return out

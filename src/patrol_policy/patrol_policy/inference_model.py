@@ -14,7 +14,9 @@ numpy archive, read with `allow_pickle=False` (arrays and strings only, never pi
 The bundled models ship in both forms, and gat_mat takes the .npz of a bundled one, so a policy
 node that runs a bundled model never imports torch. A file that is missing, not such an archive,
 of another version, or whose weights do not match their digest (damaged or edited) raises
-InferenceModelError with one line naming the file. Written to a temporary file and renamed:
+InferenceModelError with one line naming the file; weights that lack a tensor or hold one of
+the wrong shape are found by `NumpyGatMat.probe` where gat_mat reads the file (a bias left out
+reads as a layer without one: the digest is what guards against damage). Written to a temporary file and renamed:
 complete or not at all.
 """
 

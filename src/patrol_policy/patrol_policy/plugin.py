@@ -128,12 +128,18 @@ def _read_model(path: Path):
 
         try:
             cfg, weights, meta = read_inference_model(path)
-            return cfg, NumpyGatMat(cfg, weights), meta
+            fast = NumpyGatMat(cfg, weights)
+            fast.probe()
+            return cfg, fast, meta
         except InferenceModelError as exc:
             raise PolicyError(f"gat_mat: {exc}") from None
-        except (KeyError, ValueError) as exc:  # weights that do not fit the network's shape
+        except KeyError as exc:
             raise PolicyError(f"gat_mat: model file '{path}' does not fit its network "
-                              f"({str(exc)[:120]})") from None
+                              f"(it lacks weights {exc})") from None
+        except (ValueError, IndexError, TypeError) as exc:  # a weight of the wrong shape
+            first = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:120]
+            raise PolicyError(f"gat_mat: model file '{path}' does not fit its network "
+                              f"({first})") from None
     from patrol_policy.checkpoint import CheckpointError, load_model
 
     try:
