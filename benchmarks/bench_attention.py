@@ -49,8 +49,10 @@ def main():
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--gat-blocks", type=int, default=3)
+    ap.add_argument("--envs", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=1000)
     args = ap.parse_args()
-    cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=16, steps=1000,
+    cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=args.envs, steps=args.steps,
                     feature_set="history", critic_time=True, gat_blocks=args.gat_blocks,
                     update_epochs=2, hg_weight=0.27).check()
     trainer = Trainer(cfg)
@@ -67,7 +69,7 @@ def main():
     finally:
         network.GATBlock.attention = variants["network"]
     print(f"{args.map}, {args.robots} robots, {args.gat_blocks} GAT block(s), "
-          f"{len(batch.episodes)} episodes per update, {args.repeats} repeats each, alternating")
+          f"{sum(len(part.rollout.episodes) for part in batch)} episodes per update, {args.repeats} repeats each, alternating")
     for name, s in update_s.items():
         print(f"  update {name:15s} " + " ".join(f"{x:6.2f}" for x in s) + " s")
     ratio = sum(update_s["dense (before)"]) / sum(update_s["network"])

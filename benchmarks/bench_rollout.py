@@ -29,7 +29,7 @@ def torch_act(trainer):
     """`Trainer.act` before 97426f6: the torch network for every batch of decisions."""
 
     @torch.inference_mode()
-    def act(inp_np):
+    def act(inp_np, ctx=None):  # one map: the trainer's own graph
         logits, value = trainer.net(InputTensors.from_numpy(inp_np), trainer.graph)
         slot = torch.multinomial(torch.softmax(logits, -1), 1, generator=trainer.gen).squeeze(-1)
         logp = torch.log_softmax(logits, -1).gather(1, slot[:, None]).squeeze(-1)
@@ -73,8 +73,10 @@ def main():
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--envs", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=1000)
     args = ap.parse_args()
-    cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=16, steps=1000,
+    cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=args.envs, steps=args.steps,
                     feature_set="history", critic_time=True, gat_blocks=3, update_epochs=2,
                     hg_weight=0.27, threads=args.threads).check()
     trainer = Trainer(cfg)

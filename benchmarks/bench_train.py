@@ -39,14 +39,14 @@ def main():
     for _ in range(args.updates):
         c0 = time.process_time()
         t0 = time.perf_counter()
-        ro = tr.collect()
+        parts = tr.collect()
         t1 = time.perf_counter()
-        tr.update(ro)
+        tr.update(parts)
         t2 = time.perf_counter()
         cpu += time.process_time() - c0
         roll += t1 - t0
         upd += t2 - t1
-        eps += len(ro.episodes)
+        eps += sum(len(part.rollout.episodes) for part in parts)
     per = (roll + upd) / eps
     print(f"{args.map}, {args.robots} robots, {eps} episodes of 1000 steps, {args.envs} at once, "
           f"{args.epochs} epochs x {args.minibatches} minibatches, {args.features} features, "

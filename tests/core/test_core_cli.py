@@ -6,12 +6,15 @@ commands."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import statistics
+import subprocess
+from pathlib import Path
 
 import pytest
 
-from core_support import run_patrol
+from core_support import PATROL, run_patrol
 from patrol_sim.maps import load_map
 from patrol_sim.metrics import metrics_from_intervals
 
@@ -292,6 +295,40 @@ def test_unwritable_output_dir(patrol, tmp_path, make):
     assert "output directory" in line and "Traceback" not in r.stderr
     assert blocker.read_text() == "x"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plain.txt"]
+
+
+@pytest.mark.parametrize("command, taken", [
+    (["eval", *GOOD, "--out", "res"], "res/entropy.png"),
+    (["eval", *GOOD, "--out", "res"], "res/summary.json"),
+    (["map", "generate", "--family", "ring", "--nodes", "12", "--out", "m.yaml"], "m.yaml"),
+    (["map", "draw", "grid", "--out", "m.png"], "m.png"),
+])
+def test_a_directory_where_a_result_file_goes_is_one_line_before_the_work(patrol, tmp_path,
+                                                                         command, taken):
+    (tmp_path / taken).mkdir(parents=True)
+    r = patrol(*command, cwd=tmp_path)
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.strip().splitlines() == [
+        f"patrol {command[0]}: error: cannot write {taken}: it is a directory"], r.stderr
+    assert r.stdout == ""  # refused before the runs, whose table it would print
+    written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
+    assert written == sorted({taken, *(str(q) for q in Path(taken).parents if str(q) != ".")})
+
+
+def test_eval_whose_reader_leaves_early_still_writes_its_results(tmp_path):
+    """`patrol eval … --out DIR | head -1`: the pipe closes before the tables are printed."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    proc = subprocess.Popen([str(PATROL), "eval", *GOOD, "--policy", "greedy", "--policy",
+                             "cbls", "--out", "res"], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader is gone before the first line
+    stderr = proc.communicate(timeout=120)[1].decode()
+    assert proc.returncode == 0, stderr
+    assert "Broken pipe" not in stderr and "Traceback" not in stderr, stderr
+    summary = json.loads((tmp_path / "res" / "summary.json").read_text())
+    assert sorted(summary["policies"]) == ["cbls", "greedy"]
+    assert sorted(p.name for p in (tmp_path / "res").iterdir()) == [
+        "agi.png", "entropy.png", "runs.jsonl", "summary.json"]
 
 
 def test_bound_and_map_draw_bad_input(patrol, tmp_path):

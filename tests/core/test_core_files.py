@@ -8,7 +8,8 @@ import stat
 
 import pytest
 
-from patrol_sim.files import OutputError, StagedFiles, prepare_output_dir, write_json_atomic
+from patrol_sim.files import (OutputError, StagedFiles, prepare_output_dir, prepare_output_file,
+                              write_atomically, write_json_atomic)
 
 
 def test_staged_files_appear_only_on_commit(tmp_path):
@@ -49,3 +50,39 @@ def test_prepare_output_dir(tmp_path):
     with pytest.raises(OutputError):
         prepare_output_dir(tmp_path / "f")
     assert list((tmp_path / "a" / "b").iterdir()) == []  # the probe is gone
+
+
+def test_a_commit_that_meets_a_directory_renames_nothing(tmp_path):
+    (tmp_path / "b.txt").mkdir()  # made while the files were written
+    with pytest.raises(OutputError) as err:
+        with StagedFiles(tmp_path) as staged:
+            staged.write_text("a.txt", "alpha")
+            staged.write_text("b.txt", "beta")
+    assert str(err.value) == f"cannot write {tmp_path / 'b.txt'}: it is a directory"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["b.txt"]  # no a.txt, no temporaries
+
+
+def test_prepare_output_dir_refuses_a_directory_where_a_result_file_goes(tmp_path):
+    (tmp_path / "out" / "agi.png").mkdir(parents=True)
+    prepare_output_dir(tmp_path / "out", ["summary.json"])  # other names: fine
+    with pytest.raises(OutputError, match=r"cannot write .*agi\.png: it is a directory"):
+        prepare_output_dir(tmp_path / "out", ["summary.json", "agi.png"])
+
+
+def test_prepare_output_file_names_the_file_and_makes_its_directory(tmp_path):
+    assert prepare_output_file(tmp_path / "new" / "m.pt") == tmp_path / "new" / "m.pt"
+    assert (tmp_path / "new").is_dir() and not list((tmp_path / "new").iterdir())
+    (tmp_path / "d.pt").mkdir()
+    with pytest.raises(OutputError, match=r"cannot write .*d\.pt: it is a directory"):
+        prepare_output_file(tmp_path / "d.pt")
+    (tmp_path / "plain").write_text("x")
+    with pytest.raises(OutputError) as err:
+        prepare_output_file(tmp_path / "plain" / "m.pt")
+    assert str(err.value).startswith(f"cannot write {tmp_path / 'plain' / 'm.pt'}: its directory")
+
+
+def test_write_atomically_refuses_a_directory_without_leaving_a_temporary(tmp_path):
+    (tmp_path / "m.npz").mkdir()
+    with pytest.raises(OutputError, match="it is a directory"):
+        write_atomically(tmp_path / "m.npz", lambda tmp: open(tmp, "w").write("x"))
+    assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]

@@ -130,8 +130,11 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     (["--out", "x.pt", "--temperature", "0,1"], "temperatures must be positive"),
     (["--out", "x.pt", "--model", "no_such_model"], "no bundled model named 'no_such_model'"),
     (["--out", "x.pt", "--jobs", "0"], "--jobs"),
+    # before the runs (at the defaults, minutes of them), not after
+    (["--out", "taken.pt"], "cannot write taken.pt: it is a directory"),
 ])
 def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message):
+    (tmp_path / "taken.pt").mkdir()
     proc = subprocess.run([PATROL, "calibrate", "--map", "strip", "--robots", "2", *args],
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2

@@ -107,13 +107,15 @@ def test_export_writes_an_inference_file_that_decodes_like_the_model_file(tmp_pa
     (["--model", "nothing_n9", "--out", "x.npz"], "no bundled model named 'nothing_n9'"),
     (["--model", "universal", "--out", "x.pt"], "--out must name a .npz file"),
     (["--model", "a.npz", "--out", "x.npz"], "--model must be a model file (.pt)"),
+    (["--model", "universal", "--out", "taken.npz"], "cannot write taken.npz: it is a directory"),
 ])
 def test_export_bad_input_exits_2_with_one_line(tmp_path, args, expect):
+    (tmp_path / "taken.npz").mkdir()
     proc = subprocess.run([PATROL, "export", *args], capture_output=True, text=True,
                           cwd=tmp_path, timeout=120)
     assert proc.returncode == 2 and expect in proc.stderr, proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
-    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in tmp_path.iterdir()] == ["taken.npz"]
 
 
 def _rewrite(source: Path, target: Path, change) -> None:

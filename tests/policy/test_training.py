@@ -235,9 +235,9 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args):
     assert not (tmp_path / "o").exists() and not (tmp_path / "x.pt").exists()
 
 
-def test_bad_train_flags_are_refused_before_torch_is_imported(tmp_path):
-    """Flags, maps and teams are checked before the trainer (and torch) is imported: one
-    process runs the command's main on each bad command line in turn."""
+def _mains_in_one_process(cwd, command_lines):
+    """`patrol`'s main on each command line in turn, in one fresh process: [(exit status,
+    whether torch was imported by then)], and that process's stderr."""
     script = textwrap.dedent("""
         import json, sys
         from patrol_sim.cli import main
@@ -250,18 +250,41 @@ def test_bad_train_flags_are_refused_before_torch_is_imported(tmp_path):
             seen.append([code, "torch" in sys.modules])
         print(json.dumps(seen))
     """)
+    proc = subprocess.run([sys.executable, "-c", script, json.dumps(command_lines)],
+                          capture_output=True, text=True, cwd=cwd, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return [tuple(x) for x in json.loads(proc.stdout.splitlines()[-1])], proc.stderr
+
+
+def test_bad_train_flags_are_refused_before_torch_is_imported(tmp_path):
+    """Flags, maps and teams are checked before the trainer (and torch) is imported."""
     base = ["train", "--map", "grid", "--robots", "3", "--out", "x.pt"]
     bad = [["train", "--map", "nowhere", "--robots", "3", "--out", "x.pt"],
            ["train", "--map", "grid", "--robots", "30", "--out", "x.pt"],
            [*base, "--gamma", "0"], [*base, "--d-model", "30"], [*base, "--features", "idle"],
            [*base, "--default-hg-weight", "0.5"], [*base[:-1], "x.txt"], ["train", "--help"]]
-    proc = subprocess.run([sys.executable, "-c", script, json.dumps(bad)], capture_output=True,
-                          text=True, cwd=tmp_path, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    seen = json.loads(proc.stdout.splitlines()[-1])
+    seen, _ = _mains_in_one_process(tmp_path, bad)
     assert [code for code, _ in seen] == [2] * (len(bad) - 1) + [0]
     assert not any(torch for _, torch in seen)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_out_that_cannot_be_written_is_refused_before_the_training(tmp_path):
+    """The model, its .csv log and its .png curve: a directory in the place of one, or a folder
+    that cannot be made, is one line naming the path, before torch is imported."""
+    (tmp_path / "d.pt").mkdir()
+    (tmp_path / "m.csv").mkdir()
+    (tmp_path / "plain").write_text("x")
+    base = ["train", "--map", "grid", "--robots", "3", "--episodes", "16", "--out"]
+    seen, stderr = _mains_in_one_process(
+        tmp_path, [[*base, "d.pt"], [*base, "m.pt"], [*base, "plain/m.pt"]])
+    assert seen == [(2, False)] * 3
+    lines = stderr.strip().splitlines()
+    assert lines == ["patrol train: error: cannot write d.pt: it is a directory",
+                     "patrol train: error: cannot write m.csv: it is a directory",
+                     "patrol train: error: cannot write plain/m.pt: its directory plain: "
+                     "Not a directory"], stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.pt", "m.csv", "plain"]
 
 
 def test_frontier_and_reproduce_write_their_results(tmp_path):

@@ -29,7 +29,9 @@ BAD = [
     ("coordinator", {"decision_timeout": 0.0}, "parameter 'decision_timeout': must be > 0"),
     ("coordinator", {"fallback": "telepathy"}, "unknown policy 'telepathy'"),
     ("metrics", {"entropy_bin": 0}, "parameter 'entropy_bin': must be at least 1"),
-    ("metrics", {"output": "/proc/no/such/dir/run.json"}, "cannot write to output directory"),
+    ("metrics", {"output": "/proc/no/such/dir/run.json"},
+     "parameter 'output': cannot write /proc/no/such/dir/run.json: its directory"),
+    ("metrics", {"output": "/tmp"}, "parameter 'output': cannot write /tmp: it is a directory"),
     ("metrics", {"attack_durations": [20, 0]},
      "parameter 'attack_durations': attack durations must be integers >= 1"),
     ("metrics", {"attack_durations": [20, 20]}, "attack duration 20 given twice"),
@@ -44,6 +46,8 @@ BAD = [
     ("fake", {"faults": "1:explode:2:0"}, "kind must be silent or stall"),
     ("fake", {"robots": 2, "faults": "2:silent:1:0"}, "robot 2 is not in 0..1"),
     ("fake", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
+    ("fake", {"arrivals_output": "/tmp"},
+     "parameter 'arrivals_output': cannot write /tmp: it is a directory"),
 ]
 
 
@@ -124,8 +128,12 @@ def _patrol(*args, timeout=120):
     (["--world", "fleet", "--namespace-pattern", "/robot"], "must contain '{i}' exactly once"),
     (["--world", "fleet", "--duration", "0.1"], "--duration 0.1 is less than one step of 0.25 s"),
     (["--world", "fleet", "--pose-type", "Twist"], "--pose-type: invalid choice: 'Twist'"),
+    (["--out", "{tmp}"], "cannot write {tmp}/run.json: it is a directory"),
 ])
-def test_launch_rejects_bad_arguments_with_one_line(args, expect):
+def test_launch_rejects_bad_arguments_with_one_line(args, expect, tmp_path):
+    (tmp_path / "run.json").mkdir()  # what --out {tmp} would be written in
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    expect = expect.replace("{tmp}", str(tmp_path))
     base = {"--map": "grid", "--robots": "3", "--steps": "100"}
     for k in list(base):
         if k in args:

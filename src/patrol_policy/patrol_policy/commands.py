@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 from patrol_sim.cli import CLIError
+from patrol_sim.files import prepare_output_dir, prepare_output_file
 from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, nonnegative_int,
                                  positive_int)
 
@@ -280,8 +281,6 @@ def _run_train(args):
     out = Path(args.out)
     if out.suffix != ".pt":
         raise CLIError(f"--out must be a .pt file, got '{args.out}'")
-    if out.exists() and out.is_dir():
-        raise CLIError(f"--out '{args.out}' is a directory")
     sources = [f for f, v in (("--map", args.map), ("--families", args.families),
                               ("--maps-dir", args.maps_dir)) if v]
     if len(sources) != 1:
@@ -327,6 +326,8 @@ def _run_train(args):
     cfg.check()
     if not cfg.distributed:
         check_team(load_map(cfg.map), cfg.robots)
+    for path in (out, out.with_suffix(".csv"), out.with_suffix(".png")):
+        prepare_output_file(path)  # the model, its log, its curve: before the minutes of training
     from patrol_policy.ppo import Trainer  # torch: only once the flags are known to be good
 
     if not args.resume:
@@ -345,7 +346,7 @@ def _run_train(args):
               f"training runs the network alone (--idleness-weight {init_prior:g} trains with "
               "its prior)", file=sys.stderr)
     command = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    start = time.perf_counter()
+    start, episodes_before = time.perf_counter(), trainer.episodes_done
     last = trainer.train(out, progress=not args.no_progress)
     meta = {"command": command}
     if init_training is not None:
@@ -373,8 +374,9 @@ def _run_train(args):
         if "init_training" in old:  # a resumed fine-tuning keeps where it started
             meta["init_training"] = old["init_training"]
     trainer.save(out, meta)
-    print(f"trained {trainer.episodes_done} episodes in {time.perf_counter() - start:.0f} s "
-          f"(training time in total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")
+    print(f"trained {trainer.episodes_done - episodes_before} episodes in "
+          f"{time.perf_counter() - start:.0f} s ({trainer.episodes_done} in all, training time in "
+          f"total {trainer.wall_s:.0f} s); last AGI {last.get('agi', float('nan')):.2f}")
     print(f"wrote {out}, {out.with_suffix('.csv')}, {out.with_suffix('.png')}")
     return 0
 
@@ -469,12 +471,14 @@ def _run_reproduce(args):
     from tqdm import tqdm
 
     from patrol_sim.evaluation import format_attack_table, format_table, resolve_policies, summarize
-    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.files import StagedFiles
     from patrol_sim.maps import load_map
     from patrol_sim.plots import metric_boxplot
     from patrol_sim.tour import ideal_cyclic_agi
 
-    out = prepare_output_dir(args.out)
+    out = prepare_output_dir(args.out, ["results.md", "summary.json", *(
+        f"{name}_{kind}" for name, _ in PAPER_MAPS
+        for kind in ("agi.png", "entropy.png", "runs.jsonl"))])
     gat = "gat_mat" if args.temperature is None else f"gat_mat:temperature={args.temperature:g}"
     specs = resolve_policies([gat, *REPRODUCE_POLICIES[1:], *FIELD_STRATEGIES])
     maps = [(load_map(n), r) for n, r in PAPER_MAPS]
@@ -527,6 +531,10 @@ def _run_reproduce(args):
 
 
 # -- patrol frontier ------------------------------------------------------------------------
+FRONTIER_FILES = ("frontier.png", "frontier_attack.png", "frontier.md", "summary.json",
+                  "runs.jsonl")
+
+
 def frontier_command(sub, name):
     p = sub.add_parser(name, help="gat_mat's efficiency / unpredictability trade-off over temperatures, "
                        "next to softmax's")
@@ -549,7 +557,7 @@ def frontier_command(sub, name):
     add_attack_argument(p)
     add_jobs_argument(p)
     p.add_argument("--out", required=True,
-                   help="directory for frontier.png, frontier_attack.png, frontier.md, summary.json")
+                   help="directory for " + ", ".join(FRONTIER_FILES))
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_frontier)
 
@@ -559,7 +567,7 @@ def _run_frontier(args):
 
     from patrol_sim.commands import load_team_map
     from patrol_sim.evaluation import resolve_policies, summarize
-    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.files import StagedFiles
     from patrol_sim.tour import ideal_cyclic_agi
 
     from patrol_policy.frontier_comparison import comparison_markdown, compare_frontiers
@@ -578,7 +586,7 @@ def _run_frontier(args):
     specs = resolve_policies(gat_specs + soft_specs + base)
     for s in specs[:len(temps)]:
         s.build(m, args.robots, 0)  # the model must load before any run
-    out = prepare_output_dir(args.out)
+    out = prepare_output_dir(args.out, FRONTIER_FILES)
     with tqdm(total=args.runs * len(specs), desc="frontier", unit="run",
               disable=args.no_progress or None, file=sys.stderr, dynamic_ncols=True) as bar:
         results = _evaluate_with_bar(m, args.robots, specs, args.runs, args.steps, args.seed, bar,
@@ -771,6 +779,7 @@ def _run_calibrate(args):
     if out.suffix == ".pt" and source.suffix == ".npz":
         raise CLIError(f"--out: a model file (.pt) needs a .pt model to start from, and "
                        f"'{source}' is an inference file; write --out as .npz")
+    prepare_output_file(out)  # before the minutes of runs, not after them
     (cfg, _), meta = load_cached(source)
     if note:
         print(note, file=sys.stderr)
@@ -839,6 +848,7 @@ def _run_export(args):
                        f"'{args.model}'")
     if out.suffix != ".npz":
         raise CLIError(f"--out must name a .npz file, got '{args.out}'")
+    prepare_output_file(out)
     _write_model(source, out)
     print(f"wrote {out} (gat_mat:model={out} decodes it without torch)")
     return 0

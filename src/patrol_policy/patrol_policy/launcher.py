@@ -233,7 +233,7 @@ def run_launch(args) -> int:
     check_policy(args.fallback, {})
     tmp = None
     if args.out:
-        out_dir = prepare_output_dir(args.out)
+        out_dir = prepare_output_dir(args.out, ["run.json"])
     else:
         tmp = tempfile.TemporaryDirectory(prefix="patrol-launch-")
         out_dir = Path(tmp.name)

@@ -5,6 +5,7 @@ them. Every expected failure ends with one line and exit status 2, never a trace
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from importlib.metadata import entry_points
 
@@ -48,6 +49,43 @@ def user_errors() -> tuple[type[BaseException], ...]:
     return (CLIError, MapError, PolicyError, EngineError, EvaluationError, ValueError, OSError)
 
 
+class _StdoutOutlivingItsReader:
+    """stdout for a command whose reader may leave early (`patrol eval … | head`): once the pipe
+    is closed the rest of the printout is dropped and the command goes on, so the result files
+    it writes after its tables are still written."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._closed = False
+
+    def write(self, text):
+        if not self._closed:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._reader_left()
+        return len(text)
+
+    def flush(self):
+        if not self._closed:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._reader_left()
+
+    def _reader_left(self):
+        self._closed = True
+        try:  # what is still buffered, and Python's flush at exit, go nowhere instead
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):  # a stream without a file descriptor (a test's capture)
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
@@ -55,6 +93,8 @@ def main(argv=None) -> int:
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
+    stdout = sys.stdout
+    sys.stdout = _StdoutOutlivingItsReader(stdout)
     try:
         return int(args.run(args) or 0)
     except KeyboardInterrupt:
@@ -64,6 +104,9 @@ def main(argv=None) -> int:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
         print(f"patrol {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    finally:
+        sys.stdout.flush()  # here, where a reader that left is caught, not at the exit
+        sys.stdout = stdout
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -140,14 +140,14 @@ def node_count(text: str) -> int:
 def _run_map_generate(args):
     from pathlib import Path
 
-    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.files import StagedFiles, prepare_output_file
     from patrol_sim.generator import generate_map
     from patrol_sim.maps import map_from_dict, map_yaml
 
     out = Path(args.out)
     if out.suffix.lower() not in (".yaml", ".yml"):
         raise CLIError(f"--out must be a .yaml file, got '{args.out}'")
-    prepare_output_dir(out.parent if str(out.parent) else ".")
+    prepare_output_file(out)
     data = generate_map(args.family, args.nodes, args.seed)
     with StagedFiles(out.parent) as staged:
         staged.write_text(out.name, map_yaml(data))
@@ -159,7 +159,7 @@ def _run_map_generate(args):
 
 
 def _run_map_draw(args):
-    from patrol_sim.files import StagedFiles, prepare_output_dir
+    from patrol_sim.files import StagedFiles, prepare_output_file
     from patrol_sim.maps import load_map
     from patrol_sim.plots import draw_map
     from pathlib import Path
@@ -168,7 +168,7 @@ def _run_map_draw(args):
     out = Path(args.out)
     if out.suffix.lower() != ".png":
         raise CLIError(f"--out must be a .png file, got '{args.out}'")
-    prepare_output_dir(out.parent if str(out.parent) else ".")
+    prepare_output_file(out)
     with StagedFiles(out.parent) as staged:
         draw_map(m, staged.path_for(out.name))
     print(f"wrote {out}")
@@ -218,8 +218,8 @@ def _run_eval(args):
 
     from patrol_sim.engine import check_start_nodes
     from patrol_sim.evaluation import (evaluate, format_attack_table, format_table, policy_notes,
-                                       resolve_policies, resolve_team, summarize, write_results)
-    from patrol_sim.files import prepare_output_dir
+                                       prepare_results_dir, resolve_policies, resolve_team,
+                                       summarize, write_results)
 
     m = load_team_map(args)
     specs = resolve_policies(args.policy or ([] if args.team else ["greedy"]))
@@ -232,7 +232,7 @@ def _run_eval(args):
     if args.start_nodes is not None:
         check_start_nodes(m, args.robots, args.start_nodes)
     if args.out:
-        prepare_output_dir(args.out)  # fail before the work, not after it
+        prepare_results_dir(args.out)  # fail before the work, not after it
     total = args.runs * len(specs)
     with tqdm(total=total, desc="eval", unit="run", disable=args.no_progress or None,
               file=sys.stderr, dynamic_ncols=True) as bar:

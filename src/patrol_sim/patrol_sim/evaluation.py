@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import statistics
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from patrol_sim.attacks import ATTACK_KEYS, attacks_record, check_durations, map_default_durations
 from patrol_sim.engine import Engine, RunResult, run_episode
@@ -282,11 +283,19 @@ def format_attack_table(summary: dict) -> str:
     return _aligned(rows)
 
 
+RESULT_FILES = ("summary.json", "runs.jsonl", "agi.png", "entropy.png")
+
+
+def prepare_results_dir(out_dir) -> Path:
+    """The directory `write_results` will write, checked before the runs."""
+    return prepare_output_dir(out_dir, RESULT_FILES)
+
+
 def write_results(out_dir, results: dict[str, list[RunResult]], summary: dict, title: str) -> None:
-    """summary.json, runs.jsonl, agi.png and entropy.png, all renamed into place together."""
+    """RESULT_FILES, all renamed into place together."""
     from patrol_sim.plots import metric_boxplot
 
-    out = prepare_output_dir(out_dir)
+    out = prepare_results_dir(out_dir)
     with StagedFiles(out) as staged:
         staged.write_text("summary.json", json.dumps(summary, indent=2) + "\n")
         staged.write_text(

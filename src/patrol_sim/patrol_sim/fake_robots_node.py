@@ -28,7 +28,7 @@ from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_
 from patrol_sim.engine import EngineError, check_start_nodes, draw_start_nodes
 from patrol_sim.fleet import nearest_node
 from patrol_sim.fleet_node import POSE_MSGS, ROBOT_TOPIC_PARAMS, robot_namespaces, topic_in
-from patrol_sim.files import write_json_atomic
+from patrol_sim.files import OutputError, prepare_output_file, write_json_atomic
 from patrol_sim.kinematics import CorridorGraph, KinematicRobot, parse_faults
 from patrol_sim.maps import MapError, check_team, load_map
 
@@ -77,8 +77,12 @@ class FakeRobotsNode(Node):
             start = (check_start_nodes(self.map, p["robots"], p["start_nodes"]) if p["start_nodes"]
                      else draw_start_nodes(self.map.num_patrol, p["robots"], p["seed"]))
             self.faults = parse_faults(p["faults"], p["robots"])
+            if p["arrivals_output"]:
+                prepare_output_file(p["arrivals_output"])
         except (MapError, EngineError, ValueError) as exc:
             raise ConfigError(str(exc)) from None
+        except OutputError as exc:
+            raise ConfigError(f"parameter 'arrivals_output': {exc}") from None
         self.p, self.n, self.exit_code = p, p["robots"], None
         self.frame = p["frame_id"] or self.map.frame_id
         self.rng = np.random.default_rng([p["seed"], 7])
@@ -170,7 +174,11 @@ class FakeRobotsNode(Node):
 
     def stop(self, reason: str):
         if self.p["arrivals_output"]:
-            write_json_atomic(self.p["arrivals_output"], {"robots": self.n, "arrivals": self.arrivals})
+            try:
+                write_json_atomic(self.p["arrivals_output"],
+                                  {"robots": self.n, "arrivals": self.arrivals})
+            except OSError as exc:  # checked at start-up, but the path may have changed since
+                self.get_logger().error(f"parameter 'arrivals_output': {exc}")
         self.get_logger().info(f"{len(self.arrivals)} arrivals ({self.arrival_count} per robot)")
 
 

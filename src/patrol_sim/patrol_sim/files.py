@@ -12,17 +12,47 @@ class OutputError(OSError):
     pass
 
 
-def prepare_output_dir(path: str | os.PathLike) -> Path:
-    """Create the directory and prove it is writable before any long work starts."""
+def prepare_output_dir(path: str | os.PathLike, files=()) -> Path:
+    """Create the directory and prove it is writable before any long work starts; `files`, the
+    names to be written in it, must not be taken by a directory or another non-file."""
     out = Path(path)
+    problem = _unwritable(out)
+    if problem:
+        raise OutputError(f"cannot write to output directory {out}: {problem}")
+    for name in files:
+        refuse_non_file(out / name)
+    return out
+
+
+def prepare_output_file(path: str | os.PathLike) -> Path:
+    """`prepare_output_dir` for one file to be written at `path`, named in its errors."""
+    path = Path(path)
+    problem = _unwritable(path.parent)
+    if problem:
+        raise OutputError(f"cannot write {path}: its directory {path.parent}: {problem}")
+    refuse_non_file(path)
+    return path
+
+
+def _unwritable(directory: Path) -> str | None:
+    """Why a file cannot be created in `directory` (made if missing), or None."""
+    if os.path.lexists(directory) and not directory.is_dir():
+        return "Not a directory"  # mkdir's own word for it would be "File exists"
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".probe-", dir=out)
+        directory.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe-", dir=directory)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise OutputError(f"cannot write to output directory {out}: {exc.strerror or exc}") from None
-    return out
+        return exc.strerror or str(exc)
+    return None
+
+
+def refuse_non_file(path: Path) -> None:
+    """An OutputError naming `path` where a file cannot take its place (a directory is there)."""
+    if os.path.lexists(path) and not path.is_file():
+        what = "a directory" if path.is_dir() else "not a regular file"
+        raise OutputError(f"cannot write {path}: it is {what}")
 
 
 def _umask_file_mode() -> int:
@@ -37,6 +67,7 @@ def write_atomically(path: str | os.PathLike, write) -> None:
     `path` is untouched."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    refuse_non_file(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
@@ -71,6 +102,10 @@ class StagedFiles:
             os.fsync(f.fileno())
 
     def commit(self) -> None:
+        # all or none: a name a file cannot take (a directory made meanwhile) stops the commit
+        # before the first rename
+        for _, final in self._staged:
+            refuse_non_file(final)
         # mkstemp makes 0600 files; results get the mode an ordinary open() would give them
         mode = _umask_file_mode()
         for tmp, final in self._staged:
@@ -91,7 +126,11 @@ class StagedFiles:
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
-            self.commit()
+            try:
+                self.commit()
+            except BaseException:
+                self.discard()
+                raise
         else:
             self.discard()
         return False

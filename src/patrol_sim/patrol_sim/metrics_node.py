@@ -28,11 +28,12 @@ from patrol_msgs_py.protocol import Ready, ReadyBoard, RunInfo, SimStatus, WireE
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_protocol,
                                        metrics_msg, sim_time)
-from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
+from patrol_msgs_py.ros.runtime import (EXIT_CRASH, ConfigError, DropLog, ParamSpec,
+                                        declare_parameters, main_entry)
 from patrol_sim.attacks import check_durations
 from patrol_sim.engine import RunResult
 from patrol_sim.evaluation import add_attacks, attack_durations_for
-from patrol_sim.files import OutputError, prepare_output_dir, write_json_atomic
+from patrol_sim.files import OutputError, prepare_output_file, write_json_atomic
 from patrol_sim.ros_run import read_new_run
 from patrol_sim.metrics import IdlenessTracker
 
@@ -71,10 +72,8 @@ class MetricsNode(Node):
         self.output = p["output"]
         self.attack_durations = p["attack_durations"]
         if self.output:
-            from pathlib import Path
-
             try:
-                prepare_output_dir(Path(self.output).parent if Path(self.output).parent != Path("") else ".")
+                prepare_output_file(self.output)
             except OutputError as exc:
                 raise ConfigError(f"parameter 'output': {exc}") from None
         self.period = 1.0 / p["publish_rate"] if p["publish_rate"] > 0 else 0.0
@@ -224,7 +223,12 @@ class MetricsNode(Node):
         self.done = True
         rec = self.record()
         if self.output:
-            write_json_atomic(self.output, rec)
+            try:
+                write_json_atomic(self.output, rec)
+            except OSError as exc:  # checked at start-up, but the path may have changed since
+                self.get_logger().error(f"parameter 'output': {exc}; the run's results are lost")
+                self.exit_code = EXIT_CRASH
+                self.output = ""
         self.get_logger().info(
             f"run {state} at t={rec['steps']}: AGI {rec['agi']:.3f}, H_G {rec['entropy']:.3f}, "
             f"worst idleness {rec['worst_idleness']}"
@@ -243,7 +247,7 @@ class MetricsNode(Node):
                 return
             complete = self.end.reason == "finished"
             self._write("complete" if complete else "interrupted")
-            if complete and self.exit_after_run:
+            if complete and self.exit_after_run and self.exit_code is None:
                 self.get_logger().info("the run is complete: exiting (exit_after_run)")
                 self.exit_code = 0
         elif time.monotonic() - self.end_seen_at >= END_GRACE_S:

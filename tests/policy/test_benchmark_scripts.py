@@ -1,0 +1,36 @@
+"""The benchmark scripts the docs give still run: each, shrunk to seconds, exits 0 and prints
+its figures. (What they measure is not asserted here: timings belong to the scripts, not to
+tests. Three of them had stopped running after the trainer's rollout became a list of parts.)"""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+@pytest.mark.parametrize("script, args, expect", [
+    ("bench_train.py", ["--updates", "1", "--envs", "2"],
+     r"2 episodes of 1000 steps.*\n.*rollout [\d.]+ s/episode, update [\d.]+ s/episode"),
+    ("bench_attention.py", ["--repeats", "1", "--envs", "2", "--steps", "200"],
+     r"2 episodes per update(.|\n)*update: [\d.]+x as fast with the network's attention"),
+    ("bench_rollout.py", ["--repeats", "1", "--envs", "2", "--steps", "200"],
+     r"numpy act \(now\) +[\d.]+ s +[\d.]+x as fast as the first"),
+    ("bench_inference.py", ["--decisions", "20"], r"gat_mat \(plugin, numpy path\) +[\d.]+ ms wall"),
+    ("bench_policy_start.py", ["--repeats", "1"], r"gat_mat \(grid_n3\.npz\) +start +[\d.]+ s"),
+    ("bench_env.py", ["--runs", "1", "--steps", "100", "--repeat", "1"],
+     r"patrol_env\.env\(\) +[\d.]+ +\d+"),
+    ("bench_jobs.py", ["--runs", "2", "--steps", "100", "--repeat", "1"], r"\(the same runs\)"),
+    ("bench_attacks.py", ["--runs", "1", "--steps", "200", "--repeat", "1"],
+     r"attack time / run time = [\d.]+"),
+    ("bench_strategies_agi.py", ["--runs", "1", "--steps", "200", "--policy", "greedy"],
+     r"\| grid\.graph \| 4 \|"),
+])
+def test_benchmark_script_runs(tmp_path, script, args, expect):
+    done = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert re.search(expect, done.stdout), done.stdout[-2000:]
