@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from core_support import PATROL, run_patrol
+from patrol_sim.cli import first_line
 from patrol_sim.maps import load_map
 from patrol_sim.metrics import metrics_from_intervals
 
@@ -313,6 +314,13 @@ def test_a_directory_where_a_result_file_goes_is_one_line_before_the_work(patrol
     assert r.stdout == ""  # refused before the runs, whose table it would print
     written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
     assert written == sorted({taken, *(str(q) for q in Path(taken).parents if str(q) != ".")})
+
+
+def test_first_line_of_an_error_is_one_short_line_cut_at_a_word():
+    assert first_line(ValueError("short\nsecond line")) == "short"
+    assert first_line(KeyError()) == "KeyError"
+    long = ValueError("Weights only load failed. In PyTorch 2.6, we changed the default value")
+    assert first_line(long, 40) == "Weights only load failed. In PyTorch…"
 
 
 def test_eval_whose_reader_leaves_early_still_writes_its_results(tmp_path):

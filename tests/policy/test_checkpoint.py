@@ -82,6 +82,7 @@ def test_eval_with_a_bad_model_exits_2_with_one_line(tmp_path):
                            "--policy", f"gat_mat:model={bad}"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "bad.pt" in proc.stderr
+    assert "is not a readable checkpoint (not a file that torch.save wrote)" in proc.stderr
     assert "Traceback" not in proc.stderr
 
 

@@ -58,6 +58,10 @@ def _error_lines(text: str) -> list[str]:
 @pytest.mark.timeout(180)
 def test_bad_parameters_exit_2_with_one_line(stack):
     procs = [(stack.node(kind, **params), expect) for kind, params, expect in BAD]
+    if gat_mat_installed():  # a model file given is read at start-up, not at the first run
+        procs.append((stack.node("policy", robot_id=0, policy="greedy", __ns="/robot_0",
+                                 **{"gat_mat.model": "/nonexistent/m.pt"}),
+                      "gat_mat: model file '/nonexistent/m.pt' does not exist"))
     for proc, expect in procs:
         _check_refused(proc, expect)
     # Those refused at start-up are gone before the ones that need a run to be refused join the

@@ -14,10 +14,12 @@ the config) raises CheckpointError with one line naming the file.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import torch
 
+from patrol_sim.cli import first_line
 from patrol_sim.files import write_atomically
 
 from patrol_policy.features import FEATURE_SETS
@@ -49,10 +51,13 @@ def read_checkpoint(path) -> dict:
     if path.suffix == ".npz":  # inference_model.py: weights and metadata only
         raise CheckpointError(f"model file '{path}' is an inference file, which only gat_mat "
                               f"reads; give the model file (.pt) it was exported from")
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive
+        raise CheckpointError(f"model file '{path}' is not a readable checkpoint (not a file "
+                              f"that torch.save wrote)")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
-        first = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:120]
+        first = first_line(exc)
         raise CheckpointError(f"model file '{path}' is not a readable checkpoint ({first})") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise CheckpointError(f"model file '{path}' is not a gat_mat checkpoint")
@@ -73,7 +78,7 @@ def net_from_checkpoint(data: dict, path="<checkpoint>") -> GatMatNet:
         net = GatMatNet(cfg)
         net.load_state_dict(data["weights"])
     except (TypeError, ValueError, RuntimeError, KeyError) as exc:
-        first = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:160]
+        first = first_line(exc, 160)
         raise CheckpointError(f"model file '{path}' does not fit the network: {first}") from None
     net.eval()
     return net

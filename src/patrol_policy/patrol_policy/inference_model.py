@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from patrol_sim.cli import first_line
 from patrol_sim.files import write_atomically
 
 from patrol_policy.features import FEATURE_SETS
@@ -83,7 +84,7 @@ def read_inference_model(path) -> tuple[NetConfig, dict[str, np.ndarray], dict]:
         with np.load(path, allow_pickle=False) as z:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        first = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:120]
+        first = first_line(exc)
         raise InferenceModelError(f"model file '{path}' is not a readable inference model "
                                   f"({first})") from None
     if _text(data, "format") != FORMAT:

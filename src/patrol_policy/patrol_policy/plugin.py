@@ -50,6 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
+from patrol_sim.cli import first_line
 from patrol_sim.policy import Param, Policy, PolicyError
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -82,7 +83,7 @@ def bundled_model_named(name: str) -> Path:
     path = MODELS_DIR / f"{name}.pt"
     if not path.is_file():
         raise PolicyError(f"gat_mat: no bundled model named '{name}' (bundled: "
-                          f"{_bundled_list()}); give a model file (.pt or .npz) instead")
+                          f"{_bundled_list()}); a model file is given by a path ending in .pt or .npz")
     return path
 
 
@@ -137,7 +138,7 @@ def _read_model(path: Path):
             raise PolicyError(f"gat_mat: model file '{path}' does not fit its network "
                               f"(it lacks weights {exc})") from None
         except (ValueError, IndexError, TypeError) as exc:  # a weight of the wrong shape
-            first = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0][:120]
+            first = first_line(exc)
             raise PolicyError(f"gat_mat: model file '{path}' does not fit its network "
                               f"({first})") from None
     from patrol_policy.checkpoint import CheckpointError, load_model
@@ -274,6 +275,15 @@ class GatMatPolicy(Policy):
                            "within its training range); 0 = the model's default",
                            check=lambda v: v >= 0, check_doc="non-negative"),
     }
+
+    @classmethod
+    def validate_params(cls, params: dict) -> dict:
+        values = super().validate_params(params)
+        if values["model"]:  # a model given by name or file is read now (once per process), so
+            # a missing or bad one is refused where the parameters are checked: a policy node's
+            # start-up or live change, not the first run
+            load_cached(inference_path(resolve_model(values["model"], "", 0)[0]))
+        return values
 
     def __init__(self, patrol_map, robot_id, num_robots, rng, **params):
         super().__init__(patrol_map, robot_id, num_robots, rng, **params)

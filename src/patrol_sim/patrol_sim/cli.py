@@ -16,6 +16,15 @@ class CLIError(Exception):
     """A user error: printed as one line, exit status 2."""
 
 
+def first_line(exc: BaseException, limit: int = 120) -> str:
+    """An exception's first line for a one-line message: at most `limit` characters, cut at a
+    word with "…" (a library's first line can be a paragraph); its class name if it has none."""
+    text = (str(exc).strip().splitlines() or [exc.__class__.__name__])[0]
+    if len(text) <= limit:
+        return text
+    return text[:limit].rsplit(" ", 1)[0].rstrip(" ,.;:") + "…"
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
