@@ -309,8 +309,9 @@ def test_a_directory_where_a_result_file_goes_is_one_line_before_the_work(patrol
     (tmp_path / taken).mkdir(parents=True)
     r = patrol(*command, cwd=tmp_path)
     assert r.returncode == 2, (r.stdout, r.stderr)
+    prog = " ".join(["patrol", *command[:2 if command[0] == "map" else 1]])
     assert r.stderr.strip().splitlines() == [
-        f"patrol {command[0]}: error: cannot write {taken}: it is a directory"], r.stderr
+        f"{prog}: error: cannot write {taken}: it is a directory"], r.stderr
     assert r.stdout == ""  # refused before the runs, whose table it would print
     written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
     assert written == sorted({taken, *(str(q) for q in Path(taken).parents if str(q) != ".")})

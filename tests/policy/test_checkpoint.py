@@ -86,6 +86,17 @@ def test_eval_with_a_bad_model_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+def test_a_per_map_model_on_another_map_says_what_it_was_trained_for(grid, irregular):
+    spec = resolve_policies(["gat_mat:model=grid_n3"])[0]
+    assert spec.build(grid, 3, 0)[0].note == ""
+    assert "trained on map 'grid' with 3 robots, not 'irregular' with 4" in spec.build(
+        irregular, 4, 0)[0].note
+    assert spec.build(grid, 4, 0)[0].note.endswith(
+        "not 'grid' with 4 (it runs on any map; model=universal was trained for maps it never saw)")
+    universal = resolve_policies(["gat_mat:model=universal"])[0]
+    assert universal.build(irregular, 4, 0)[0].note == ""  # trained over map distributions
+
+
 def test_a_team_without_its_per_map_model_gets_the_universal_one(grid):
     spec = resolve_policies(["gat_mat"])[0]
     team = spec.build(grid, 5, 0)

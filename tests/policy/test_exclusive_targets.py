@@ -1,6 +1,7 @@
 """The `exclusive` target rule: no robot picks a node that one earlier in the buffer is heading
 to, unless it has no other move; in the network, its numpy mirror, the plugin and training."""
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -169,6 +170,7 @@ def test_train_command_stores_the_rule_and_keeps_it_on_resume(tmp_path):
                            "--default-targets", "exclusive", "--no-progress"],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+    assert re.match(r"trained 0 episodes in \d+ s \(2 in all, ", proc.stdout), proc.stdout
     net, meta = load_model(plain)
     assert not net.cfg.exclusive_targets and meta["targets"] == "exclusive"
     spec = resolve_policies([f"gat_mat:model={plain}"])[0]

@@ -43,8 +43,10 @@ def _float_at_least(lo: float, strict: bool):
 
 
 def launch_command(sub, name):
+    # the examples as written, a line each (argparse would run them into one paragraph)
     p = sub.add_parser(name, help="run the ROS 2 node stack (sim, coordinator, metrics, policy nodes)",
-                       description=__doc__.split("\n\n")[1] if __doc__ else None)
+                       description="examples:\n" + __doc__.split("\n\n")[1] if __doc__ else None,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(p)
     for action in p._actions:  # the shared flag means something else here
         if action.dest == "policy":

@@ -111,6 +111,16 @@ def resolve_model(model: str, map_name: str, robots: int) -> tuple[Path, str]:
                        f"using the universal model (model=universal)")
 
 
+def _trained_for(meta: dict, map_name: str, robots: int) -> bool:
+    """Whether a model's training was on this map and team, or over a distribution of maps (as
+    far as its metadata tells: a model without that record counts as trained for it)."""
+    trained_on = meta.get("map")
+    if "distribution" in meta or not trained_on:
+        return True
+    same_map = trained_on == map_name or Path(str(trained_on)).stem == map_name
+    return same_map and meta.get("robots") in (None, robots)
+
+
 def inference_path(path: Path) -> Path:
     """The file gat_mat decodes from: for a bundled model its inference form (.npz, no torch
     needed; inference_model.py) when that is shipped, else the file itself."""
@@ -297,6 +307,12 @@ class GatMatPolicy(Policy):
             self.note = (f"gat_mat: model {self.model_path.name} was calibrated for map "
                          f"'{calibrated.get('map')}' with {calibrated.get('robots')} robots, "
                          f"not '{patrol_map.name}' with {num_robots}")
+        elif not calibrated and not self.note and not _trained_for(self.meta, patrol_map.name,
+                                                                   num_robots):
+            self.note = (f"gat_mat: model {self.model_path.name} was trained on map "
+                         f"'{self.meta.get('map')}' with {self.meta.get('robots')} robots, not "
+                         f"'{patrol_map.name}' with {num_robots} (it runs on any map; "
+                         f"model=universal was trained for maps it never saw)")
         self.feature_set = self.cfg.feature_set
         self.ctx = map_context(patrol_map, num_robots)
         self.temperature = self.p.temperature

@@ -111,7 +111,9 @@ def main(argv=None) -> int:
         return 130
     except user_errors() as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
-        print(f"patrol {args.command}: error: {msg}", file=sys.stderr)
+        # a nested command (`patrol map generate`) sets its own prog, as argparse's errors say it
+        print(f"{getattr(args, 'prog', None) or 'patrol ' + args.command}: error: {msg}",
+              file=sys.stderr)
         return 2
     finally:
         sys.stdout.flush()  # here, where a reader that left is caught, not at the exit

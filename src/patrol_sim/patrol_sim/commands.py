@@ -117,14 +117,14 @@ def map_command(sub, name):
     d = msub.add_parser("draw", help="draw a map to a PNG file")
     d.add_argument("map", help="bundled map name or a .yaml/.graph path")
     d.add_argument("--out", required=True, help="PNG file to write")
-    d.set_defaults(run=_run_map_draw)
+    d.set_defaults(run=_run_map_draw, prog=d.prog)
     g = msub.add_parser("generate", help="generate a map of a family (docs/generator.md)")
     g.add_argument("--family", required=True, choices=FAMILIES)
     g.add_argument("--nodes", type=node_count, required=True,
                    help=f"patrol nodes, {MIN_NODES}..{MAX_NODES} (waypoints come on top)")
     g.add_argument("--seed", type=non_negative_int, default=0)
     g.add_argument("--out", required=True, help="map file to write (.yaml)")
-    g.set_defaults(run=_run_map_generate)
+    g.set_defaults(run=_run_map_generate, prog=g.prog)
     p.set_defaults(run=lambda a: (p.print_help(), 2)[1])
 
 
