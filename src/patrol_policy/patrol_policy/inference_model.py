@@ -16,8 +16,8 @@ node that runs a bundled model never imports torch. A file that is missing, not 
 of another version, or whose weights do not match their digest (damaged or edited) raises
 InferenceModelError with one line naming the file; weights that lack a tensor or hold one of
 the wrong shape are found by `NumpyGatMat.probe` where gat_mat reads the file (a bias left out
-reads as a layer without one: the digest is what guards against damage). Written to a temporary file and renamed:
-complete or not at all.
+reads as a layer without one: the digest is what guards against damage). Written to a
+temporary file and renamed: complete or not at all.
 """
 
 from __future__ import annotations
