@@ -214,14 +214,30 @@ def test_bad_arguments_are_one_line_errors(kwargs, message):
     assert "\n" not in str(err.value)
 
 
+def test_a_step_after_the_episode_is_over_says_so():
+    env = patrol_env.env(map="strip", robots=2, steps=30)
+    env.reset(seed=0)
+    for _ in env.agent_iter():
+        obs, _, term, trunc, _ = env.last()
+        env.step(None if term or trunc else int(np.flatnonzero(obs["action_mask"])[0]))
+    assert env.agents == []
+    with pytest.raises(RuntimeError, match=r"the episode is over: call reset\(\) before step\(\)"):
+        env.step(0)
+    env.reset(seed=0)  # and it goes on after a reset
+    assert env.agents == ["robot_0", "robot_1"]
+
+
 def test_masked_or_malformed_action_is_refused():
     env = patrol_env.env(map="strip", robots=2, steps=100, start_nodes=[0, 5])
     env.reset(seed=0)
     with pytest.raises(ValueError, match="robot_0: action 1 is masked out at node 0"):
         env.step(1)
-    with pytest.raises(ValueError, match="action must be an integer slot"):
+    with pytest.raises(ValueError, match=r"robot_0: action must be an integer slot, got 0\.5 "
+                                         r"\(at node 0 it has 1 neighbours: slots 0\.\.0\)"):
         env.step(0.5)
     env.step(np.int64(0))  # numpy integers are actions
     assert env.agent_selection == "robot_1"
+    with pytest.raises(RuntimeError, match="call reset\\(\\) before last\\(\\)"):
+        patrol_env.env(map="strip", robots=2, steps=100).last()
     with pytest.raises(RuntimeError, match="call reset\\(\\) before step\\(\\)"):
         patrol_env.env(map="strip").step(0)

@@ -61,6 +61,7 @@ class Injector:
         self.last_step = -1
         self.volleys = 0
         self.rounds_seen = 0
+        self.horizon = None  # the run's T, once the test knows it
 
     def text(self, topic, data):
         self.pubs[topic].publish(self.String(data=data))
@@ -90,9 +91,11 @@ class Injector:
 
     def on_idleness(self, msg):
         try:
-            self.last_step = max(self.last_step, int(msg.layout.dim[0].label[2:]))
+            step = int(msg.layout.dim[0].label[2:])
         except (ValueError, IndexError):
-            pass
+            return
+        if self.horizon is None or step <= self.horizon:  # not its own step past T
+            self.last_step = max(self.last_step, step)
 
     def on_round(self, msg):
         try:
@@ -151,6 +154,8 @@ class Injector:
             self.pub_idle.publish(self.idleness_msg(self.last_step - 1, [1.0] * m))
         self.pub_idle.publish(self.idleness_msg(s.t, [1.0] * (m - 1)))
         self.pub_idle.publish(self.idleness_msg(s.t, [float("nan")] * m))
+        if self.horizon:  # a well-formed step past T: counted, it would end the run's count
+            self.pub_idle.publish(self.idleness_msg(self.horizon + 1, [0.0] * m))
         self.generic()
 
 
@@ -161,6 +166,7 @@ def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer
     steps = 12000
     out = tmp_path / "run.json"
     inj = Injector(peer, load_map("grid"), 3)
+    inj.horizon = steps
     peer.spin(1.0)
     own_idleness_readers = inj.pub_idle.get_subscription_count()  # the injector's own, if counted
     inj.generic()  # before the run: every node sees garbage first
@@ -198,7 +204,8 @@ def test_bad_messages_are_dropped_and_the_run_is_unchanged(stack, tmp_path, peer
     assert "'robot' = 99 out of range" in coord_log and "schema version 99" in coord_log
     assert any("not a neighbour of node" in p.output() for p in team)
     assert "stale round" in sim_log or "not a neighbour" in sim_log
-    for reason in ("layout size", "is not an integer in", "stale step", "'t=<step>'"):
+    for reason in ("layout size", "is not an integer in", "stale step", "'t=<step>'",
+                   f"step {steps + 1} is past the run's horizon T = {steps}"):
         assert reason in metrics_log, reason
     assert all(p.alive() for p in stack.procs)
 

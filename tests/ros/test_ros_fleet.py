@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+import signal
 import time
 
 import numpy as np
@@ -339,3 +341,23 @@ def test_patrol_launch_world_fleet_with_stand_ins(stack, tmp_path):
     f = res["fleet"]
     assert (f"fleet: {f['goals_sent']} goals sent, {f['arrivals']} arrivals, 0 resent, 0 dropped goals, "
             "0 lost, 0 rejoined; dropped poses: non finite 0, wrong frame 0, unknown robot 0") in text
+
+
+@pytest.mark.timeout(120)
+def test_an_interrupted_fleet_run_keeps_the_fleets_counts(stack, tmp_path):
+    """Ctrl-C mid-run stops every node at once; the metrics node waits a moment for the fleet
+    node's end status, so the results of the steps done keep the fleet's counts. (Before it
+    did, about one run in four lost them: 1 of 4 here, 0 of 8 since.)"""
+    from ros_support import BIN
+
+    out = tmp_path / "out"
+    proc = stack.command("launch", [BIN / "patrol", "launch", "--world", "fleet", "--fake-robots",
+                                    "--map", "grid", "--robots", "2", "--duration", "60",
+                                    "--step-duration", "0.1", "--out", out])
+    wait_for(lambda: re.search(r"t = \d+/600", proc.output()), 90, "a tenth of the run", stack)
+    proc.signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 130, proc.output()
+    res = read_results(out / "run.json")
+    assert 60 <= res["steps"] < 600
+    assert res["fleet"]["goals_sent"] >= 2, res.get("fleet")
+    assert "fleet: " in proc.output() and "goals sent" in proc.output()

@@ -43,7 +43,7 @@ BAD = [
     ("fleet", {"namespace_pattern": "/robot"}, "parameter 'namespace_pattern': must contain '{i}' exactly once"),
     ("fleet", {"arrival_radius": -1.0}, "parameter 'arrival_radius': must be > 0"),
     ("fleet", {"goal_timeout_factor": 0.5}, "parameter 'goal_timeout_factor': must be >= 1"),
-    ("fake", {"faults": "1:explode:2:0"}, "kind must be silent or stall"),
+    ("fake", {"faults": "1:explode:2:0"}, "kind must be silent or stall, got 'explode'"),
     ("fake", {"robots": 2, "faults": "2:silent:1:0"}, "robot 2 is not in 0..1"),
     ("fake", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
     ("fake", {"arrivals_output": "/tmp"},
@@ -132,13 +132,16 @@ def _patrol(*args, timeout=120):
     (["--world", "fleet", "--namespace-pattern", "/robot"], "must contain '{i}' exactly once"),
     (["--world", "fleet", "--duration", "0.1"], "--duration 0.1 is less than one step of 0.25 s"),
     (["--world", "fleet", "--pose-type", "Twist"], "--pose-type: invalid choice: 'Twist'"),
+    # a fleet run lasts --duration: a horizon or a rate given with it would be ignored
+    (["--world", "fleet", "--steps", "100"], "--steps: not with --world fleet"),
+    (["--world", "fleet", "--rate", "5"], "--rate: not with --world fleet"),
     (["--out", "{tmp}"], "cannot write {tmp}/run.json: it is a directory"),
 ])
 def test_launch_rejects_bad_arguments_with_one_line(args, expect, tmp_path):
     (tmp_path / "run.json").mkdir()  # what --out {tmp} would be written in
     args = [a.replace("{tmp}", str(tmp_path)) for a in args]
     expect = expect.replace("{tmp}", str(tmp_path))
-    base = {"--map": "grid", "--robots": "3", "--steps": "100"}
+    base = {"--map": "grid", "--robots": "3", **({} if "fleet" in args else {"--steps": "100"})}
     for k in list(base):
         if k in args:
             base.pop(k)

@@ -240,6 +240,8 @@ class PatrolEnv(AECEnv):
     def step(self, action) -> None:
         if self.engine is None:
             raise RuntimeError("call reset() before step()")
+        if not self.agents:  # every agent is done and was removed
+            raise RuntimeError("the episode is over: call reset() before step()")
         agent = self.agent_selection
         if self.terminations[agent] or self.truncations[agent]:
             self._was_dead_step(action)
@@ -271,7 +273,9 @@ class PatrolEnv(AECEnv):
             if isinstance(action, np.ndarray) and action.shape in ((), (1,)):
                 action = action.reshape(())[()]
             if isinstance(action, (bool, np.bool_)) or not isinstance(action, (int, np.integer)):
-                raise ValueError(f"{agent}: action must be an integer slot, got {action!r}")
+                raise ValueError(f"{agent}: action must be an integer slot, got {action!r} (at "
+                                 f"node {node} it has {len(nbrs)} neighbours: slots "
+                                 f"0..{len(nbrs) - 1})")
             action = int(action)
         degree = len(nbrs)
         if not 0 <= action < degree:
@@ -306,6 +310,11 @@ class PatrolEnv(AECEnv):
             self._end_episode()
 
     # -- observing ----------------------------------------------------------------------------
+    def last(self, observe: bool = True):
+        if self.engine is None:  # AECEnv.last would fail on an attribute that reset() sets
+            raise RuntimeError("call reset() before last()")
+        return super().last(observe)
+
     def observe(self, agent: str) -> dict:
         if self.engine is None:
             raise RuntimeError("call reset() before observe()")

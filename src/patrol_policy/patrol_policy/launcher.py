@@ -42,6 +42,9 @@ def _float_at_least(lo: float, strict: bool):
     return parse
 
 
+SIM_STEPS = 5000  # --steps of the simulated world
+
+
 def launch_command(sub, name):
     # the examples as written, a line each (argparse would run them into one paragraph)
     p = sub.add_parser(name, help="run the ROS 2 node stack (sim, coordinator, metrics, policy nodes)",
@@ -53,8 +56,12 @@ def launch_command(sub, name):
             action.help = "policy with plugin parameters: once for every robot, or once per robot (default greedy)"
         elif action.dest == "seed":
             action.help = "run seed (start nodes, decision order, each robot's random stream)"
-    p.add_argument("--rate", type=_float_at_least(0.0, False), default=0.0,
-                   help="steps per second; 0 = lockstep, deterministic (default 0)")
+        elif action.dest == "steps":  # None: not given, which --world fleet needs to know
+            action.default = None
+            action.help = f"horizon T (default {SIM_STEPS}; --world fleet: from --duration)"
+    p.add_argument("--rate", type=_float_at_least(0.0, False), default=None,
+                   help="steps per second; 0 = lockstep, deterministic (default 0; not with "
+                        "--world fleet)")
     p.add_argument("--out", help="directory for run.json (the metrics node's results file)")
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn from the seed")
@@ -220,6 +227,12 @@ def run_launch(args) -> int:
     if args.step_duration is None:
         args.step_duration = 0.25 if args.world == "fleet" else 1.0
     if args.world == "fleet":
+        # the robots' own motion sets the pace, and --duration the length
+        given = [flag for flag, v in (("--steps", args.steps), ("--rate", args.rate)) if v is not None]
+        if given:
+            raise CLIError(f"{' and '.join(given)}: not with --world fleet, whose run lasts "
+                           f"--duration seconds of the robots' own motion")
+        args.rate = 0.0
         from patrol_sim.fleet_node import check_namespace_pattern
 
         problem = check_namespace_pattern(args.namespace_pattern)
@@ -232,6 +245,9 @@ def run_launch(args) -> int:
             raise CLIError(f"--duration {args.duration:g} is less than one step of {args.step_duration:g} s")
     elif args.fake_robots:
         raise CLIError("--fake-robots needs --world fleet")
+    else:
+        args.steps = SIM_STEPS if args.steps is None else args.steps
+        args.rate = 0.0 if args.rate is None else args.rate
     check_policy(args.fallback, {})
     tmp = None
     if args.out:

@@ -135,7 +135,7 @@ def parse_faults(text: str, robots: int) -> list[tuple[int, str, int, float]]:
         if not 0 <= robot < robots:
             raise ValueError(f"fault '{item}': robot {robot} is not in 0..{robots - 1}")
         if kind not in ("silent", "stall"):
-            raise ValueError(f"fault '{item}': kind must be silent or stall")
+            raise ValueError(f"fault '{item}': kind must be silent or stall, got '{kind}'")
         if after < 0 or not seconds >= 0 or math.isinf(seconds):
             raise ValueError(f"fault '{item}': AFTER and SECONDS must be >= 0")
         out.append((robot, kind, after, seconds))

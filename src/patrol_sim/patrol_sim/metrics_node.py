@@ -148,6 +148,8 @@ class MetricsNode(Node):
             if self.run is None:
                 raise WireError("no run description yet")
             t, idle = decode_idleness(msg, self.map.num_patrol)
+            if self.run.steps and t > self.run.steps:  # one such step would end the count
+                raise WireError(f"step {t} is past the run's horizon T = {self.run.steps}")
             if t <= self.t:
                 raise WireError(f"stale step {t} (step {self.t} already counted)")
             if self.done:
@@ -263,6 +265,12 @@ class MetricsNode(Node):
             self.pub_ready.publish(encode_protocol(Ready(self.run.session, "metrics")))
         if self.end is not None:
             self._maybe_finish()
+
+    def awaiting_peers(self) -> bool:
+        """Stopping mid-run, the simulator's or fleet's end status is still to come: it carries
+        the decisions and a fleet's counts, which the results file keeps (runtime.run spins a
+        moment for it)."""
+        return self.run is not None and not self.done and self.t >= 1 and self.end is None
 
     def stop(self, reason: str):
         if self.run is not None and not self.done and self.t >= 1:

@@ -162,6 +162,8 @@ class _Signals:
             signal.signal(sig, old)
 
 
+PEERS_GRACE_S = 1.0  # how long a stopping node spins on while it awaits what its peers send as
+                     # they stop (`awaiting_peers`), within STOP_GRACE_S
 STOP_GRACE_S = 5.0  # how long a node may take to end once it began to stop (`patrol launch`
 # SIGKILLs its nodes 10 s after its SIGINT)
 BACKSTOP_S = 1.0    # then how long the timers that need no GIL wait for the watchdog thread
@@ -299,6 +301,15 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
             pass
         watchdog.begin()
         reason = "signal" if signals.received else "exit"
+        # the stack stops together: a node may spin a moment longer for its peers' last
+        # messages (the metrics node: the end status that carries a fleet's counts)
+        awaiting = getattr(node, "awaiting_peers", None)
+        deadline = time.monotonic() + PEERS_GRACE_S
+        while awaiting is not None and awaiting() and time.monotonic() < deadline:
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except ExternalShutdownException:
+                break
         code = getattr(node, "exit_code", None) or EXIT_OK
         stop = getattr(node, "stop", None)
         if stop is not None:
