@@ -110,7 +110,7 @@ def main(argv=None) -> int:
         print("patrol: interrupted", file=sys.stderr)
         return 130
     except user_errors() as exc:
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
+        msg = first_line(exc, limit=1000)  # the project's own messages are whole lines
         # a nested command (`patrol map generate`) sets its own prog, as argparse's errors say it
         print(f"{getattr(args, 'prog', None) or 'patrol ' + args.command}: error: {msg}",
               file=sys.stderr)
