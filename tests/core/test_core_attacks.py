@@ -210,7 +210,7 @@ def test_record_has_the_three_keys_per_duration():
     assert rec["3"]["timing"] == pytest.approx(0.5)
 
 
-@pytest.mark.parametrize("bad", [[0], [-1], [2.5], [True], [], [3, 3], ["4"]])
+@pytest.mark.parametrize("bad", [[0], [-1], [2.5], [True], [], [3, 3], ["4"], [2**63]])
 def test_bad_durations_are_refused(bad):
     with pytest.raises(ValueError):
         check_durations(bad)
@@ -220,10 +220,21 @@ def test_durations_are_sorted():
     assert check_durations([45, 20]) == [20, 45]
 
 
-@pytest.mark.parametrize("bad_intervals,steps", [([[3, 0]], 10), ([[6, 6]], 10), ([[2]], 0)])
+@pytest.mark.parametrize("bad_intervals,steps", [([[3, 0]], 10), ([[6, 6]], 10), ([[2]], 0),
+                                                 ([[6.5]], 60), ([[True]], 10)])
 def test_bad_intervals_are_refused(bad_intervals, steps):
     with pytest.raises(ValueError):
         attack_figures(bad_intervals, steps, [2])
+
+
+@pytest.mark.parametrize("far", [10**6, 2**60, 2**62, 2**63 - 1])
+def test_every_duration_past_the_horizon_is_the_one_just_past_it(far):
+    # d > T: no window fits (random is null), and a plan with a scoring opportunity catches
+    # always; 2^60 and up once overflowed the plan search's int64 keys
+    intervals = [[6, 6, 6, 6, 6, 2, 4, 8, 3], [10, 10, 10, 10, 10, 10]]
+    just_past, past = one(intervals, 60, 61), one(intervals, 60, far)
+    assert past.random is None and past.timing == just_past.timing == 1.0
+    assert past.plan == just_past.plan is not None
 
 
 def test_default_rule():

@@ -122,6 +122,31 @@ def test_decide_must_return_a_neighbour(bad):
         run_episode(e, scripted(m, [[bad]]))
 
 
+@pytest.mark.parametrize("bad", [1.7, 1.0, "1", True, None])
+def test_decide_must_return_an_integer_node(bad):
+    # not cast to an index: 1.7 had been taken as node 1, and None had been a TypeError
+    m = path_map([1, 1, 1])
+    e = Engine(m, 1, steps=5, start_nodes=[1])
+    with pytest.raises(EngineError, match="not a patrol node index"):
+        run_episode(e, scripted(m, [[bad]]))
+    e.assign(0, np.int64(2))  # a numpy integer is an integer
+    assert e.robot_target == [2]
+
+
+@pytest.mark.parametrize("kwargs, word", [({"steps": 2.5}, "steps"), ({"steps": float("nan")}, "steps"),
+                                          ({"steps": True}, "steps"), ({"seed": 1.5}, "seed"),
+                                          ({"seed": "3"}, "seed")])
+def test_engine_refuses_steps_and_seeds_that_are_not_integers(kwargs, word):
+    with pytest.raises(EngineError, match=word):
+        Engine(path_map([1]), 1, **{"steps": 5, **kwargs})
+
+
+@pytest.mark.parametrize("robots", [1.0, True, "2"])
+def test_a_team_size_that_is_not_an_integer_is_refused(robots):
+    with pytest.raises(MapError, match="robots must be an integer"):
+        Engine(path_map([1, 1]), robots, steps=5)
+
+
 def test_travelling_robot_cannot_decide_and_lockstep_needs_every_decision():
     m = path_map([1, 1])
     e = Engine(m, 2, steps=5, start_nodes=[0, 2])

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from patrol_sim.graph_import import load_graph_file
-from patrol_sim.maps import MapError, check_team, load_map, map_from_dict
+from patrol_sim.maps import MAX_LENGTH, MapError, check_team, load_map, map_from_dict
 
 REFERENCE_GRAPHS = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps"
 TWO_NODES = {"nodes": {0: [0, 0], 1: [3, 4]}, "edges": [[0, 1]]}
@@ -137,6 +137,41 @@ def test_default_length_is_rounded_euclidean_at_least_one(b, expected):
 def test_default_length_of_far_apart_nodes_is_refused(write_map):
     # hypot overflows to inf: a one-line MapError, not an OverflowError from round()
     rejected(write_map({"nodes": {0: [-1e308, 0], 1: [1e308, 0]}, "edges": [[0, 1]]}), "edge 0")
+
+
+def test_a_half_step_rounds_to_the_even_length():
+    # Python's round, as docs/maps.md says: 2.5 -> 2 and 3.5 -> 4 (not always up)
+    m = map_from_dict({"nodes": {0: [0, 0], 1: [2.5, 0], 2: [6, 0]}, "edges": [[0, 1], [1, 2]]})
+    assert m.edges == [(0, 1, 2), (1, 2, 4)]
+
+
+@pytest.mark.parametrize("nodes, edge, words", [
+    ({0: [0, 0], 1: [1, 0]}, [0, 1, MAX_LENGTH + 1], ["length", "limit"]),
+    ({0: [0, 0], 1: [1, 0]}, [0, 1, 10**23], ["length", "limit"]),
+    ({0: [0, 0], 1: [1.0e20, 0]}, [0, 1], ["too far apart", "limit"]),
+    ({0: [0, 0], 1: [MAX_LENGTH + 1, 0]}, [0, 1], ["too far apart"]),
+    ({0: [10**400, 0], 1: [1, 0]}, [0, 1], ["node 0", "finite"]),
+])
+def test_lengths_past_the_limit_are_refused(write_map, nodes, edge, words):
+    rejected(write_map({"nodes": nodes, "edges": [edge]}), *words)
+
+
+def test_the_longest_length_is_accepted():
+    m = map_from_dict({"nodes": {0: [0, 0], 1: [MAX_LENGTH, 0], 2: [0, 1]},
+                       "edges": [[0, 1], [0, 2, MAX_LENGTH]]})
+    assert m.travel_time(0, 1) == m.travel_time(0, 2) == MAX_LENGTH
+
+
+def test_a_coordinate_yaml_reads_as_a_string_says_how_to_write_it(tmp_path):
+    path = tmp_path / "e.yaml"
+    path.write_text("nodes: {0: [0, 0], 1: [1e5, 0]}\nedges: [[0, 1]]\n")
+    rejected(path, "node 1", "write 1.0e5")
+
+
+def test_a_map_nested_too_deep_is_refused(tmp_path):
+    path = tmp_path / "deep.yaml"
+    path.write_text("nodes: {0: " + "[" * 3000 + "]" * 3000 + "}\nedges: []\n")
+    rejected(path, "nested too deeply")
 
 
 def test_explicit_length_overrides_geometry():
@@ -283,6 +318,14 @@ def test_small_graph_file(tmp_path):
     assert m.travel_time(2, 3) == 1   # 0.5 m rounds below one step: at least 1
 
 
+def test_a_neighbour_listed_twice_in_a_graph_file_counts_once_at_its_smaller_cost(tmp_path):
+    # the field's example.graph lists some neighbours twice
+    path = tmp_path / "twice.graph"
+    path.write_text("2 100 100 1 0 0\n0 1 1 2 1 E 30 1 E 10\n1 2 2 1 0 W 20\n")
+    m = load_map(path)
+    assert m.edges == [(0, 1, 10)]
+
+
 @pytest.mark.parametrize("text, words", [
     ("", ["truncated"]),
     ("3 100 100 0.5 0 0\n0 1 1 1 1 E 2\n", ["truncated"]),
@@ -296,6 +339,11 @@ def test_small_graph_file(tmp_path):
     ("2 100 100 0.5 0 0\n0 1 1 -1\n1 2 2 0\n", ["neighbour count"]),
     ("0 100 100 0.5 0 0\n", ["vertex count"]),
     ("3 100 100 0.5 0 0\n0 1 1 1 1 E 2\n1 2 2 1 0 W 2\n2 5 5 0\n", ["isolated"]),
+    ("2 100 100 inf 0 0\n0 1 1 1 1 E 2\n1 2 2 1 0 W 2\n", ["resolution", "inf"]),
+    ("2 100 100 nan 0 0\n0 1 1 1 1 E 2\n1 2 2 1 0 W 2\n", ["resolution", "nan"]),
+    ("2 100 100 0.5 nan 0\n0 1 1 1 1 E 2\n1 2 2 1 0 W 2\n", ["offsets"]),
+    ("2 100 100 10 0 0\n0 1 1 1 1 E 1e308\n1 2 2 1 0 W 1e308\n", ["edge 0-1", "limit"]),
+    ("2 100 100 1 0 0\n0 1 1 1 1 E 1000001\n1 2 2 1 0 W 1000001\n", ["edge 0-1", "limit"]),
 ])
 def test_malformed_graph_files(tmp_path, text, words):
     path = tmp_path / "bad.graph"

@@ -125,3 +125,12 @@ def test_bad_bin_width_rejected(bad):
         IdlenessTracker(3, bad)
     with pytest.raises(ValueError, match="bin width"):
         metrics_from_intervals([[1]], 2, bad)
+
+
+@pytest.mark.parametrize("intervals, steps, word", [([], 10, "no patrol nodes"),
+                                                    ([[2.5, 2.5]], 10, "positive integers"),
+                                                    ([[0, 3]], 10, "positive integers"),
+                                                    ([[3]], 0, "steps"), ([[3]], 2.5, "steps")])
+def test_metrics_from_bad_intervals_are_refused(intervals, steps, word):
+    with pytest.raises(ValueError, match=word):
+        metrics_from_intervals(intervals, steps)

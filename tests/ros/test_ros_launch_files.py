@@ -91,10 +91,44 @@ def test_patrol_launch_ends_a_finite_run(monkeypatch):
     assert [params(p) for p in nodes["policy_node"]] == [
         {"robot_id": 0, "policy": "greedy"}, {"robot_id": 1, "policy": "cbls", "cbls.lookahead_weight": "0.5"}]
     assert params(nodes["sim_node"][0])["steps"] == 2000
-    # a run until stopped: the launch runs until Ctrl-C
+    # a run until stopped: the launch runs until Ctrl-C, or until a node it needs exits
     _, nodes = run_launch_file(monkeypatch, "patrol.launch.py", steps=0)
     assert params(nodes["metrics_node"][0])["exit_after_run"] is False
-    assert nodes["metrics_node"][0].kwargs["on_exit"] is None
+    for name in ("metrics_node", "sim_node", "coordinator_node"):
+        assert type(nodes[name][0].kwargs["on_exit"]).__name__ == "Shutdown", name
+
+
+def test_a_policy_node_that_refuses_its_parameters_ends_the_launch(monkeypatch):
+    _, nodes = run_launch_file(monkeypatch, "patrol.launch.py", robots=2, policy="nosuch")
+    on_exit = nodes["policy_node"][0].kwargs["on_exit"]
+    refused, died = types.SimpleNamespace(returncode=2), types.SimpleNamespace(returncode=-9)
+    (shutdown,) = on_exit(refused, None)
+    assert type(shutdown).__name__ == "Shutdown" and "refused" in shutdown.kwargs["reason"]
+    assert on_exit(died, None) is None  # killed: its robot is left to the fallback
+
+
+@pytest.mark.parametrize("name, overrides, words", [
+    ("patrol.launch.py", {"rviz": "ture"}, ["'rviz'", "true or false", "ture"]),
+    ("patrol.launch.py", {"robots": "abc"}, ["'robots'", "integer"]),
+    ("patrol.launch.py", {"robots": "2.5"}, ["'robots'", "integer"]),
+    ("patrol.launch.py", {"rate": "fast"}, ["'rate'", "number"]),
+    ("fleet.launch.py", {"fake_robots": "yes"}, ["'fake_robots'", "true or false"]),
+    ("fleet.launch.py", {"use_sim_time": "on"}, ["'use_sim_time'", "true or false"]),
+    ("fleet.launch.py", {"duration": "nan"}, ["'duration'", "number"]),
+])
+def test_a_bad_launch_argument_is_an_error_naming_it(monkeypatch, name, overrides, words):
+    with pytest.raises(ValueError) as info:
+        run_launch_file(monkeypatch, name, **overrides)
+    for w in words:
+        assert w in str(info.value), str(info.value)
+
+
+def test_launch_arguments_read_as_launch_reads_them(monkeypatch):
+    _, nodes = run_launch_file(monkeypatch, "patrol.launch.py", robots="3.0", rviz="TRUE", rate="10")
+    assert params(nodes["sim_node"][0])["robots"] == 3 and len(nodes["policy_node"]) == 3
+    assert params(nodes["sim_node"][0])["rate"] == 10.0 and "rviz2" in nodes
+    _, nodes = run_launch_file(monkeypatch, "fleet.launch.py", fake_robots="0", use_sim_time="1")
+    assert "fake_robots" not in nodes and params(nodes["fleet_node"][0])["use_sim_time"] is True
 
 
 def test_fleet_launch_starts_fleet_node_and_stand_ins_or_points_at_nav2_robots(monkeypatch):
@@ -104,7 +138,8 @@ def test_fleet_launch_starts_fleet_node_and_stand_ins_or_points_at_nav2_robots(m
     assert fleet["duration"] == 60.0 and fleet["robots"] == 3 and fleet["use_sim_time"] is False
     assert fleet["step_duration"] == fake["step_duration"] == 0.25
     assert fleet["namespace_pattern"] == fake["namespace_pattern"] == "/robot_{i}"
-    assert type(nodes["metrics_node"][0].kwargs["on_exit"]).__name__ == "Shutdown"
+    for name in ("metrics_node", "fleet_node", "fake_robots", "coordinator_node"):
+        assert type(nodes[name][0].kwargs["on_exit"]).__name__ == "Shutdown", name
     # Nav2 robots: no stand-ins; namespaces /robot1.., the simulated clock
     _, nodes = run_launch_file(monkeypatch, "fleet.launch.py", fake_robots="false", robots=2,
                                namespace_pattern="/robot{i}", namespace_first=1, use_sim_time="true",

@@ -10,10 +10,12 @@ set `fake_robots:=false` and point the fleet node at them: `namespace_pattern` /
 `namespace_first` (Nav2's multi-robot examples: /robot1, /robot2, ...), `goal_topic`
 (goal_pose), `pose_topic` / `pose_type` (amcl_pose, PoseWithCovarianceStamped), `frame_id`
 (map), `use_sim_time:=true` under Gazebo; see docs/fleet.md. A finite run (duration > 0) ends
-the launch once its results are written, with status 0, as patrol.launch.py does.
+the launch once its results are written, with status 0, as patrol.launch.py does; so does the
+exit of fleet_node, the coordinator, the stand-ins or a policy node that refused its parameters.
 """
 
-from patrol_sim.launch_support import COMMON_ARGUMENTS, is_true, launch_description, stack_nodes
+from patrol_sim.launch_support import (COMMON_ARGUMENTS, launch_bool, launch_description,
+                                       launch_number, required, stack_nodes)
 
 ARGUMENTS = {
     **COMMON_ARGUMENTS,
@@ -45,19 +47,20 @@ def nodes(arg):
     from launch_ros.actions import Node
 
     def value(name):
-        return NUMBERS.get(name, str)(arg(name))
+        return launch_number(name, arg(name), NUMBERS[name]) if name in NUMBERS else arg(name)
 
-    sim_time = is_true(arg("use_sim_time"))
+    sim_time = launch_bool("use_sim_time", arg("use_sim_time"))
     shared = {k: value(k) for k in SHARED}
     fleet = {**shared, "duration": value("duration"), "pose_timeout": value("pose_timeout"),
              "goal_timeout_factor": value("goal_timeout_factor"), "use_sim_time": sim_time}
     actions = stack_nodes(arg, finite=value("duration") > 0)
     actions.append(Node(package="patrol_sim", executable="fleet_node", output="screen",
-                        parameters=[fleet]))
-    if is_true(arg("fake_robots")):
+                        parameters=[fleet], on_exit=required("fleet_node")))
+    if launch_bool("fake_robots", arg("fake_robots")):
         actions.append(Node(package="patrol_sim", executable="fake_robots", output="screen",
                             parameters=[{**shared, "speed": value("speed"), "noise": value("noise"),
-                                         "use_sim_time": sim_time}]))
+                                         "use_sim_time": sim_time}],
+                            on_exit=required("fake_robots")))
     return actions
 
 

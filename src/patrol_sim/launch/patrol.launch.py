@@ -8,12 +8,14 @@
 Starts sim_node, coordinator_node, metrics_node and one policy_node per robot (namespace
 /robot_<i>); `rviz:=true` also opens RViz with share/patrol_sim/config/patrol.rviz.
 A finite run (steps > 0) ends the launch once its results are written, with status 0 (the
-metrics node exits and is the launch's required node; see patrol_sim.launch_support).
+metrics node exits and is the launch's required node); so does the exit of a node the run needs,
+e.g. a sim_node or policy_node that refused its parameters (see patrol_sim.launch_support).
 The launch packages are imported inside the functions, so this file can be imported (and
 checked) where ROS's `launch` is not installed.
 """
 
-from patrol_sim.launch_support import COMMON_ARGUMENTS, launch_description, robot_specs, stack_nodes  # noqa: F401
+from patrol_sim.launch_support import (COMMON_ARGUMENTS, launch_description, launch_number,  # noqa: F401
+                                       required, robot_specs, stack_nodes)
 
 ARGUMENTS = {
     **COMMON_ARGUMENTS,
@@ -25,12 +27,16 @@ ARGUMENTS = {
 def nodes(arg):
     from launch_ros.actions import Node
 
-    steps = int(arg("steps"))
+    def number(name, kind):
+        return launch_number(name, arg(name), kind)
+
+    steps = number("steps", int)
     return stack_nodes(arg, finite=steps > 0) + [
         Node(package="patrol_sim", executable="sim_node", output="screen",
-             parameters=[{"map": arg("map"), "robots": int(arg("robots")), "steps": steps,
-                          "seed": int(arg("seed")), "rate": float(arg("rate")),
-                          "step_duration": float(arg("step_duration"))}])]
+             parameters=[{"map": arg("map"), "robots": number("robots", int), "steps": steps,
+                          "seed": number("seed", int), "rate": number("rate", float),
+                          "step_duration": number("step_duration", float)}],
+             on_exit=required("sim_node"))]
 
 
 def generate_launch_description():

@@ -62,12 +62,18 @@ class AttackFigures:
         return {"random": self.random, "random_worst": self.random_worst, "timing": self.timing}
 
 
+# The longest attack duration: a ROS integer parameter (int64) carries it to the metrics node.
+MAX_DURATION = 2**63 - 1
+
+
 def check_durations(durations) -> list[int]:
     """Attack durations as a sorted list of distinct integers ≥ 1 (ValueError otherwise)."""
     out = []
     for d in durations:
         if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
             raise ValueError(f"attack durations must be integers >= 1 (got {d!r})")
+        if d > MAX_DURATION:
+            raise ValueError(f"attack duration {d} is over the limit of {MAX_DURATION} (2^63 - 1)")
         if int(d) in out:
             raise ValueError(f"attack duration {int(d)} given twice")
         out.append(int(d))
@@ -98,10 +104,10 @@ def _flatten(intervals, steps: int):
     if m < 1:
         raise ValueError("no patrol nodes")
     lens = np.fromiter((len(iv) for iv in intervals), dtype=np.int64, count=m)
-    flat = np.fromiter(itertools.chain.from_iterable(intervals), dtype=np.int64,
-                       count=int(lens.sum()))
-    if flat.size and flat.min() < 1:
+    flat = np.array(list(itertools.chain.from_iterable(intervals)))
+    if flat.size and (flat.dtype.kind not in "iu" or flat.min() < 1):
         raise ValueError("intervals must be positive integers")
+    flat = flat.astype(np.int64)
     node = np.repeat(np.arange(m), lens)
     first = np.concatenate([[0], np.cumsum(lens)[:-1]])
     csum = np.cumsum(flat)
@@ -175,12 +181,15 @@ def attack_figures(intervals, steps: int, durations) -> dict[int, AttackFigures]
     out = {}
     for d in durations:
         p = _random_capture(m, flat, node, last, steps, d)
-        chosen = _choose_plan(m, flat, node, learn, d)
+        # Every interval is at most T, so each d > T plans and scores as T + 1 does; the int64
+        # keys of the plan search would overflow on a far larger d.
+        d_plan = min(d, steps + 1)
+        chosen = _choose_plan(m, flat, node, learn, d_plan)
         plan, timing = None, None
         if chosen is not None:
             v, k, ls, lo = chosen
             at_v = sf[sn == v]
-            so, ss = int(np.sum(at_v > k)), int(np.sum(at_v > k + d))
+            so, ss = int(np.sum(at_v > k)), int(np.sum(at_v > k + d_plan))
             plan = TimingPlan(v, k, ls, lo, ss, so)
             timing = (so - ss) / so if so else None  # 1 − ss/so, rounded once
         out[d] = AttackFigures(

@@ -6,8 +6,10 @@ direction, integer cost in pixels. All vertices are patrol nodes.
 
 Conversion rule (docs/maps.md): coordinates in metres are `px * resolution + offset`;
 an edge's travel time in steps is its cost in metres divided by `metres_per_step` (default 1 m
-per step), rounded, at least 1. When the two directions of an edge carry different costs the
-smaller one is used, since the corridor is the same.
+per step), rounded to the nearest integer (a half to the even one, as Python's `round`), at least
+1, at most `MAX_LENGTH`. When the two directions of an edge carry different costs, or a
+vertex lists a neighbour twice (the field's own example.graph does), the smallest cost is used,
+since the corridor is the same.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from patrol_sim.maps import MapError, PatrolMap, map_from_dict
+from patrol_sim.maps import MAX_LENGTH, MapError, PatrolMap, map_from_dict
 
 
 def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap:
@@ -43,8 +45,11 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
     resolution = take(float, "resolution")
     ox = take(float, "x offset")
     oy = take(float, "y offset")
-    if count < 1 or resolution <= 0:
-        raise MapError(f"{path}: header needs a positive vertex count and resolution")
+    if count < 1 or not 0 < resolution < math.inf:  # also NaN
+        raise MapError(f"{path}: header needs a positive vertex count and resolution "
+                       f"(got {count} and {resolution!r})")
+    if not (math.isfinite(ox) and math.isfinite(oy)):
+        raise MapError(f"{path}: header offsets must be finite numbers (got {ox!r}, {oy!r})")
     nodes = {}
     costs: dict[tuple[int, int], float] = {}
     for _ in range(count):
@@ -68,9 +73,13 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
             costs[key] = min(cost, costs.get(key, cost))
     if pos != len(tokens):
         raise MapError(f"{path}: unexpected data after the last vertex")
-    edges = [
-        [u, v, max(1, round(c * resolution / metres_per_step))] for (u, v), c in sorted(costs.items())
-    ]
+    edges = []
+    for (u, v), c in sorted(costs.items()):
+        steps = c * resolution / metres_per_step
+        if not steps <= MAX_LENGTH + 0.5:  # also inf
+            raise MapError(f"{path}: edge {u}-{v} takes {steps:.6g} steps, over the limit of "
+                           f"{MAX_LENGTH}")
+        edges.append([u, v, max(1, round(steps))])
     return map_from_dict(
         {"name": path.stem, "nodes": nodes, "edges": edges}, source=str(path), default_name=path.stem
     )

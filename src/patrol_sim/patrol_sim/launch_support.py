@@ -5,10 +5,19 @@ the functions, so this module (and the launch files) can be imported where they 
 A finite run ends the launch: the metrics node runs with `exit_after_run` and is the launch's
 required node (`on_exit=Shutdown()`): once it has written the results of a complete run it exits
 with status 0, and `ros2 launch` stops every other node (SIGINT) and ends with status 0.
+
+A node the run cannot go on without ends the launch too when it exits: the sim or fleet node, the
+coordinator, the stand-in robots, and a policy node that refused its parameters (status 2). A
+policy node that dies otherwise does not: the coordinator's fallback decides for its robot until
+it is back, as it would for a robot on a flaky link.
+
+Launch arguments are read as launch reads them: a boolean is true/false or 1/0 (any case) and
+anything else is an error naming the argument; a number may be given as 3 or 3.0.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 # launch argument -> (default, description), shared by both launch files
@@ -36,8 +45,43 @@ def robot_specs(text: str, robots: int):
     return parsed * robots if len(parsed) == 1 else parsed
 
 
-def is_true(text: str) -> bool:
-    return text.strip().lower() in ("true", "1", "yes")
+def launch_bool(name: str, text: str) -> bool:
+    """A boolean launch argument, as launch's own conditions read one."""
+    value = text.strip().lower()
+    if value not in ("true", "false", "1", "0"):
+        raise ValueError(f"launch argument '{name}': expected true or false, got {text!r}")
+    return value in ("true", "1")
+
+
+def launch_number(name: str, text: str, kind: type):
+    """An int or float launch argument; an int may be written 3.0, as the nodes accept it."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if kind is int and value.is_integer():
+        return int(value)
+    if kind is float and math.isfinite(value):
+        return value
+    what = "an integer" if kind is int else "a number"
+    raise ValueError(f"launch argument '{name}': expected {what}, got {text!r}")
+
+
+def required(what: str):
+    """on_exit for a node the run needs: its exit ends the launch."""
+    from launch.actions import Shutdown
+
+    return Shutdown(reason=f"{what} exited")
+
+
+def _ends_the_launch_if_refused(event, context):
+    """on_exit of a policy node: status 2 (it refused its parameters, at start-up) ends the
+    launch; any other exit leaves its robot to the coordinator's fallback."""
+    from launch.actions import Shutdown
+
+    if event.returncode == 2:
+        return [Shutdown(reason="a policy node refused its parameters")]
+    return None
 
 
 def stack_nodes(arg: Callable[[str], str], finite: bool) -> list:
@@ -47,20 +91,23 @@ def stack_nodes(arg: Callable[[str], str], finite: bool) -> list:
     from launch.actions import ExecuteProcess, Shutdown
     from launch_ros.actions import Node
 
-    robots = int(arg("robots"))
+    robots = launch_number("robots", arg("robots"), int)
     actions = []
     for r, (name, params) in enumerate(robot_specs(arg("policy"), robots)):
         plugin = {f"{name}.{k}": v for k, v in params.items()}
         actions.append(Node(package="patrol_policy", executable="policy_node", name="policy_node",
                             namespace=f"robot_{r}", output="screen",
-                            parameters=[{"robot_id": r, "policy": name, **plugin}]))
+                            parameters=[{"robot_id": r, "policy": name, **plugin}],
+                            on_exit=_ends_the_launch_if_refused))
     actions.append(Node(package="patrol_policy", executable="coordinator_node", output="screen",
-                        parameters=[{"order": arg("order"),
-                                     "decision_timeout": float(arg("decision_timeout"))}]))
+                        parameters=[{"order": arg("order"), "decision_timeout": launch_number(
+                            "decision_timeout", arg("decision_timeout"), float)}],
+                        on_exit=required("coordinator_node")))
     actions.append(Node(package="patrol_sim", executable="metrics_node", output="screen",
                         parameters=[{"output": arg("output"), "exit_after_run": finite}],
-                        on_exit=Shutdown(reason="the run is complete") if finite else None))
-    if is_true(arg("rviz")):
+                        on_exit=Shutdown(reason="the run is complete") if finite
+                        else required("metrics_node")))
+    if launch_bool("rviz", arg("rviz")):
         from ament_index_python.packages import get_package_share_directory
 
         config = f"{get_package_share_directory('patrol_sim')}/config/patrol.rviz"

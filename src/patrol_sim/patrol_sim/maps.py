@@ -27,6 +27,10 @@ class MapError(ValueError):
 
 # Keys a map file may carry besides nodes and edges (`paper_robots` is the paper's team size).
 _OPTIONAL_KEYS = {"name", "frame_id", "paper_robots", "description"}
+# The longest edge in steps. Lengths are added up in int64 arrays (tours, distances), and a bound
+# keeps every such sum exact; a million steps (eleven days at one step a second) is far past any
+# corridor.
+MAX_LENGTH = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -219,6 +223,8 @@ def load_yaml_map(path: str | os.PathLike) -> PatrolMap:
         raise MapError(f"{path}: cannot read map file ({exc.__class__.__name__})") from None
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 - a SafeLoader subclass
+    except RecursionError:
+        raise MapError(f"{path}: nested too deeply to be a map") from None
     except yaml.constructor.ConstructorError as exc:
         mark = exc.problem_mark
         raise MapError(f"{path}: {exc.problem} at line {mark.line + 1}") from None
@@ -234,7 +240,20 @@ def _is_int(x) -> bool:
 
 
 def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(x)
+    except OverflowError:  # an integer beyond any float
+        return False
+
+
+def _reads_as_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> PatrolMap:
@@ -283,7 +302,11 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
         else:
             xy = spec
         if not isinstance(xy, (list, tuple)) or len(xy) != 2 or not all(map(_is_number, xy)):
-            fail(f"node {nid}: coordinates must be [x, y] with two finite numbers")
+            hint = ""
+            if isinstance(xy, (list, tuple)) and any(isinstance(c, str) and _reads_as_float(c)
+                                                     for c in xy):
+                hint = " (YAML reads a number such as 1e5, without a dot, as a string: write 1.0e5)"
+            fail(f"node {nid}: coordinates must be [x, y] with two finite numbers{hint}")
         nodes[nid] = MapNode(nid, (float(xy[0]), float(xy[1])), patrol)
 
     raw_edges = data["edges"]
@@ -306,12 +329,15 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
             length = e[2]
             if not _is_int(length) or length < 1:
                 fail(f"edge {k} ({u}-{v}): length {length!r} is not a positive integer")
+            if length > MAX_LENGTH:
+                fail(f"edge {k} ({u}-{v}): length {length} is over the limit of {MAX_LENGTH} steps")
         else:
             (x0, y0), (x1, y1) = nodes[u].xy, nodes[v].xy
             dist = math.hypot(x1 - x0, y1 - y0)
-            if not math.isfinite(dist):
-                fail(f"edge {k} ({u}-{v}): coordinates too far apart for a default length")
-            length = max(1, round(dist))
+            if not dist <= MAX_LENGTH + 0.5:  # also inf
+                fail(f"edge {k} ({u}-{v}): its nodes are too far apart for a default length "
+                     f"(over the limit of {MAX_LENGTH} steps)")
+            length = max(1, round(dist))  # Python's round: a half goes to the even neighbour
         key = frozenset((u, v))
         if key in seen:
             fail(f"edge {k}: duplicate edge {u}-{v}")
@@ -365,6 +391,8 @@ def map_yaml(data: dict) -> str:
 
 def check_team(m: PatrolMap, robots: int) -> None:
     """Reject a team that does not fit the map (robots start at distinct patrol nodes)."""
+    if not _is_int(robots) and not isinstance(robots, np.integer):
+        raise MapError(f"robots must be an integer (got {robots!r})")
     if robots < 1:
         raise MapError(f"robots must be at least 1 (got {robots})")
     if robots > m.num_patrol:

@@ -135,6 +135,13 @@ class IdlenessTracker:
 
 def metrics_from_intervals(intervals, steps: int, bin_width: int = DEFAULT_ENTROPY_BIN) -> Metrics:
     """Metrics of a finished run from its per-node interval lists (as in `runs.jsonl`)."""
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps must be a positive integer (got {steps!r})")
+    if not intervals:
+        raise ValueError("no patrol nodes")
+    if any(isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1
+           for ivs in intervals for d in ivs):
+        raise ValueError("intervals must be positive integers")
     tracker = IdlenessTracker(len(intervals), bin_width)
     for v, ivs in enumerate(intervals):
         t = 0
