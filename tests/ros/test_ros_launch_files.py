@@ -148,7 +148,10 @@ def test_fleet_launch_starts_fleet_node_and_stand_ins_or_points_at_nav2_robots(m
     fleet = params(nodes["fleet_node"][0])
     assert (fleet["namespace_pattern"], fleet["namespace_first"], fleet["use_sim_time"],
             fleet["pose_type"], fleet["pose_topic"]) == ("/robot{i}", 1, True, "Odometry", "odom")
-    assert nodes["rviz2"][0].kwargs["cmd"] == ["rviz2", "-d", "/share/patrol_sim/config/patrol.rviz"]
+    assert nodes["rviz2"][0].kwargs["cmd"] == ["rviz2", "-d", "/share/patrol_sim/config/patrol.rviz",
+                                               "--ros-args", "-p", "use_sim_time:=true"]
+    for name in ("coordinator_node", "metrics_node", "policy_node"):  # every node, as Nav2 does
+        assert all(params(n)["use_sim_time"] is True for n in nodes[name]), name
 
 
 @pytest.mark.timeout(90)

@@ -30,7 +30,7 @@ ARGUMENTS = {
     "pose_topic": ("amcl_pose", "pose topic in each robot namespace"),
     "pose_type": ("PoseWithCovarianceStamped", "PoseWithCovarianceStamped, Odometry or PoseStamped"),
     "frame_id": ("", "frame of goals and poses; empty = the map's frame_id"),
-    "use_sim_time": ("false", "follow /clock (Gazebo) instead of the system clock"),
+    "use_sim_time": ("false", "every node follows /clock (Gazebo) instead of the system clock"),
     "fake_robots": ("true", "start kinematic stand-in robots (false: drive real / Nav2 robots)"),
     "speed": ("0.0", "stand-ins: m/s; 0 = the map's pace (edge length x step_duration s)"),
     "noise": ("0.0", "stand-ins: standard deviation (m) of their poses"),
@@ -53,7 +53,7 @@ def nodes(arg):
     shared = {k: value(k) for k in SHARED}
     fleet = {**shared, "duration": value("duration"), "pose_timeout": value("pose_timeout"),
              "goal_timeout_factor": value("goal_timeout_factor"), "use_sim_time": sim_time}
-    actions = stack_nodes(arg, finite=value("duration") > 0)
+    actions = stack_nodes(arg, finite=value("duration") > 0, use_sim_time=sim_time)
     actions.append(Node(package="patrol_sim", executable="fleet_node", output="screen",
                         parameters=[fleet], on_exit=required("fleet_node")))
     if launch_bool("fake_robots", arg("fake_robots")):

@@ -84,34 +84,37 @@ def _ends_the_launch_if_refused(event, context):
     return None
 
 
-def stack_nodes(arg: Callable[[str], str], finite: bool) -> list:
+def stack_nodes(arg: Callable[[str], str], finite: bool, use_sim_time: bool = False) -> list:
     """Policy nodes (one per robot, namespace /robot_<i>), coordinator and metrics node, plus RViz
     when asked. `arg(name)` is a launch argument's value; `finite`: the run has an end, so the
-    launch ends with it."""
+    launch ends with it; `use_sim_time`: every one of them follows /clock (Gazebo), as Nav2's
+    launch files give it to every node."""
     from launch.actions import ExecuteProcess, Shutdown
     from launch_ros.actions import Node
 
+    clock = {"use_sim_time": True} if use_sim_time else {}
     robots = launch_number("robots", arg("robots"), int)
     actions = []
     for r, (name, params) in enumerate(robot_specs(arg("policy"), robots)):
         plugin = {f"{name}.{k}": v for k, v in params.items()}
         actions.append(Node(package="patrol_policy", executable="policy_node", name="policy_node",
                             namespace=f"robot_{r}", output="screen",
-                            parameters=[{"robot_id": r, "policy": name, **plugin}],
+                            parameters=[{"robot_id": r, "policy": name, **plugin, **clock}],
                             on_exit=_ends_the_launch_if_refused))
     actions.append(Node(package="patrol_policy", executable="coordinator_node", output="screen",
                         parameters=[{"order": arg("order"), "decision_timeout": launch_number(
-                            "decision_timeout", arg("decision_timeout"), float)}],
+                            "decision_timeout", arg("decision_timeout"), float), **clock}],
                         on_exit=required("coordinator_node")))
     actions.append(Node(package="patrol_sim", executable="metrics_node", output="screen",
-                        parameters=[{"output": arg("output"), "exit_after_run": finite}],
+                        parameters=[{"output": arg("output"), "exit_after_run": finite, **clock}],
                         on_exit=Shutdown(reason="the run is complete") if finite
                         else required("metrics_node")))
     if launch_bool("rviz", arg("rviz")):
         from ament_index_python.packages import get_package_share_directory
 
         config = f"{get_package_share_directory('patrol_sim')}/config/patrol.rviz"
-        actions.append(ExecuteProcess(cmd=["rviz2", "-d", config], output="screen"))
+        sim_clock = ["--ros-args", "-p", "use_sim_time:=true"] if use_sim_time else []
+        actions.append(ExecuteProcess(cmd=["rviz2", "-d", config, *sim_clock], output="screen"))
     return actions
 
 
