@@ -102,7 +102,15 @@ def domain_id() -> int:
 @pytest.fixture
 def ros_env(domain_id) -> dict:
     env = dict(os.environ)
+    # The nodes run the venv's console scripts. A PYTHONPATH is dropped (a ROS installation's
+    # could shadow the venv's packages) except for its entries inside this checkout, so that the
+    # nodes of a checkout whose src/ packages come first on it run that checkout's code.
+    root = Path(__file__).resolve().parents[2]
+    kept = [e for e in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+            if e and Path(e).resolve().is_relative_to(root)]
     env.pop("PYTHONPATH", None)
+    if kept:
+        env["PYTHONPATH"] = os.pathsep.join(kept)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                RCUTILS_COLORIZED_OUTPUT="0", PYTHONUNBUFFERED="1")
     return env

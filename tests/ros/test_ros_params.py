@@ -1,5 +1,7 @@
-"""Start-up validation (one clear log line, exit status 2), signals (SIGTERM, SIGINT twice) and
-`patrol launch` argument errors — real node processes, started all at once to save time."""
+"""Start-up validation (one clear log line, exit status 2), signals (SIGTERM, SIGINT twice),
+`patrol launch` argument errors, use_sim_time, empty arrays and the parameters as the ROS tools
+see them (rclpy's parameter client, as `ros2 param` uses it) — real node processes, started all
+at once to save time."""
 
 from __future__ import annotations
 
@@ -9,7 +11,7 @@ import time
 
 import pytest
 
-from ros_support import BIN, gat_mat_installed, wait_for
+from ros_support import BIN, assert_same_run, gat_mat_installed, offline, read_results, wait_for
 
 BAD = [
     # (node kind, parameters, text the one error line must contain)
@@ -20,11 +22,13 @@ BAD = [
     ("sim", {"steps": "many"}, "parameter 'steps': expected int"),
     ("sim", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
     ("sim", {"mapp": "grid"}, "unknown parameter 'mapp'"),
+    ("sim", {"map": []}, "parameter 'map': expected string, got []"),  # empty = default: arrays only
     ("policy", {"policy": "greedy"}, "parameter 'robot_id': must be set"),
     ("policy", {"robot_id": 0, "policy": "telepathy"}, "unknown policy 'telepathy'"),
     ("policy", {"robot_id": 0, "policy": "cbls", "cbls.lookahead_weight": 5.0}, "'lookahead_weight': 5.0 is not in [0, 1]"),
     ("policy", {"robot_id": 0, "greedy.speed": 2}, "policy 'greedy': unknown parameter 'speed'"),
     ("policy", {"robot_id": 0, "warp.x": 1}, "no policy 'warp' is installed"),
+    ("policy", {"robot_id": 0, "policy": "cbls", "cbls.min_count": []}, "'min_count': expected float, got []"),
     ("coordinator", {"order": "alphabetical"}, "parameter 'order': must be one of id, random"),
     ("coordinator", {"decision_timeout": 0.0}, "parameter 'decision_timeout': must be > 0"),
     ("coordinator", {"fallback": "telepathy"}, "unknown policy 'telepathy'"),
@@ -152,3 +156,101 @@ def test_launch_rejects_bad_arguments_with_one_line(args, expect, tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and expect in lines[0], result.stderr
     assert time.monotonic() - t0 < 60  # nothing was started
+
+
+class Params:
+    """`ros2 param get/describe/list/set` on one node, through rclpy's parameter client."""
+
+    def __init__(self, peer, node: str, stack):
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self.peer, self.stack = peer, stack
+        self.client = AsyncParameterClient(peer.node, node)
+        peer.spin_until(lambda: self.client.services_are_ready(), 30, f"{node}'s parameter services", stack)
+
+    def _wait(self, future):
+        self.peer.spin_until(future.done, 10, "a parameter service's answer", self.stack)
+        return future.result()
+
+    def get(self, name: str):
+        from rclpy.parameter import parameter_value_to_python
+
+        value = self._wait(self.client.get_parameters([name])).values[0]
+        return value.type, parameter_value_to_python(value)
+
+    def describe(self, name: str):
+        return self._wait(self.client.describe_parameters([name])).descriptors[0]
+
+    def names(self) -> list[str]:
+        return list(self._wait(self.client.list_parameters()).result.names)
+
+    def set(self, name: str, value):
+        from rclpy.parameter import Parameter
+
+        return self._wait(self.client.set_parameters([Parameter(name, value=value)])).results[0]
+
+
+@pytest.mark.timeout(180)
+def test_sim_time_empty_arrays_and_live_plugin_parameters(stack, peer, tmp_path):
+    """use_sim_time:=true on every node (the simulator is the /clock source): the lockstep run
+    completes and equals the offline one, since the nodes' timers run on the steady clock. An
+    empty array (`start_nodes: []` in a params file, `-p attack_durations:=[]`, `-p
+    start_nodes:=[]`) is the documented default, shown as an empty integer array. A plugin
+    parameter given as an integer takes decimals live and back; the current plugin's parameters
+    are declared with their descriptions, after a live switch too; an undeclared parameter is
+    refused at runtime as at start-up."""
+    from rcl_interfaces.msg import ParameterType
+
+    out = tmp_path / "run.json"
+    params = tmp_path / "sim.yaml"
+    params.write_text("/**:\n  ros__parameters:\n    map: grid\n    robots: 3\n    steps: 200\n"
+                      "    seed: 5\n    start_nodes: []  # drawn from the seed\n    use_sim_time: true\n")
+    sim_time = {"use_sim_time": True}
+    team = [stack.node("policy", robot_id=0, policy="cbls", __ns="/robot_0", **sim_time,
+                       **{"cbls.lookahead_weight": 1}),
+            stack.node("policy", robot_id=1, __ns="/robot_1", **sim_time),
+            stack.node("policy", robot_id=2, __ns="/robot_2", **sim_time)]
+    others = [stack.node("coordinator", **sim_time),
+              stack.node("metrics", output=str(out), attack_durations=[], **sim_time),
+              stack.command("sim", [BIN / "patrol_sim_node", "--ros-args", "--params-file", params],
+                            new_session=False),
+              stack.node("fake", start_nodes=[])]
+    wait_for(out.exists, 120, "the results file", stack)
+    ros = read_results(out)
+    ref = offline("grid", 3, ["cbls:lookahead_weight=1", "greedy", "greedy"], 5, 200)
+    assert_same_run(ros, ref)  # the drawn start nodes and the map's default attacks included
+    assert ros["steps"] == 200 and ros["params"]["0"]["lookahead_weight"] == 1.0
+
+    empty = (ParameterType.PARAMETER_INTEGER_ARRAY, [])
+    for node in ("/sim_node", "/metrics_node", "/fake_robots"):
+        p = Params(peer, node, stack)
+        name = "attack_durations" if node == "/metrics_node" else "start_nodes"
+        assert p.get(name) == empty, node
+        d = p.describe(name)
+        assert d.type == ParameterType.PARAMETER_INTEGER_ARRAY and d.read_only and d.description
+        assert not p.set(name, [1, 2, 3]).successful
+
+    robot0 = Params(peer, "/robot_0/policy_node", stack)
+    assert {f"cbls.{k}" for k in ("lookahead_weight", "min_count", "learning_rate")} <= set(robot0.names())
+    d = robot0.describe("cbls.min_count")  # not given: declared with the plugin's words
+    assert "lower clip of the pseudo-counts" in d.description and not d.read_only
+    assert robot0.get("cbls.min_count") == (ParameterType.PARAMETER_DOUBLE, 0.5)
+    assert robot0.get("cbls.lookahead_weight") == (ParameterType.PARAMETER_DOUBLE, 1.0)
+    for value in (0.5, 1, 0.75):  # an integer start, decimals live, an integer again
+        result = robot0.set("cbls.lookahead_weight", value)
+        assert result.successful, result.reason
+        assert robot0.get("cbls.lookahead_weight") == (ParameterType.PARAMETER_DOUBLE, float(value))
+    result = robot0.set("cbls.lookahead_weight", 5)
+    assert not result.successful and "5.0 is not in [0, 1]" in result.reason
+    result = robot0.set("bogus", 1)
+    assert not result.successful and "unknown parameter 'bogus' (known: policy, robot_id)" in result.reason
+    assert "bogus" not in robot0.names()
+
+    robot1 = Params(peer, "/robot_1/policy_node", stack)
+    assert not any(n.startswith("cbls.") for n in robot1.names())
+    assert robot1.set("policy", "cbls").successful
+    assert "cbls.lookahead_weight" in robot1.names()
+    assert "weight of the best neighbour" in robot1.describe("cbls.lookahead_weight").description
+    wait_for(lambda: "policy greedy -> cbls" in team[1].output(), 10, "the live switch", stack)
+    assert all(p.alive() for p in team + others), stack.logs()
+    assert "robot 0: policy cbls -> cbls {'lookahead_weight': 0.75" in team[0].output()

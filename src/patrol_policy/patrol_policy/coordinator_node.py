@@ -26,7 +26,7 @@ from patrol_msgs_py.protocol import (Decision, DecisionRequest, JointAction, Rea
                                      RoundRequest, RunInfo, WireError, team_of)
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import decode_protocol, encode_protocol
-from patrol_msgs_py.ros.runtime import DropLog, ParamSpec, declare_parameters, main_entry
+from patrol_msgs_py.ros.runtime import DropLog, ParamSpec, declare_parameters, main_entry, steady_clock
 from patrol_sim.engine import ORDERS, DecisionOrder
 from patrol_sim.ros_run import read_new_run
 from patrol_sim.policy import Observation, PolicyError, check_policy, make_policy
@@ -73,7 +73,9 @@ class CoordinatorNode(Node):
         self.run: RunInfo | None = None
         self.board = ReadyBoard()
         self._reset_run()
-        self.create_timer(0.05, self._watchdog)
+        # steady, not the ROS clock: under use_sim_time, /clock only starts with the run
+        self.steady = steady_clock()
+        self.create_timer(0.05, self._watchdog, clock=self.steady)
         self.get_logger().info(f"order {self.order_name}, decision_timeout {self.timeout:g} s, "
                                f"fallback {self.fallback_name}; waiting for the run description")
 

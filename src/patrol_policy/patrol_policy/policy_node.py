@@ -8,7 +8,11 @@ decided twice, so resends cannot change a plugin's state or random stream.
 
 Parameters: `robot_id`, `policy` (live: `ros2 param set /robot_0/policy_node policy cbls` builds
 the new plugin at once and uses it from the robot's next decision; a bad name or bad plugin
-parameters are refused with the reason) and `<policy>.<key>` plugin parameters (also live).
+parameters are refused with the reason) and `<policy>.<key>` plugin parameters (also live). The
+current plugin's parameters are declared with the plugin's own descriptions and defaults (after
+a live switch too), so `ros2 param list/describe` show them; a number is accepted for a plugin
+parameter of either numeric type (`cbls.lookahead_weight` given as 1, then set to 0.5) and is
+kept with the plugin's type. Any other parameter is refused, at start-up and at runtime.
 """
 
 from __future__ import annotations
@@ -16,7 +20,9 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from std_msgs.msg import String
 
 from patrol_msgs_py import names
@@ -24,9 +30,10 @@ from patrol_msgs_py.protocol import Decision, DecisionRequest, Ready, RunInfo, W
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import decode_protocol, encode_protocol
 from patrol_msgs_py.ros.runtime import (EXIT_CONFIG, ConfigError, DropLog, ParamSpec, accept,
-                                        coerce, declare_parameters, main_entry, refuse)
+                                        coerce, declare_parameters, main_entry, override_value,
+                                        refuse, unknown_parameter)
 from patrol_sim.ros_run import read_new_run
-from patrol_sim.policy import (Observation, PolicyError, available_policies, make_policy,
+from patrol_sim.policy import (Observation, Param, PolicyError, available_policies, make_policy,
                                policy_class)
 
 PARAMS = [
@@ -35,6 +42,29 @@ PARAMS = [
     ParamSpec("policy", "string", "greedy", "policy plugin name (live: changes at the next decision)",
               live=True),
 ]
+NAMES = {spec.name for spec in PARAMS}
+BUILTIN = ("use_sim_time", "start_type_description_service")
+
+
+def plugin_descriptor(policy: str, key: str, spec: Param) -> ParameterDescriptor:
+    """What `ros2 param describe` shows of a plugin parameter: the plugin's own words. Typing is
+    dynamic: a number of the other numeric type is converted (`_normalize`) and the plugin
+    checks the rest, with its own messages."""
+    constraints = f"{spec.type.__name__}" + (f", {spec.check_doc}" if spec.check_doc else "")
+    return ParameterDescriptor(description=f"{policy}: {spec.doc}" if spec.doc else policy,
+                               additional_constraints=f"{constraints}; default {spec.default!r}",
+                               dynamic_typing=True)
+
+
+def plugin_spec(name: str) -> Param | None:
+    """The Param of plugin parameter `<policy>.<key>`, or None (no such policy or key)."""
+    policy, _, key = name.partition(".")
+    if not key:
+        return None
+    try:
+        return policy_class(policy).params.get(key)
+    except PolicyError:
+        return None
 
 
 def robot_id_hint(argv) -> int | None:
@@ -72,6 +102,10 @@ class PolicyNode(Node):
                 policy_class(name).validate_params(self._plugin_params(name))
         except PolicyError as exc:
             raise ConfigError(str(exc)) from None
+        self._declaring = False
+        self._described: set[str] = set()  # plugin parameters declared with their descriptor
+        for name in sorted({n.split(".", 1)[0] for n in self._plugin_param_names()} | {self.policy_name}):
+            self._declare_plugin(name)
 
         self.drop = DropLog(self.get_logger())
         self.run: RunInfo | None = None
@@ -85,7 +119,9 @@ class PolicyNode(Node):
         self.req_topic = names.decision_request_topic(self.robot_id)
         self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED_READER)
         self.create_subscription(String, self.req_topic, self._on_request, qos.PROTOCOL)
+        self.add_pre_set_parameters_callback(self._normalize)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set)
         self.get_logger().info(f"robot {self.robot_id}: policy {self._label()}; waiting for the "
                                f"run description on {names.MAP}")
 
@@ -96,19 +132,64 @@ class PolicyNode(Node):
 
     def _plugin_params(self, policy: str, override: dict | None = None) -> dict:
         prefix = policy + "."
-        out = {n[len(prefix):]: self.get_parameter(n).value
+        out = {n[len(prefix):]: override_value(self.get_parameter(n).value)
                for n in self._plugin_param_names() if n.startswith(prefix)}
         for n, v in (override or {}).items():
             if n.startswith(prefix):
                 out[n[len(prefix):]] = v
-        return out
+        return {k: v for k, v in out.items() if v is not None}  # a declared default of None
+
+    def _declare_plugin(self, policy: str) -> None:
+        """Declare every parameter of `policy` with its descriptor: its value if it was given
+        (as an override, or set before it was declared: typed as the plugin types it), else the
+        plugin's default."""
+        try:
+            specs = policy_class(policy).params
+        except PolicyError:
+            return
+        self._declaring = True
+        try:
+            for key, spec in specs.items():
+                name = f"{policy}.{key}"
+                if name in self._described:
+                    continue
+                value = spec.default
+                if self.has_parameter(name):  # validated already
+                    value = spec.coerce(key, override_value(self.get_parameter(name).value))
+                    self.undeclare_parameter(name)
+                self.declare_parameter(name, value, plugin_descriptor(policy, key, spec),
+                                       ignore_override=True)
+                self._described.add(name)
+        finally:
+            self._declaring = False
 
     def _label(self) -> str:
-        extra = ",".join(f"{k}={v}" for k, v in sorted(self._plugin_params(self.policy_name).items()))
+        defaults = {k: spec.default for k, spec in policy_class(self.policy_name).params.items()}
+        extra = ",".join(f"{k}={v}" for k, v in sorted(self.params.items()) if v != defaults.get(k))
         return self.policy_name + (f":{extra}" if extra else "")
+
+    def _normalize(self, params: list[Parameter]) -> list[Parameter]:
+        """Before a set: a number for a plugin parameter of the other numeric type takes the
+        plugin's type (1 for a float parameter is 1.0; 2.0 for an int one is 2)."""
+        out = []
+        for p in params:
+            spec = plugin_spec(p.name) if "." in p.name else None
+            if spec is not None and spec.type is float and p.type_ == Parameter.Type.INTEGER:
+                p = Parameter(p.name, value=float(p.value))
+            elif (spec is not None and spec.type is int and p.type_ == Parameter.Type.DOUBLE
+                  and p.value.is_integer()):
+                p = Parameter(p.name, value=int(p.value))
+            out.append(p)
+        return out
 
     def _on_set_parameters(self, params):
         """Validate a live change completely (building the plugin) before accepting it."""
+        if self._declaring:  # our own declarations of validated values
+            return accept()
+        for p in params:
+            if not (p.name in NAMES or p.name in BUILTIN
+                    or ("." in p.name and not p.name.startswith("qos_overrides."))):
+                return refuse(unknown_parameter(p.name, NAMES))  # as at start-up
         new = {p.name: p.value for p in params}
         name = self.policy_name
         if "policy" in new:
@@ -138,6 +219,15 @@ class PolicyNode(Node):
             self.get_logger().info(f"robot {self.robot_id}: policy {old} -> {name} {values or ''} "
                                    f"(from the next decision){note}")
         return accept()
+
+    def _after_set(self, params: list[Parameter]) -> None:
+        """After a change: the parameters of the policy now in use (and of any policy whose
+        parameter was just set) are declared with their descriptors."""
+        if self._declaring:
+            return
+        for name in sorted({p.name.split(".", 1)[0] for p in params if "." in p.name}
+                           | {self.policy_name}):
+            self._declare_plugin(name)
 
     # -- run description -----------------------------------------------------------------------
     def _on_run(self, msg):

@@ -29,7 +29,7 @@ from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_protocol,
                                        metrics_msg, sim_time)
 from patrol_msgs_py.ros.runtime import (EXIT_CRASH, ConfigError, DropLog, ParamSpec,
-                                        declare_parameters, main_entry)
+                                        declare_parameters, main_entry, steady_clock)
 from patrol_sim.attacks import check_durations
 from patrol_sim.engine import RunResult
 from patrol_sim.evaluation import add_attacks, attack_durations_for
@@ -90,7 +90,9 @@ class MetricsNode(Node):
         self.run: RunInfo | None = None
         self.board = ReadyBoard()
         self._reset()
-        self.create_timer(0.1, self._watchdog)
+        # steady, not the ROS clock: under use_sim_time, /clock only starts with the run
+        self.steady = steady_clock()
+        self.create_timer(0.1, self._watchdog, clock=self.steady)
         self.get_logger().info(f"entropy bin {self.bin}, results file "
                                f"{self.output or '(none)'}; waiting for the run description")
 

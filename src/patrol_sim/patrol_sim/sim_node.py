@@ -33,7 +33,8 @@ from patrol_msgs_py import names
 from patrol_msgs_py.protocol import FLOAT32_EXACT, RunInfo, SimStatus, Snapshot, map_document, team_of
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import MarkerBuilder, clock_msg, idleness_msg, poses_msg, sim_time
-from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
+from patrol_msgs_py.ros.runtime import (ConfigError, DropLog, ParamSpec, declare_parameters, main_entry,
+                                        steady_clock)
 from patrol_sim.engine import Engine, EngineError, check_start_nodes
 from patrol_sim.maps import MapError, check_team, load_map
 from patrol_sim.run_host import RunHost
@@ -126,10 +127,13 @@ class SimNode(Node):
         info = RunInfo(self.session, map_document(self.map), self.n, p["seed"], p["steps"],
                        list(self.engine.start_nodes), p["rate"], p["step_duration"])
         self.host.publish_run(info)
-        self.create_timer(0.1, self._watchdog)
+        # This node is the clock source: its timers run on the steady clock, never on the ROS
+        # clock, which would follow its own /clock under use_sim_time (and stand still at 0).
+        self.steady = steady_clock()
+        self.create_timer(0.1, self._watchdog, clock=self.steady)
         self.step_timer = None
         if not self.lockstep:
-            self.step_timer = self.create_timer(1.0 / p["rate"], self._on_step_timer)
+            self.step_timer = self.create_timer(1.0 / p["rate"], self._on_step_timer, clock=self.steady)
             self.step_timer.cancel()
         mode = "lockstep" if self.lockstep else f"{p['rate']:g} steps/s"
         self.get_logger().info(

@@ -2,6 +2,10 @@
 on SIGINT (twice) and SIGTERM, and rate-limited logging of dropped messages.
 
 Exit statuses: 0 after a clean stop, 2 for a bad parameter (one log line), 1 for a crash.
+
+Time: every node's own timers (housekeeping, watchdogs, waiting for its peers, the simulator's
+steps) run on the steady clock (`steady_clock`), never on the ROS clock, so `use_sim_time:=true`
+cannot stall a node that waits for /clock, which only starts with the run.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import os
 import re
 import signal
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
@@ -19,7 +24,9 @@ from typing import Any, Callable
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from patrol_msgs_py.ros.exit_timer import ExitTimer
@@ -85,29 +92,115 @@ def coerce(kind: str, name: str, value):
     raise ValueError(f"unknown parameter kind {kind}")
 
 
+# rcl reads an empty YAML list (`-p start_nodes:=[]`, `start_nodes: []` in a params file) as a
+# parameter with no value at all, which rclpy refuses to declare from the overrides (a traceback
+# in Node.__init__). `run` therefore hands rcl this string in its place, and reading a
+# parameter turns it back into [].
+EMPTY_ARRAY = "__patrol_empty_array__"
+_EMPTY_LIST = re.compile(r"^\s*\[\s*\]\s*$")
+# `key: []` on a line of its own (with an optional comment): the form a params file takes
+_EMPTY_LIST_LINE = re.compile(r"^(\s*[^\s#'\"][^#]*?:[ \t]+)\[\s*\]([ \t]*(#.*)?)$")
+
+
+def override_value(value):
+    """A parameter's value as given: [] where an empty list was written."""
+    return [] if isinstance(value, str) and value == EMPTY_ARRAY else value
+
+
+def mark_empty_arrays(argv: list[str], tmp_dir: str) -> list[str]:
+    """`argv` with every empty list of its ROS arguments (`-p NAME:=[]`, `NAME: []` in a
+    `--params-file`, of which a copy is written in `tmp_dir`) replaced by EMPTY_ARRAY."""
+    out, in_ros, i = [], False, 0
+    while i < len(argv):
+        a = argv[i]
+        out.append(a)
+        i += 1
+        if a == "--ros-args":
+            in_ros = True
+        elif a == "--":
+            in_ros = False
+        elif in_ros and i < len(argv) and a in ("-p", "--param", "--params-file"):
+            b = argv[i]
+            i += 1
+            if a == "--params-file":
+                b = _params_file_marked(b, tmp_dir)
+            else:
+                name, sep, value = b.partition(":=")
+                if sep and _EMPTY_LIST.match(value):
+                    b = f"{name}:={EMPTY_ARRAY}"
+            out.append(b)
+    return out
+
+
+def _params_file_marked(path: str, tmp_dir: str) -> str:
+    try:
+        with open(path, encoding="utf-8") as f:
+            lines = f.read().splitlines(keepends=True)
+    except (OSError, UnicodeDecodeError):
+        return path  # rcl says what is wrong with it
+    marked = [_EMPTY_LIST_LINE.sub(lambda m: f"{m.group(1)}{EMPTY_ARRAY}{m.group(2)}",
+                                   line.rstrip("\r\n")) + line[len(line.rstrip("\r\n")):]
+              for line in lines]
+    if marked == lines:
+        return path
+    fd, copy = tempfile.mkstemp(suffix=".yaml", prefix="params-", dir=tmp_dir)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.writelines(marked)
+    return copy
+
+
+_TYPES = {"int": Parameter.Type.INTEGER, "double": Parameter.Type.DOUBLE,
+          "string": Parameter.Type.STRING, "bool": Parameter.Type.BOOL,
+          "int_array": Parameter.Type.INTEGER_ARRAY}
+
+
+def store_typed(node, name: str, value, descriptor: ParameterDescriptor,
+                kind: str | None = None) -> None:
+    """Keep a validated `value` as the parameter's value, with the type of `kind` (or of the
+    value itself): `ros2 param get/describe` then show what the node uses (`rate:=20` as 20.0,
+    an array not given as an empty integer array) rather than what was typed. Then apply
+    `descriptor` (read-only ones become read-only only now)."""
+    if value is not None:
+        typed = Parameter(name, _TYPES[kind] if kind else None, value)
+        current = node.get_parameter(name)
+        if current.type_ != typed.type_ or current.value != typed.value:
+            node.set_parameters([typed])
+    node.set_descriptor(name, descriptor)
+
+
+def unknown_parameter(name: str, known) -> str:
+    return f"unknown parameter '{name}' (known: {', '.join(sorted(known))})"
+
+
 def declare_parameters(node, specs: list[ParamSpec], extra_ok: Callable[[str], bool] = None) -> dict:
     """Declare `specs` on a node built with automatically_declare_parameters_from_overrides=True,
     read and validate them, and reject parameters nobody declared. -> {name: value}."""
     values = {}
     for spec in specs:
-        descriptor = ParameterDescriptor(description=spec.doc, dynamic_typing=True,
-                                         read_only=not spec.live)
         if node.has_parameter(spec.name):  # given as an override: redeclare with our descriptor
             node.undeclare_parameter(spec.name)
-        param = node.declare_parameter(spec.name, spec.default, descriptor)
-        value = coerce(spec.kind, spec.name, param.value)
+        param = node.declare_parameter(spec.name, spec.default,
+                                       ParameterDescriptor(description=spec.doc, dynamic_typing=True))
+        value = coerce(spec.kind, spec.name, override_value(param.value))
         if spec.check is not None:
             reason = spec.check(value)
             if reason:
                 raise ConfigError(f"parameter '{spec.name}': {reason} (got {value!r})")
+        store_typed(node, spec.name, value, ParameterDescriptor(
+            description=spec.doc, dynamic_typing=True, read_only=not spec.live), spec.kind)
         values[spec.name] = value
     known = {s.name for s in specs}
     for name in node.list_parameters([], 0).names:
         if (name in known or name in _BUILTIN or name.startswith("qos_overrides.")
                 or (extra_ok is not None and extra_ok(name))):
             continue
-        raise ConfigError(f"unknown parameter '{name}' (known: {', '.join(sorted(known))})")
+        raise ConfigError(unknown_parameter(name, known))
     return values
+
+
+def steady_clock() -> Clock:
+    """The clock of a node's own timers (not the ROS clock: see the module's docstring)."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
 
 
 def refuse(reason: str) -> SetParametersResult:
@@ -279,7 +372,9 @@ def run(make_node: Callable[[], Any], name: str, argv=None) -> int:
     # `kill -USR1 <pid>` prints every thread's Python stack to stderr: where a node that does
     # not end is stuck (a call into rclpy / DDS shows as its Python call site)
     faulthandler.register(signal.SIGUSR1, all_threads=True)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    with tempfile.TemporaryDirectory(prefix="patrol-params-") as tmp:  # rcl reads files at init
+        rclpy.init(args=mark_empty_arrays(list(argv), tmp),
+                   signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     try:
         try:
