@@ -154,17 +154,15 @@ _TYPES = {"int": Parameter.Type.INTEGER, "double": Parameter.Type.DOUBLE,
           "int_array": Parameter.Type.INTEGER_ARRAY}
 
 
-def store_typed(node, name: str, value, descriptor: ParameterDescriptor,
-                kind: str | None = None) -> None:
-    """Keep a validated `value` as the parameter's value, with the type of `kind` (or of the
-    value itself): `ros2 param get/describe` then show what the node uses (`rate:=20` as 20.0,
-    an array not given as an empty integer array) rather than what was typed. Then apply
-    `descriptor` (read-only ones become read-only only now)."""
-    if value is not None:
-        typed = Parameter(name, _TYPES[kind] if kind else None, value)
-        current = node.get_parameter(name)
-        if current.type_ != typed.type_ or current.value != typed.value:
-            node.set_parameters([typed])
+def store_typed(node, name: str, kind: str, value, descriptor: ParameterDescriptor) -> None:
+    """Keep a validated `value` as the parameter's value, with the type of `kind`: `ros2 param
+    get/describe` then show what the node uses (`rate:=20` as 20.0, an array not given as an
+    empty integer array) rather than what was typed. Then apply `descriptor` (so a read-only
+    parameter becomes read-only only now)."""
+    typed = Parameter(name, _TYPES[kind], value)
+    current = node.get_parameter(name)
+    if current.type_ != typed.type_ or current.value != typed.value:
+        node.set_parameters([typed])
     node.set_descriptor(name, descriptor)
 
 
@@ -186,8 +184,8 @@ def declare_parameters(node, specs: list[ParamSpec], extra_ok: Callable[[str], b
             reason = spec.check(value)
             if reason:
                 raise ConfigError(f"parameter '{spec.name}': {reason} (got {value!r})")
-        store_typed(node, spec.name, value, ParameterDescriptor(
-            description=spec.doc, dynamic_typing=True, read_only=not spec.live), spec.kind)
+        store_typed(node, spec.name, spec.kind, value, ParameterDescriptor(
+            description=spec.doc, dynamic_typing=True, read_only=not spec.live))
         values[spec.name] = value
     known = {s.name for s in specs}
     for name in node.list_parameters([], 0).names:
