@@ -104,7 +104,8 @@ class PolicyNode(Node):
             raise ConfigError(str(exc)) from None
         self._declaring = False
         self._described: set[str] = set()  # plugin parameters declared with their descriptor
-        for name in sorted({n.split(".", 1)[0] for n in self._plugin_param_names()} | {self.policy_name}):
+        given = {n.split(".", 1)[0] for n in self._plugin_param_names()}
+        for name in sorted(given | {self.policy_name}):
             self._declare_plugin(name)
 
         self.drop = DropLog(self.get_logger())
