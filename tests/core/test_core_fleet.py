@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 
 from patrol_msgs_py.protocol import (DecisionRequest, RoundRequest, Snapshot, WireError, decode,
                                      encode, team_of)
-from patrol_sim.fleet import (ACTIVE, APPROACH, LOST, Fleet, StepClock, arrival_heading,
+from patrol_sim.fleet import (ACTIVE, APPROACH, LOST, WAITING, Fleet, StepClock, arrival_heading,
                               nearest_node, pose_problem)
-from patrol_sim.kinematics import CorridorGraph, KinematicRobot, parse_faults
+from patrol_sim.kinematics import CorridorGraph, KinematicRobot, MotionGate, parse_faults
 from patrol_sim.maps import load_map, map_from_dict
 
 
@@ -133,6 +133,90 @@ def test_fleet_start_arrival_lost_rejoin_and_goal_timeouts():
                                                                               "unknown_robot": 0}}
 
 
+def test_on_motion_robots_stay_through_silence_and_recover_by_goal_timeouts():
+    """AMCL-like robots: one latched pose each and then silence. Robot 0 (latched, auto) is never
+    lost by silence, before the start or after; its goal, aborted by its navigator (it stands
+    where it was), is resent after 2 x 1 s, then dropped after 2 x 1 s more, and it decides again
+    from its last known node. Robot 1 streams (not latched): silence for 1 s loses it."""
+    m = line_map()
+    f = Fleet(m, 2, step_duration=0.1, steps=0, arrival_radius=0.5, pose_timeout=1.0,
+              goal_timeout_factor=2.0, goal_timeout_min=0.5)
+    f.pose(0, 0.1, 0.0, now=5.0, latched=True)   # localised before the fleet node started
+    f.pose(1, 20.0, 0.0, now=5.0)
+    assert f.robots[0].on_motion and not f.robots[1].on_motion
+    assert f.take_log() == [("info", "robot 0: latched poses (AMCL-like, published on motion only): "
+                                     "silence does not make it lost")]
+    f.pose(1, 20.0, 0.0, now=9.5)   # robot 1 keeps streaming; robot 0 says nothing for 5 s
+    f.tick(10.0)
+    assert f.missing_at_start() == [] and f.counts.lost == 0
+    f.start(now=10.0)               # policy nodes came late: still a full team
+    assert f.deciding() == [0, 1]
+    assert f.assign(0, 1, now=10.0) is None  # 10 steps = 1 s: due at 12.0
+    f.take_goals()
+    f.tick(11.5)                    # robot 1 silent since 9.5 s: lost at 10.5 s+; robot 0 not
+    assert [s.status for s in f.robots] == [ACTIVE, LOST]
+    f.tick(12.0)
+    assert f.counts.resends == 0    # due at 12.0, not yet overdue
+    f.tick(12.05)
+    (g,) = f.take_goals()
+    assert (g.kind, g.node, f.robots[0].deadline) == ("resend", 1, pytest.approx(14.05))
+    f.tick(14.0)
+    assert f.counts.dropped_goals == 0
+    f.tick(14.1)                    # still no pose: the resend was aborted too
+    assert f.counts.dropped_goals == 1 and f.deciding() == [0] and f.robots[0].node == 0
+    assert [e["event"] for e in f.events] == ["lost", "resent", "dropped_goal"]
+    assert f.counts.lost == 1 and f.snapshot().absent == [1]
+    # its next goal is taken: it moves, AMCL publishes, the arrival is seen
+    assert f.assign(0, 1, now=14.1) is None
+    f.pose(0, 5.0, 0.0, now=14.6, latched=True)
+    f.pose(0, 9.8, 0.0, now=15.1, latched=True)
+    f.tick(15.2)
+    assert f.counts.arrivals == 1 and f.robots[0].node == 1 and f.deciding() == [0]
+
+
+def test_pose_sources_continuous_on_motion_and_lose():
+    m = line_map()
+    # continuous: a latched pose changes nothing, silence loses the robot (before the start too)
+    f = Fleet(m, 1, 0.1, pose_timeout=1.0, pose_source="continuous")
+    f.pose(0, 0.0, 0.0, now=1.0, latched=True)
+    f.tick(2.01)
+    assert not f.robots[0].on_motion and f.robots[0].status == LOST
+    assert f.missing_at_start() == ["robot 0: poses stopped"]
+    # on_motion: every robot, latched or not
+    f = Fleet(m, 2, 0.1, pose_timeout=1.0, pose_source="on_motion")
+    f.pose(0, 0.0, 0.0, now=1.0)
+    f.pose(1, 20.0, 0.0, now=1.0)
+    f.tick(100.0)
+    assert [s.status for s in f.robots] == [ACTIVE, ACTIVE] and f.counts.lost == 0
+    # the adapter's word: robot 1's pose publisher left; it rejoins with its next pose
+    f.lose(1, "no publisher of its poses is left in the ROS graph")
+    f.lose(1, "again")              # lost already: nothing more
+    assert f.robots[1].status == LOST and f.counts.lost == 1
+    assert f.missing_at_start() == ["robot 1: lost, waiting for its next pose"]
+    assert f.take_log()[-1] == ("warn", "robot 1: no publisher of its poses is left in the ROS graph "
+                                        "at t=0: it leaves the team until its poses return")
+    f.pose(1, 19.8, 0.0, now=101.0)
+    assert f.robots[1].status == ACTIVE and f.counts.rejoined == 1
+    g = Fleet(m, 1, 0.1)
+    g.lose(0, "gone")               # no pose yet: nothing to lose
+    assert g.robots[0].status == WAITING and g.counts.lost == 0
+    with pytest.raises(ValueError, match="pose_source must be one of auto, continuous, on_motion"):
+        Fleet(m, 1, 0.1, pose_source="sometimes")
+
+
+def test_motion_gate_publishes_like_amcl():
+    gate = MotionGate()              # 0.25 m, 0.2 rad
+    assert gate.due(0.0, 0.0, 0.0)   # the first pose
+    assert not gate.due(0.0, 0.0, 0.0) and not gate.due(0.2, 0.1, 0.15)  # 0.22 m, 0.15 rad
+    assert gate.due(0.26, 0.0, 0.0)  # 0.26 m from the last one published
+    assert not gate.due(0.45, 0.0, 0.0)  # 0.19 m from (0.26, 0): the counting restarts there
+    assert gate.due(0.26, 0.0, 0.21)  # a turn of 0.21 rad in place
+    gate = MotionGate()
+    gate.due(5.0, 5.0, 3.1)
+    assert not gate.due(5.0, 5.0, -3.1)  # 0.083 rad across +-pi
+    assert gate.due(5.0, 5.0, -2.9)      # 0.28 rad
+
+
 def test_fleet_ends_at_T_and_merges_simultaneous_arrivals():
     m = line_map()
     f = Fleet(m, 2, step_duration=1.0, steps=12, arrival_radius=0.5)
@@ -219,9 +303,10 @@ def test_stand_ins_turn_back_when_that_is_faster_and_start_off_the_graph():
 
 def test_fault_specs():
     assert parse_faults("1:silent:2:3.5; 0:stall:0:0", 2) == [(1, "silent", 2, 3.5), (0, "stall", 0, 0.0)]
+    assert parse_faults("1:abort:2:2", 2) == [(1, "abort", 2, 2.0)]
     assert parse_faults("", 3) == []
     for text, why in (("1:silent:2", "ROBOT:KIND:AFTER:SECONDS"), ("x:silent:2:1", "ROBOT:KIND"),
-                      ("5:silent:1:0", "robot 5 is not in 0..1"), ("0:explode:1:0", "silent or stall"),
+                      ("5:silent:1:0", "robot 5 is not in 0..1"), ("0:explode:1:0", "silent, stall or abort"),
                       ("0:stall:-1:0", ">= 0"), ("0:stall:1:inf", ">= 0")):
         with pytest.raises(ValueError, match=why):
             parse_faults(text, 2)

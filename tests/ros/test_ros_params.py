@@ -43,7 +43,7 @@ BAD = [
     ("fleet", {"namespace_pattern": "/robot"}, "parameter 'namespace_pattern': must contain '{i}' exactly once"),
     ("fleet", {"arrival_radius": -1.0}, "parameter 'arrival_radius': must be > 0"),
     ("fleet", {"goal_timeout_factor": 0.5}, "parameter 'goal_timeout_factor': must be >= 1"),
-    ("fake", {"faults": "1:explode:2:0"}, "kind must be silent or stall, got 'explode'"),
+    ("fake", {"faults": "1:explode:2:0"}, "kind must be silent, stall or abort, got 'explode'"),
     ("fake", {"robots": 2, "faults": "2:silent:1:0"}, "robot 2 is not in 0..1"),
     ("fake", {"start_nodes": [0, 0, 1]}, "start nodes must be distinct"),
     ("fake", {"arrivals_output": "/tmp"},

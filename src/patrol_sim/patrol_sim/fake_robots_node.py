@@ -1,15 +1,26 @@
 """fake_robots: N kinematic stand-ins for Nav2 robots, for demos and tests of the fleet node.
 
-Robot i takes goals (geometry_msgs/PoseStamped) on `<ns_i>/goal_pose`, drives the map's
-corridors to the patrol node nearest the goal (`patrol_sim.kinematics`), and publishes its pose
-on `<ns_i>/amcl_pose` (PoseWithCovarianceStamped; or Odometry / PoseStamped, `pose_type`) at
-`pose_rate` Hz, with Gaussian noise of `noise` metres, in frame `frame_id`. Motion follows the
-node's ROS clock, so `use_sim_time:=true` drives it from /clock.
+Robot i takes goals (geometry_msgs/PoseStamped) on `<ns_i>/goal_pose`, read reliable and
+volatile as Nav2's bt_navigator reads them (a goal published before the reader matched is not
+received), drives the map's corridors to the patrol node nearest the goal
+(`patrol_sim.kinematics`), and publishes its pose on `<ns_i>/amcl_pose`
+(PoseWithCovarianceStamped; or Odometry / PoseStamped, `pose_type`) with Gaussian noise of
+`noise` metres, in frame `frame_id`, the way `pose_mode` says:
+
+- `continuous`: every 1 / `pose_rate` s, standing still included; reliable, volatile;
+- `amcl`: as AMCL publishes amcl_pose: reliable, transient local, depth 1 (latched), a first
+  pose at start (the robot is localised), then, checked every 1 / `pose_rate` s, a pose only
+  when it has moved more than 0.25 m or turned more than 0.2 rad since the last one (AMCL's
+  update_min_d and update_min_a): a standing robot publishes nothing.
+
+Motion follows the node's ROS clock, so `use_sim_time:=true` drives it from /clock.
 
 `faults` makes robots fail for tests: 'ROBOT:KIND:AFTER:SECONDS;...' with KIND `silent` (no
-poses) or `stall` (no motion), from the robot's AFTER-th arrival, for SECONDS (0 = for good).
-An arrival is the first published pose within `arrival_radius` of the current goal; with
-`arrivals_output` every arrival is written, at the end, as [robot, patrol index, seconds].
+poses), `stall` (no motion) or `abort` (every goal received is dropped and the robot stands
+where it is, as when Nav2 aborts a goal), from the robot's AFTER-th arrival, for SECONDS
+(0 = for good). An arrival is the first published pose within `arrival_radius` of the current
+goal; with `arrivals_output` every arrival is written, at the end, as [robot, patrol index,
+seconds], and every aborted goal likewise.
 """
 
 from __future__ import annotations
@@ -19,6 +30,7 @@ import math
 import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 
 from patrol_msgs_py import names
@@ -29,7 +41,9 @@ from patrol_sim.engine import EngineError, check_start_nodes, draw_start_nodes
 from patrol_sim.fleet import nearest_node
 from patrol_sim.fleet_node import POSE_MSGS, ROBOT_TOPIC_PARAMS, robot_namespaces, topic_in
 from patrol_sim.files import OutputError, prepare_output_file, write_json_atomic
-from patrol_sim.kinematics import CorridorGraph, KinematicRobot, parse_faults
+from patrol_sim.kinematics import CorridorGraph, KinematicRobot, MotionGate, parse_faults
+
+POSE_MODES = ("continuous", "amcl")
 from patrol_sim.maps import MapError, check_team, load_map
 
 
@@ -57,11 +71,17 @@ PARAMS = [
               lambda v: None if v >= 0 else "must be >= 0"),
     ParamSpec("noise", "double", 0.0, "standard deviation (m) of the published position",
               lambda v: None if v >= 0 else "must be >= 0"),
-    ParamSpec("pose_rate", "double", 20.0, "poses per second per robot",
+    ParamSpec("pose_mode", "string", "continuous",
+              "continuous (every 1/pose_rate s, reliable, volatile) or amcl (as AMCL: latched, a "
+              "first pose, then one per 0.25 m or 0.2 rad of motion)",
+              lambda v: None if v in POSE_MODES else f"must be one of {', '.join(POSE_MODES)}"),
+    ParamSpec("pose_rate", "double", 20.0,
+              "poses per second per robot (amcl: how often motion is checked)",
               lambda v: None if v > 0 else "must be > 0"),
     ParamSpec("arrival_radius", "double", 0.5, "metres: the radius within which a goal counts as reached",
               lambda v: None if v > 0 else "must be > 0"),
-    ParamSpec("faults", "string", "", "ROBOT:KIND:AFTER:SECONDS;... (KIND silent or stall)", _check_faults),
+    ParamSpec("faults", "string", "", "ROBOT:KIND:AFTER:SECONDS;... (KIND silent, stall or abort)",
+              _check_faults),
     *ROBOT_TOPIC_PARAMS,
     ParamSpec("arrivals_output", "string", "", "JSON file of every arrival, written at the end; empty = none"),
 ]
@@ -96,19 +116,28 @@ class FakeRobotsNode(Node):
         self.arrival_count = [0] * self.n
         self.fault_until = [None] * self.n   # (kind, until seconds or inf) while failing
         self.pending_faults = list(self.faults)
+        self.aborted: list[list] = []        # [robot, patrol index, seconds] of each aborted goal
+        self.amcl = p["pose_mode"] == "amcl"
+        self.gates = [MotionGate() for _ in range(self.n)] if self.amcl else None
         namespaces = robot_namespaces(p, self.n)
-        self.pub_pose = [self.create_publisher(POSE_MSGS[p["pose_type"]], topic_in(ns, p["pose_topic"]), qos.LATEST)
+        # continuous: volatile, which the fleet node's latched pose reader does not match (it
+        # is there for AMCL); that is expected, so rclpy's incompatible-QoS warning is silenced
+        pose_qos, events = (qos.AMCL_POSE, None) if self.amcl else \
+            (qos.LATEST, PublisherEventCallbacks(incompatible_qos=lambda _event: None))
+        self.pub_pose = [self.create_publisher(POSE_MSGS[p["pose_type"]], topic_in(ns, p["pose_topic"]), pose_qos,
+                                               event_callbacks=events)
                          for ns in namespaces]
         self.goal_topics = [topic_in(ns, p["goal_topic"]) for ns in namespaces]
         for r, topic in enumerate(self.goal_topics):
-            self.create_subscription(PoseStamped, topic, lambda m, r=r: self._on_goal(r, m), qos.LATCHED_READER)
+            self.create_subscription(PoseStamped, topic, lambda m, r=r: self._on_goal(r, m), qos.NAV2_GOAL_READER)
         self.last = None
         self.create_timer(1.0 / p["pose_rate"], self._tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"{self.n} robots on map {self.map.name} at nodes {start} (+{p['start_offset']:g} m), "
             f"{'map pace' if p['speed'] == 0 else str(p['speed']) + ' m/s'}, "
-            f"noise {p['noise']:g} m; goals on {self.goal_topics[0]}..; faults: {p['faults'] or 'none'}")
+            f"noise {p['noise']:g} m, poses {p['pose_mode']}; goals on {self.goal_topics[0]}..; "
+            f"faults: {p['faults'] or 'none'}")
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -124,6 +153,11 @@ class FakeRobotsNode(Node):
             return
         if k == self.goal[r] and not self.robots[r].moving and self.reached[r]:
             return  # a resend of a goal it has reached
+        fault, now = self.fault_until[r], self._now()
+        if fault is not None and fault[0] == "abort" and now < fault[1]:
+            self.aborted.append([r, k, now])
+            self.get_logger().info(f"robot {r}: goal to patrol node {k} aborted (fault); it stands still")
+            return
         self.goal[r], self.reached[r] = k, False
         self.robots[r].set_goal(self.map.patrol_ids[k])
 
@@ -144,6 +178,8 @@ class FakeRobotsNode(Node):
             if fault is not None and fault[0] == "silent":
                 continue
             x, y = robot.xy
+            if self.amcl and not self.gates[r].due(x, y, robot.yaw):
+                continue  # AMCL: no pose without motion
             if self.p["noise"] > 0:
                 x, y = x + self.rng.normal(0, self.p["noise"]), y + self.rng.normal(0, self.p["noise"])
             self._publish(r, x, y, robot.yaw, stamp)
@@ -176,10 +212,11 @@ class FakeRobotsNode(Node):
         if self.p["arrivals_output"]:
             try:
                 write_json_atomic(self.p["arrivals_output"],
-                                  {"robots": self.n, "arrivals": self.arrivals})
+                                  {"robots": self.n, "arrivals": self.arrivals, "aborted": self.aborted})
             except OSError as exc:  # checked at start-up, but the path may have changed since
                 self.get_logger().error(f"parameter 'arrivals_output': {exc}")
-        self.get_logger().info(f"{len(self.arrivals)} arrivals ({self.arrival_count} per robot)")
+        self.get_logger().info(f"{len(self.arrivals)} arrivals ({self.arrival_count} per robot)"
+                               + (f", {len(self.aborted)} goals aborted" if self.aborted else ""))
 
 
 def main():

@@ -12,9 +12,20 @@ are; the stack's policies, coordinator and metrics count in integer steps. `Flee
 - **Start**: each robot's first pose puts it at its nearest patrol node; a robot farther than
   `arrival_radius` is sent there first, and the run starts (t = 0, every robot deciding) once
   every robot is at its start node.
-- **Lost robots**: no pose for `pose_timeout` seconds: the robot leaves the decision rounds and
-  the buffer (its goal is forgotten; `Snapshot.absent` names it) and rejoins at its nearest
-  patrol node when its poses return (sent there first when farther than `arrival_radius`).
+- **Pose sources**: a *continuous* source (odometry, a simulator's ground truth, the stand-ins'
+  default) publishes all the time, standing still included; an *on-motion* source publishes
+  only when the robot moves, as AMCL does (`amcl_pose`: a first pose, then one per 0.25 m or
+  0.2 rad of motion; latched, so the last one stays valid). `pose_source` says which: `auto`
+  takes a robot as on-motion once one of its poses came latched (`pose(..., latched=True)`: the
+  adapter heard it on a reliable transient-local reader, which only such a publisher matches).
+- **Lost robots**: a robot with a continuous source that sends no pose for `pose_timeout`
+  seconds (before the start too) leaves the decision rounds and the buffer (its goal is
+  forgotten; `Snapshot.absent` names it) and rejoins at its nearest patrol node when its poses
+  return (sent there first when farther than `arrival_radius`). Silence says nothing about an
+  on-motion robot (a robot standing at its node, or one whose navigator aborted its goal, is
+  silent): it stays in the team at its last known pose, and a goal it does not reach goes the
+  goal time-out way below. The adapter may still report one lost (`lose`), e.g. when its pose
+  publisher leaves the ROS graph; it rejoins with its next pose.
 - **Goal time-outs**: a goal not reached within `goal_timeout_factor` × the edge's expected
   travel time (its length × step_duration; at least `goal_timeout_min` s) is resent once, then
   dropped: the robot decides again from its nearest patrol node.
@@ -40,6 +51,7 @@ ACTIVE = "active"        # at a node deciding, or on an action edge
 LOST = "lost"            # poses stopped
 
 POSE_TYPES = ("PoseWithCovarianceStamped", "Odometry", "PoseStamped")
+POSE_SOURCES = ("auto", "continuous", "on_motion")
 DROP_REASONS = ("non_finite", "wrong_frame", "unknown_robot")
 MAX_EVENTS = 1000  # kept in the results file; the counts go on beyond
 
@@ -110,6 +122,7 @@ class RobotState:
     deadline: float = math.inf  # ROS seconds by which the current goal is due
     resent: bool = False
     last_pose: float = -math.inf
+    on_motion: bool = False     # poses only on motion (AMCL-like): silence is not a fault
     xy: tuple[float, float] = (math.nan, math.nan)
     goal: Goal | None = None
 
@@ -138,7 +151,10 @@ class Fleet:
     def __init__(self, patrol_map: PatrolMap, robots: int, step_duration: float, steps: int = 0,
                  arrival_radius: float = 0.5, pose_timeout: float = 2.0,
                  goal_timeout_factor: float = 3.0, goal_timeout_min: float = 2.0,
-                 bin_width: int = DEFAULT_ENTROPY_BIN, trace: bool = False):
+                 bin_width: int = DEFAULT_ENTROPY_BIN, trace: bool = False,
+                 pose_source: str = "auto"):
+        if pose_source not in POSE_SOURCES:
+            raise ValueError(f"pose_source must be one of {', '.join(POSE_SOURCES)}, got {pose_source!r}")
         self.map = patrol_map
         self.n = robots
         self.steps = steps
@@ -149,7 +165,8 @@ class Fleet:
         self.goal_min = goal_timeout_min
         self.tracker = IdlenessTracker(patrol_map.num_patrol, bin_width)
         self.visit_counts = [0] * patrol_map.num_patrol
-        self.robots = [RobotState() for _ in range(robots)]
+        self.pose_source = pose_source
+        self.robots = [RobotState(on_motion=pose_source == "on_motion") for _ in range(robots)]
         self.start_nodes: list[int] = []
         self.started = False
         self.t = 0                                   # last step published
@@ -185,7 +202,8 @@ class Fleet:
             elif s.status == APPROACH:
                 out.append(f"robot {r}: driving to its start node {s.node}")
             elif s.status == LOST:
-                out.append(f"robot {r}: poses stopped")
+                out.append(f"robot {r}: poses stopped" if not s.on_motion else
+                           f"robot {r}: lost, waiting for its next pose")
         return out
 
     def snapshot(self) -> Snapshot:
@@ -250,8 +268,19 @@ class Fleet:
     def drop_pose(self, reason: str) -> None:
         self.counts.dropped_poses[reason] += 1
 
-    def pose(self, r: int, x: float, y: float, now: float) -> None:
-        """A valid pose of robot r (map frame, metres)."""
+    def latched(self, r: int) -> None:
+        """Robot r's poses come from a latched (reliable, transient-local) publisher, AMCL's kind:
+        with `pose_source` auto it is an on-motion robot from now on."""
+        s = self.robots[r]
+        if self.pose_source == "auto" and not s.on_motion:
+            s.on_motion = True
+            self.log.append(("info", f"robot {r}: latched poses (AMCL-like, published on motion "
+                                     "only): silence does not make it lost"))
+
+    def pose(self, r: int, x: float, y: float, now: float, latched: bool = False) -> None:
+        """A valid pose of robot r (map frame, metres); `latched`: heard on the latched reader."""
+        if latched:
+            self.latched(r)
         s = self.robots[r]
         s.last_pose, s.xy = now, (float(x), float(y))
         if s.status in (WAITING, LOST):
@@ -313,16 +342,25 @@ class Fleet:
         self._faults(now)
         return out
 
+    def lose(self, r: int, why: str) -> None:
+        """Robot r leaves the team until its next pose (the adapter's word: e.g. its on-motion
+        pose publisher left the ROS graph). Nothing happens to a robot without a pose yet or
+        lost already."""
+        s = self.robots[r]
+        if s.status in (WAITING, LOST):
+            return
+        s.status, s.target, s.goal, s.deadline = LOST, -1, None, math.inf
+        self.counts.lost += 1
+        self._event(r, "lost")
+        self.log.append(("warn", f"robot {r}: {why} at t={self.t}: it leaves the team until its "
+                                 "poses return"))
+
     def _faults(self, now: float) -> None:
         for r, s in enumerate(self.robots):
             if s.status in (WAITING, LOST):
                 continue
-            if now - s.last_pose > self.pose_timeout:
-                s.status, s.target, s.goal, s.deadline = LOST, -1, None, math.inf
-                self.counts.lost += 1
-                self._event(r, "lost")
-                self.log.append(("warn", f"robot {r}: no pose for {self.pose_timeout:g} s at t={self.t}: "
-                                         "it leaves the team until its poses return"))
+            if not s.on_motion and now - s.last_pose > self.pose_timeout:
+                self.lose(r, f"no pose for {self.pose_timeout:g} s")
                 continue
             if s.goal is None or now <= s.deadline:
                 continue

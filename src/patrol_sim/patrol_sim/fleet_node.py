@@ -8,11 +8,21 @@ logic is `patrol_sim.fleet.Fleet`; this node only moves messages:
 - goals out: each decision as a geometry_msgs/PoseStamped on `<ns_i>/<goal_topic>` (default
   /robot_<i>/goal_pose, the topic Nav2's BT navigator takes), frame `frame_id`, at the target
   node, facing along the corridor's last segment;
+- goals reach a navigator that reads them volatile (Nav2's bt_navigator: a goal published before
+  its reader matched is lost): the run starts only once every robot's goal topic has a matched
+  reader, a goal for a robot whose topic has none is held until it has one, and a goal lost all
+  the same is resent by the goal time-out;
 - poses in: `<ns_i>/<pose_topic>` (default /robot_<i>/amcl_pose), PoseWithCovarianceStamped,
-  Odometry or PoseStamped (`pose_type`); poses in another frame, with NaN / infinite values, or
-  from a robot outside the team (found by a scan of the ROS graph) are dropped and counted;
+  Odometry or PoseStamped (`pose_type`), on two readers per robot (qos.POSE_STREAM matches every
+  publisher; qos.POSE_LATCHED gets the latched pose of a robot AMCL localised before this node
+  started); poses in another frame, with NaN / infinite values, or from a robot outside the team
+  (found by a scan of the ROS graph) are dropped and counted;
 - time: the node's ROS clock (`use_sim_time:=true` follows /clock) cut into steps of
   `step_duration`; it does not publish /clock itself.
+
+`pose_source` says what silence means (`patrol_sim.fleet`): with a continuous source a robot
+silent for `pose_timeout` is lost; an on-motion (AMCL-like) robot is lost only when no pose
+publisher of it is left in the ROS graph, and otherwise stays at its last pose.
 
 Run: it waits for every robot's first pose (each goes to its nearest patrol node first when it
 is farther than `arrival_radius`), then publishes the run description, waits for the other
@@ -30,9 +40,11 @@ import time
 
 from geometry_msgs.msg import PoseArray, PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
+from collections import deque
+
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from visualization_msgs.msg import MarkerArray
 
@@ -41,7 +53,7 @@ from patrol_msgs_py.protocol import FLOAT32_EXACT, RunInfo, SimStatus, map_docum
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import MarkerBuilder, idleness_msg, pose, poses_msg, sim_time
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
-from patrol_sim.fleet import POSE_TYPES, Fleet, pose_problem
+from patrol_sim.fleet import LOST, POSE_SOURCES, POSE_TYPES, WAITING, Fleet, pose_problem
 from patrol_sim.maps import MapError, check_team, load_map
 from patrol_sim.run_host import RunHost
 
@@ -99,8 +111,14 @@ PARAMS = [
               _positive),
     ParamSpec("arrival_radius", "double", 0.5, "metres: a robot this close to its target has visited it",
               _positive),
-    ParamSpec("pose_timeout", "double", 2.0, "seconds without a pose before a robot counts as lost",
+    ParamSpec("pose_timeout", "double", 2.0,
+              "seconds without a pose before a robot with a continuous pose source counts as lost",
               _positive),
+    ParamSpec("pose_source", "string", "auto",
+              "continuous (poses all the time: silence for pose_timeout = lost), on_motion (AMCL: "
+              "poses only on motion, silence is no fault) or auto (on_motion for a robot whose "
+              "poses come latched, as AMCL's do; else continuous)",
+              lambda v: None if v in POSE_SOURCES else f"must be one of {', '.join(POSE_SOURCES)}"),
     ParamSpec("goal_timeout_factor", "double", 3.0,
               "a goal is resent (then dropped) after this many times its edge's expected travel time",
               lambda v: None if v >= 1 else "must be >= 1"),
@@ -117,9 +135,8 @@ PARAMS = [
 
 POSE_MSGS = {"PoseWithCovarianceStamped": PoseWithCovarianceStamped, "Odometry": Odometry,
              "PoseStamped": PoseStamped}
-# Poses: best effort matches every publisher (AMCL's reliable transient-local amcl_pose, and
-# simulators' best-effort odometry); only the latest matters.
-POSE_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
+STREAM, LATCHED = 0, 1  # a robot's two pose readers (qos.POSE_STREAM, qos.POSE_LATCHED)
+RECENT = 16  # poses per reader remembered to drop the copy the other reader also heard
 GRAPH_SCAN_S = 2.0  # how often the ROS graph is searched for pose topics of robots outside the team
 
 
@@ -151,7 +168,7 @@ class FleetNode(Node):
         self.frame = p["frame_id"] or self.map.frame_id
         self.fleet = Fleet(self.map, self.n, p["step_duration"], steps, p["arrival_radius"],
                            p["pose_timeout"], p["goal_timeout_factor"], p["goal_timeout_min"],
-                           trace=p["trace"])
+                           trace=p["trace"], pose_source=p["pose_source"])
         self.drop = DropLog(self.get_logger())
         self.host = RunHost(self, self.session, team_of(self.map, self.n), self.drop,
                             p["wait_for_metrics"], self._check_action, self._on_decisions,
@@ -161,13 +178,30 @@ class FleetNode(Node):
         self.pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.LATEST)
         self.markers = MarkerBuilder(self.map, self.n)
         self.namespaces = robot_namespaces(p, self.n)
-        # goals: latched, so a robot whose goal subscription matches late still gets its goal
+        # goals: written latched, which helps a transient-local reader that matches late; Nav2's
+        # bt_navigator reads volatile and gets only goals written after it matched, so goals are
+        # held until the robot's goal topic has a reader (`_flush`), the run starts only when
+        # every robot's has one, and the goal time-out resends a goal lost all the same
         self.pub_goal = [self.create_publisher(PoseStamped, topic_in(ns, p["goal_topic"]), qos.LATCHED)
                          for ns in self.namespaces]
+        self._held: dict[int, object] = {}  # robot -> its goal waiting for a goal reader
+        # poses: two readers per robot, see qos.POSE_STREAM. The latched one does not match a
+        # volatile publisher (the stand-ins' continuous poses, odometry): expected, so rclpy's
+        # "incompatible QoS" warning is silenced for it. With pose_source continuous there is
+        # no latched reader (a volatile publisher then logs no incompatibility either).
         pose_msg = POSE_MSGS[p["pose_type"]]
+        quiet = SubscriptionEventCallbacks(incompatible_qos=lambda _event: None)
+        self.pose_subs: list[list] = []
         for r, ns in enumerate(self.namespaces):
-            self.create_subscription(pose_msg, topic_in(ns, p["pose_topic"]),
-                                     lambda m, r=r: self._on_pose(r, m), POSE_QOS)
+            topic = topic_in(ns, p["pose_topic"])
+            subs = [self.create_subscription(pose_msg, topic, lambda m, r=r: self._on_pose(r, m, STREAM),
+                                             qos.POSE_STREAM)]
+            if p["pose_source"] != "continuous":
+                subs.append(self.create_subscription(
+                    pose_msg, topic, lambda m, r=r: self._on_pose(r, m, LATCHED), qos.POSE_LATCHED,
+                    event_callbacks=quiet))
+            self.pose_subs.append(subs)
+        self._recent = [(deque(maxlen=RECENT), deque(maxlen=RECENT)) for _ in range(self.n)]
         mark = "QQrobotQQ"  # letters only: re.escape leaves it as it is
         self._pose_topic_re = re.compile(re.escape(
             topic_in(p["namespace_pattern"].format(i=mark), p["pose_topic"])).replace(mark, r"(\d+)"))
@@ -198,8 +232,19 @@ class FleetNode(Node):
         return self.host.state
 
     # -- poses ---------------------------------------------------------------------------------
-    def _on_pose(self, r: int, msg):
+    def _on_pose(self, r: int, msg, reader: int = STREAM):
         frame, x, y, values = pose_values(msg, self.p["pose_type"])
+        # a latched publisher (AMCL) matches both readers: take each pose once
+        stamp = msg.header.stamp
+        key = (frame, stamp.sec, stamp.nanosec, *(float(v).hex() for v in values))
+        other = self._recent[r][1 - reader]
+        if key in other:
+            other.remove(key)
+            if reader == LATCHED:
+                self.fleet.latched(r)
+                self._flush()
+            return
+        self._recent[r][reader].append(key)
         problem = pose_problem(frame, self.frame, values)
         if problem:
             self.fleet.drop_pose(problem)
@@ -210,7 +255,7 @@ class FleetNode(Node):
         now = self._now()
         if now == 0.0:
             return  # use_sim_time before the first /clock: no time to put it at
-        self.fleet.pose(r, x, y, now)
+        self.fleet.pose(r, x, y, now, latched=reader == LATCHED)
         self._flush()
 
     def _scan_graph(self):
@@ -225,7 +270,7 @@ class FleetNode(Node):
                 continue
             self.get_logger().warning(f"{topic}: a robot outside the team of {self.n}; its poses are dropped")
             self._outsiders[topic] = self.create_subscription(
-                POSE_MSGS[self.p["pose_type"]], topic, lambda m, t=topic: self._on_outsider(t), POSE_QOS)
+                POSE_MSGS[self.p["pose_type"]], topic, lambda m, t=topic: self._on_outsider(t), qos.POSE_STREAM)
 
     def _on_outsider(self, topic: str):
         self.fleet.drop_pose("unknown_robot")
@@ -238,25 +283,47 @@ class FleetNode(Node):
                 self.get_logger().warning(text)
             else:
                 self.get_logger().info(text)
-        stamp = self.get_clock().now().to_msg()
         for g in self.fleet.take_goals():
+            if g.robot not in self._held and self.pub_goal[g.robot].get_subscription_count() == 0:
+                self.get_logger().info(
+                    f"robot {g.robot}: no reader on {self.pub_goal[g.robot].topic_name} yet; its goal "
+                    f"(node {g.node}) waits for one")
+            self._held[g.robot] = g  # a newer goal replaces one still waiting
+        stamp = None
+        for r in list(self._held):
+            if self.pub_goal[r].get_subscription_count() == 0:
+                continue
+            g = self._held.pop(r)
+            stamp = stamp or self.get_clock().now().to_msg()
             msg = PoseStamped()
             msg.header.frame_id, msg.header.stamp = self.frame, stamp
             msg.pose = pose(g.x, g.y, g.yaw)
-            self.pub_goal[g.robot].publish(msg)
+            self.pub_goal[r].publish(msg)
+
+    def _unmatched_goal_topics(self) -> list[str]:
+        return [f"robot {r}: a reader on {pub.topic_name}" for r, pub in enumerate(self.pub_goal)
+                if pub.get_subscription_count() == 0]
+
+    def _check_pose_publishers(self):
+        """An on-motion robot is silent when it stands still; it is lost when no publisher of its
+        poses is left (its localisation stopped, or its machine left the network)."""
+        for r, s in enumerate(self.fleet.robots):
+            if s.on_motion and s.status not in (WAITING, LOST) and \
+                    max(sub.get_publisher_count() for sub in self.pose_subs[r]) == 0:
+                self.fleet.lose(r, "no publisher of its poses is left in the ROS graph")
 
     # -- run -----------------------------------------------------------------------------------
     def _missing(self) -> list[str]:
         if self.get_clock().now().nanoseconds == 0:
             return ["a first /clock message (use_sim_time)"]
-        waiting = self.fleet.missing_at_start()
+        waiting = self.fleet.missing_at_start() + self._unmatched_goal_topics()
         return waiting if waiting else self.host.missing(self.pub_idleness)
 
     def _maybe_start(self):
         if self.state != "waiting" or self.get_clock().now().nanoseconds == 0:
             return  # ROS time 0: the simulated clock has not started (the run's t = 0 needs it)
         if not self.run_published:
-            if self.fleet.missing_at_start():
+            if self.fleet.missing_at_start() or self._unmatched_goal_topics():
                 return
             self.run_published = True
             nodes = [s.node for s in self.fleet.robots]
@@ -265,7 +332,7 @@ class FleetNode(Node):
                                           steps, nodes, 1.0 / d, d))
             self.get_logger().info(f"every robot is at its start node {nodes}; session {self.session}: "
                                    "waiting for the coordinator, policy and metrics nodes")
-        if self.host.missing(self.pub_idleness):
+        if self._unmatched_goal_topics() or self.host.missing(self.pub_idleness):
             return
         self.host.state = "running"
         self.wall_start = time.perf_counter()
@@ -298,6 +365,7 @@ class FleetNode(Node):
         now = self._now()
         if now == 0.0:
             return  # use_sim_time before the first /clock
+        self._check_pose_publishers()
         steps = self.fleet.tick(now)
         for t, idle in steps:
             self.pub_idleness.publish(idleness_msg(t, idle))

@@ -119,9 +119,33 @@ class KinematicRobot:
         return bool(self.route)
 
 
+class MotionGate:
+    """AMCL's rule for publishing a pose (nav2_amcl: `update_min_d`, `update_min_a`): the first
+    pose, then a pose only once the robot has moved more than `min_d` metres or turned more than
+    `min_a` radians since the last one it published. A robot that stands still publishes nothing."""
+
+    def __init__(self, min_d: float = 0.25, min_a: float = 0.2):
+        self.min_d, self.min_a = min_d, min_a
+        self.last: tuple[float, float, float] | None = None
+
+    def due(self, x: float, y: float, yaw: float) -> bool:
+        """Whether a pose at (x, y, yaw) is published; if so, it becomes the last one."""
+        if self.last is not None:
+            lx, ly, lyaw = self.last
+            turn = abs(math.remainder(yaw - lyaw, math.tau))
+            if math.dist((lx, ly), (x, y)) <= self.min_d and turn <= self.min_a:
+                return False
+        self.last = (x, y, yaw)
+        return True
+
+
+FAULT_KINDS = ("silent", "stall", "abort")
+
+
 def parse_faults(text: str, robots: int) -> list[tuple[int, str, int, float]]:
     """'ROBOT:KIND:AFTER:SECONDS;...' -> [(robot, kind, after_arrivals, seconds)]. KIND is
-    `silent` (stops publishing poses, keeps driving) or `stall` (stops moving, keeps publishing);
+    `silent` (stops publishing poses, keeps driving), `stall` (stops moving, keeps publishing) or
+    `abort` (drops every goal it receives, standing where it is, as after a Nav2 goal abort);
     it starts after the robot's AFTER-th arrival and lasts SECONDS (0 = for good)."""
     out = []
     for item in filter(None, (x.strip() for x in text.split(";"))):
@@ -134,8 +158,8 @@ def parse_faults(text: str, robots: int) -> list[tuple[int, str, int, float]]:
             raise ValueError(f"fault '{item}' is not ROBOT:KIND:AFTER:SECONDS") from None
         if not 0 <= robot < robots:
             raise ValueError(f"fault '{item}': robot {robot} is not in 0..{robots - 1}")
-        if kind not in ("silent", "stall"):
-            raise ValueError(f"fault '{item}': kind must be silent or stall, got '{kind}'")
+        if kind not in FAULT_KINDS:
+            raise ValueError(f"fault '{item}': kind must be silent, stall or abort, got '{kind}'")
         if after < 0 or not seconds >= 0 or math.isinf(seconds):
             raise ValueError(f"fault '{item}': AFTER and SECONDS must be >= 0")
         out.append((robot, kind, after, seconds))

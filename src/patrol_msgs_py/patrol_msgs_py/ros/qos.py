@@ -42,6 +42,30 @@ LATEST = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
 
+# The robots' topics, as Nav2 (Jazzy) has them. AMCL publishes amcl_pose reliable, transient
+# local, depth 1 (nav2_amcl: KeepLast(1).transient_local().reliable()), so its last pose stays
+# valid while a standing robot says nothing; bt_navigator reads goal_pose with the system-default
+# QoS, reliable and volatile: a goal published before its reader matched never reaches it.
+AMCL_POSE = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+NAV2_GOAL_READER = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+
+# The fleet node's two pose readers per robot. No one reader can both match every publisher and
+# get a latched pose: a transient-local reader does not match a volatile writer (DDS offers
+# durability at least as strong as requested), and a reliable reader does not match a
+# best-effort writer. So: POSE_STREAM (best effort, volatile) matches every publisher (AMCL's,
+# odometry at a high rate, best-effort simulator topics) but gets no history; POSE_LATCHED
+# (reliable, transient local, depth 1) matches only latched publishers such as AMCL and gets the
+# pose an already-localised robot published before the fleet node started. With AMCL both
+# match and each pose comes twice; the fleet node drops the second copy.
+POSE_STREAM = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+POSE_LATCHED = AMCL_POSE
+
 # topic -> (writer QoS, reader QoS), for documentation and tools.
 PROFILES = {
     "/patrol/map": (LATCHED, LATCHED_READER),
@@ -56,4 +80,8 @@ PROFILES = {
     "/patrol/markers": (LATEST, LATEST),
     "/patrol/metrics": (LATEST, LATEST),
     "/clock": (LATEST, LATEST),
+    # the robots' topics (fleet_node with Nav2 or fake_robots); goals are written latched, which
+    # a volatile navigator reader ignores: the fleet node waits for it to match instead
+    "<ns_i>/goal_pose": (LATCHED, NAV2_GOAL_READER),
+    "<ns_i>/amcl_pose": (AMCL_POSE, POSE_STREAM),  # and POSE_LATCHED
 }
