@@ -30,6 +30,7 @@ _DOMAIN_RANGE = tuple(int(x) for x in os.environ.get("PATROL_TEST_DOMAINS", "1-1
 if os.environ.get("PYTEST_XDIST_WORKER", "").startswith("gw"):
     _DOMAIN_RANGE = worker_domains(_DOMAIN_RANGE, int(os.environ["PYTEST_XDIST_WORKER"][2:]),
                                    int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+_SRC = Path(__file__).resolve().parents[2] / "src"
 _DOMAINS = itertools.count((os.getpid() * 7) % (_DOMAIN_RANGE[1] - _DOMAIN_RANGE[0] + 1))
 
 
@@ -102,7 +103,13 @@ def domain_id() -> int:
 @pytest.fixture
 def ros_env(domain_id) -> dict:
     env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
+    # the nodes run the installed console scripts; of PYTHONPATH only this checkout's own package
+    # folders (src/<package>) go through, so that a checkout whose venv holds another checkout's
+    # installed copy (a git worktree) can run its ROS tests against its own code
+    own = [p for p in env.pop("PYTHONPATH", "").split(os.pathsep)
+           if p and Path(p).resolve().parent == _SRC]
+    if own:
+        env["PYTHONPATH"] = os.pathsep.join(own)
     env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                RCUTILS_COLORIZED_OUTPUT="0", PYTHONUNBUFFERED="1")
     return env

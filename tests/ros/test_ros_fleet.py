@@ -361,3 +361,98 @@ def test_an_interrupted_fleet_run_keeps_the_fleets_counts(stack, tmp_path):
     assert 60 <= res["steps"] < 600
     assert res["fleet"]["goals_sent"] >= 2, res.get("fleet")
     assert "fleet: " in proc.output() and "goals sent" in proc.output()
+
+
+def start_amcl_like_fakes(stack, tmp_path, peer, robots, **fake):
+    """fake_robots in pose_mode amcl (as Nav2 robots: latched amcl_pose, published on motion
+    only; goal_pose read volatile, as bt_navigator reads it), waited for until every robot is
+    localised, i.e. its latched first pose is there. -> (arrivals path, poses heard per robot)."""
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    from patrol_msgs_py.ros import qos
+
+    arrivals = tmp_path / "arrivals.json"
+    heard: dict[int, list[tuple[float, float]]] = {r: [] for r in range(robots)}
+    for r in range(robots):
+        peer.node.create_subscription(
+            PoseWithCovarianceStamped, f"/robot_{r}/amcl_pose",
+            lambda m, r=r: heard[r].append((m.pose.pose.position.x, m.pose.pose.position.y)),
+            qos.POSE_LATCHED)
+    proc = stack.node("fake", **{"map": "grid", "robots": robots, "step_duration": STEP, "pose_rate": 50.0,
+                                 "pose_mode": "amcl", "arrivals_output": str(arrivals), **fake})
+    peer.spin_until(lambda: all(heard.values()) or not proc.alive(), 60, "the stand-ins' first poses", stack)
+    assert proc.alive(), proc.output()
+    return arrivals, heard
+
+
+@pytest.mark.timeout(150)
+def test_amcl_like_robots_localised_before_the_fleet_node_and_policy_nodes_late(stack, tmp_path, peer):
+    """Nav2's usual order: the robots are up and localised (AMCL has published its one latched
+    pose each; standing, they publish no more) before the fleet node starts, 1 m off their start
+    nodes; the policy nodes come after several pose_timeouts. The fleet node gets each latched
+    pose, sends each robot to its start node through the volatile goal readers, starts, and the
+    run completes: every goal got through (no resend), nobody was lost, the visits are the
+    stand-ins' arrivals robot by robot."""
+    from patrol_sim.engine import draw_start_nodes
+
+    grid, n, steps = load_map("grid"), 2, 30
+    out = tmp_path / "run.json"
+    stack.node("coordinator")
+    metrics = stack.node("metrics", output=str(out), exit_after_run=True)
+    arrivals, heard = start_amcl_like_fakes(stack, tmp_path, peer, n, start_offset=1.0)
+    start = draw_start_nodes(grid.num_patrol, n, 0)
+    peer.spin(0.5)
+    for r in range(n):  # one pose each, and nothing more while they stand
+        assert heard[r] == [pytest.approx((grid.coords[start[r]][0] + 1.0, grid.coords[start[r]][1]))], heard
+    fleet_proc = stack.node("fleet", map="grid", robots=n, step_duration=STEP, duration=steps * STEP,
+                            trace=True, pose_timeout=0.5)
+    wait_for(lambda: "every robot is at its start node" in fleet_proc.output(), 60,
+             "the robots at their start nodes", stack)
+    time.sleep(1.2)  # more than two pose_timeouts of standing robots before any policy node
+    stack.team(n, policy="cyclic")
+    peer.spin_until(out.exists, 90, "the results file", stack)
+    assert metrics.wait(timeout=15) == 0, metrics.output()
+    res = read_results(out)
+    fake = stop_and_read_arrivals(stack, arrivals)
+    fleet = res["fleet"]
+    assert res["steps"] == steps and res["start_nodes"] == start
+    assert (fleet["lost"], fleet["resends"], fleet["dropped_goals"]) == (0, 0, 0), fleet
+    assert fleet["goals_sent"] == fleet["decisions"] + n  # the approaches, then one per decision
+    by_robot = visits_by_robot(fleet["visits"])
+    for r in range(n):
+        assert fake[r][0] == start[r]  # the approach, before t = 0: no visit
+        assert len(by_robot[r]) >= 2 and fake[r][1:1 + len(by_robot[r])] == by_robot[r], (fake, by_robot)
+    text = fleet_proc.output()
+    assert all(f"robot {r}: latched poses (AMCL-like" in text for r in range(n))
+    assert "no pose for" not in text
+
+
+@pytest.mark.timeout(150)
+def test_amcl_like_robot_whose_goals_are_aborted_is_recovered_by_the_goal_timeouts(stack, tmp_path, peer):
+    """AMCL-like stand-ins, every node started at once (whether the robots are localised before
+    or after the fleet node is up is left to chance); robot 1 aborts every goal it gets in the
+    2 s after its 1st arrival, standing at that node and so publishing nothing. It is not lost:
+    its goal is resent after 1.5 x the edge's 0.9 s (aborted again), dropped after as long
+    again, and the robot decides again from the node it stands at; that goal is taken and it
+    patrols on."""
+    grid, n = load_map("grid"), 3
+    out, arrivals, _metrics, _fleet = start_fleet(
+        stack, tmp_path, n, 6.0, policy="cyclic", fleet={"goal_timeout_factor": 1.5, "goal_timeout_min": 0.2},
+        fake={"pose_mode": "amcl", "faults": "1:abort:1:2.0"})
+    peer.spin_until(out.exists, 90, "the results file", stack)
+    fleet = read_results(out)["fleet"]
+    fake_proc = next(p for p in stack.procs if p.label.startswith("fake"))
+    assert fake_proc.stop() == 0, fake_proc.output()
+    aborted = json.loads(arrivals.read_text())["aborted"]
+    assert (fleet["lost"], fleet["rejoined"]) == (0, 0), fleet
+    ev = [e for e in fleet["events"] if e["robot"] == 1]
+    assert [e["event"] for e in ev] == ["resent", "dropped_goal"], fleet["events"]
+    resent, drop = ev
+    assert drop["node"] == resent["node"] and drop["t"] - resent["t"] >= 13  # 1.5 x 0.9 s
+    # the stand-in aborted exactly that goal and its resend
+    assert [(r, k) for r, k, _ in aborted] == [(1, drop["node"])] * 2, aborted
+    visits1 = [(t, v) for t, r, v in fleet["visits"] if r == 1]
+    stood_at = visits1[0][1]
+    after = [v for t, v in visits1 if t > drop["t"]]
+    assert after and grid.is_neighbour(stood_at, after[0])  # it decided again from where it stood
+    assert [v for v in fleet["visits"] if v[1] != 1 and v[0] > resent["t"]]  # the others went on

@@ -306,7 +306,10 @@ class FleetNode(Node):
 
     def _check_pose_publishers(self):
         """An on-motion robot is silent when it stands still; it is lost when no publisher of its
-        poses is left (its localisation stopped, or its machine left the network)."""
+        poses is left (its localisation stopped, or its machine left the network). Not after the
+        run: the robots' nodes stopping then is no fault."""
+        if self.state == "ended":
+            return
         for r, s in enumerate(self.fleet.robots):
             if s.on_motion and s.status not in (WAITING, LOST) and \
                     max(sub.get_publisher_count() for sub in self.pose_subs[r]) == 0:
