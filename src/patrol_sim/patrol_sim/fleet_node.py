@@ -37,11 +37,10 @@ import math
 import re
 import secrets
 import time
+from collections import deque
 
 from geometry_msgs.msg import PoseArray, PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
-from collections import deque
-
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -53,7 +52,7 @@ from patrol_msgs_py.protocol import FLOAT32_EXACT, RunInfo, SimStatus, map_docum
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import MarkerBuilder, idleness_msg, pose, poses_msg, sim_time
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
-from patrol_sim.fleet import LOST, POSE_SOURCES, POSE_TYPES, WAITING, Fleet, pose_problem
+from patrol_sim.fleet import LOST, POSE_SOURCES, POSE_TYPES, WAITING, Fleet, Goal, pose_problem
 from patrol_sim.maps import MapError, check_team, load_map
 from patrol_sim.run_host import RunHost
 
@@ -184,7 +183,7 @@ class FleetNode(Node):
         # every robot's has one, and the goal time-out resends a goal lost all the same
         self.pub_goal = [self.create_publisher(PoseStamped, topic_in(ns, p["goal_topic"]), qos.LATCHED)
                          for ns in self.namespaces]
-        self._held: dict[int, object] = {}  # robot -> its goal waiting for a goal reader
+        self._held: dict[int, Goal] = {}  # robot -> its goal waiting for a goal reader
         # poses: two readers per robot, see qos.POSE_STREAM. The latched one does not match a
         # volatile publisher (the stand-ins' continuous poses, odometry): expected, so rclpy's
         # "incompatible QoS" warning is silenced for it. With pose_source continuous there is
