@@ -64,13 +64,17 @@ def _error_lines(text: str) -> list[str]:
 
 @pytest.mark.timeout(180)
 def test_bad_parameters_exit_2_with_one_line(stack):
-    procs = [(stack.node(kind, **params), expect) for kind, params, expect in BAD]
+    cases = [(kind, params, expect) for kind, params, expect in BAD]
     if gat_mat_installed():  # a model file given is read at start-up, not at the first run
-        procs.append((stack.node("policy", robot_id=0, policy="greedy", __ns="/robot_0",
-                                 **{"gat_mat.model": "/nonexistent/m.pt"}),
+        cases.append(("policy", {"robot_id": 0, "policy": "greedy", "__ns": "/robot_0",
+                                 "gat_mat.model": "/nonexistent/m.pt"},
                       "gat_mat: model file '/nonexistent/m.pt' does not exist"))
-    for proc, expect in procs:
-        _check_refused(proc, expect)
+    # a few at a time: some thirty Python processes starting at once on two loaded cores had
+    # kept one inside rclpy's start-up past the deadline
+    for first in range(0, len(cases), 8):
+        procs = [(stack.node(kind, **params), expect) for kind, params, expect in cases[first:first + 8]]
+        for proc, expect in procs:
+            _check_refused(proc, expect)
     # Those refused at start-up are gone before the ones that need a run to be refused join the
     # domain: some thirty participants discovering each other at once on two loaded cores could
     # keep a late node from matching the sim's run description within the deadline.
