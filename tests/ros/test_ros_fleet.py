@@ -281,13 +281,20 @@ def test_use_sim_time_idleness_follows_the_simulated_clock(stack, tmp_path, peer
     from patrol_msgs_py.protocol import parse_idleness_label
     from patrol_msgs_py.ros import qos
 
+    from geometry_msgs.msg import PoseArray
+
     steps_seen: list[tuple[float, int, float]] = []  # (wall, step, sim time when it arrived)
     sim = [1000.0]
+    pose_stamps: list[tuple[float, float]] = []  # (stamp, sim time when it arrived)
     pub_clock = peer.node.create_publisher(Clock, names.CLOCK, qos.LATEST)
     peer.node.create_subscription(
         Float32MultiArray, names.IDLENESS,
         lambda m: steps_seen.append((time.monotonic(), parse_idleness_label(m.layout.dim[0].label), sim[0])),
         qos.STEP_STREAM)
+    peer.node.create_subscription(
+        PoseArray, names.ROBOT_POSES,
+        lambda m: pose_stamps.append((m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, sim[0])),
+        qos.LATEST)
 
     def clock_for(wall_s: float, speed: float):
         end = time.monotonic() + wall_s
@@ -319,6 +326,8 @@ def test_use_sim_time_idleness_follows_the_simulated_clock(stack, tmp_path, peer
     start_sim = next(s for w, t, s in steps_seen if t == 0)
     assert all(t * STEP <= s - start_sim + 0.2 for _, t, s in steps_seen)
     assert read_results(out)["steps"] == 120
+    # the poses for RViz carry the ROS clock's time (here /clock's, from 1000 s), not sim time
+    assert pose_stamps and all(1000.0 <= stamp <= arrived + 0.05 for stamp, arrived in pose_stamps)
 
 
 @pytest.mark.timeout(120)

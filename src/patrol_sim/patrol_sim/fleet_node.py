@@ -50,7 +50,7 @@ from visualization_msgs.msg import MarkerArray
 from patrol_msgs_py import names
 from patrol_msgs_py.protocol import FLOAT32_EXACT, RunInfo, SimStatus, map_document, team_of
 from patrol_msgs_py.ros import qos
-from patrol_msgs_py.ros.codecs import MarkerBuilder, idleness_msg, pose, poses_msg, sim_time
+from patrol_msgs_py.ros.codecs import MarkerBuilder, idleness_msg, pose, poses_msg
 from patrol_msgs_py.ros.runtime import ConfigError, DropLog, ParamSpec, declare_parameters, main_entry
 from patrol_sim.fleet import LOST, POSE_SOURCES, POSE_TYPES, WAITING, Fleet, Goal, pose_problem
 from patrol_sim.maps import MapError, check_team, load_map
@@ -385,7 +385,9 @@ class FleetNode(Node):
         if not force and now - self._last_viz < self._viz_period:
             return
         self._last_viz = now
-        stamp = sim_time(t, self.p["step_duration"])
+        # the ROS clock's now, where sim_node stamps its sim time: these are poses of the world
+        # at this moment, which tf2 and RViz look up at their stamp in any fixed frame
+        stamp = self.get_clock().now().to_msg()
         poses = [(s.xy[0], s.xy[1], 0.0) if math.isfinite(s.xy[0]) else (0.0, 0.0, 0.0)
                  for s in self.fleet.robots]  # before its first pose a robot shows at the origin
         self.pub_poses.publish(poses_msg(poses, self.frame, stamp))
