@@ -4,6 +4,11 @@ A module of its own (not conftest.py) so that test files can import it by a name
 folder uses: `pytest tests/policy tests/ros` then collects both folders.
 """
 
+import contextlib
+import io
+import os
+import subprocess
+
 import numpy as np
 import torch
 
@@ -76,3 +81,26 @@ def plugin_probs(grid, path, seed=7, **params):
     r = eng.order.arrange(eng.deciding())[0]
     pol = make_policy("gat_mat", grid, r, 3, 0, {"model": path, **params})
     return pol, pol.probabilities(eng.observation(), eng.travelling_buffer())
+
+
+def patrol_here(*args, cwd=None) -> subprocess.CompletedProcess:
+    """`patrol ARGS` run in this process as its console script runs it (`patrol_sim.cli.main`),
+    returning what `subprocess.run(capture_output=True, text=True)` would. A command that
+    trains pays torch's start-up (its imports and the optimiser's first step, about 5 s) once
+    per test process rather than once per command. torch's thread count, which `patrol train
+    --threads` sets, is put back afterwards. test_training.py runs the console script itself."""
+    from patrol_sim.cli import main
+
+    argv = [str(a) for a in args]
+    out, err = io.StringIO(), io.StringIO()
+    threads = torch.get_num_threads()
+    try:
+        with (contextlib.chdir(cwd or os.getcwd()), contextlib.redirect_stdout(out),
+              contextlib.redirect_stderr(err)):
+            try:
+                rc = main(argv)
+            except SystemExit as exc:  # argparse's errors and --help
+                rc = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    finally:
+        torch.set_num_threads(threads)
+    return subprocess.CompletedProcess(["patrol", *argv], rc, out.getvalue(), err.getvalue())

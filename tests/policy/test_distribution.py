@@ -5,8 +5,6 @@ minibatches that mix maps and team sizes, resume, per-family log columns, --init
 import csv
 import math
 import statistics
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +25,8 @@ from patrol_policy.plugin import resolve_model
 from patrol_policy.ppo import PPOConfig, RolloutPart, Trainer
 from patrol_policy.vec_env import Rollout
 
-PATROL = str(Path(sys.executable).parent / "patrol")
+from policy_support import patrol_here
+
 
 SMALL = dict(map="", families="office,tree", nodes_min=10, nodes_max=20, robots=2, robots_max=3,
              map_pool=4, seed=3, num_envs=4, steps=100, threads=1)
@@ -202,7 +201,7 @@ def test_bundled_models_load_by_name_and_an_unknown_name_is_one_line():
 
 
 def _patrol(*args, cwd):
-    return subprocess.run([PATROL, *map(str, args)], capture_output=True, text=True, cwd=cwd)
+    return patrol_here(*args, cwd=cwd)
 
 
 def test_train_command_over_families_with_init(tmp_path):

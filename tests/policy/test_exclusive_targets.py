@@ -2,9 +2,6 @@
 to, unless it has no other move; in the network, its numpy mirror, the plugin and training."""
 
 import re
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,9 +16,8 @@ from patrol_policy.features import decision_inputs, map_context
 from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
 from patrol_policy.ppo import PPOConfig, Trainer
 
-from policy_support import make_net, model_file, plugin_probs, random_decisions
+from policy_support import make_net, model_file, patrol_here, plugin_probs, random_decisions
 
-PATROL = str(Path(sys.executable).parent / "patrol")
 
 
 def test_unclaimed_slots_by_hand():
@@ -155,7 +151,7 @@ def test_train_command_stores_the_rule_and_keeps_it_on_resume(tmp_path):
     out = tmp_path / "t.pt"
     args = ["train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
             "--steps", "60", "--seed", "5", "--out", str(out), "--no-progress"]
-    proc = subprocess.run([PATROL, *args, "--targets", "exclusive"], capture_output=True, text=True)
+    proc = patrol_here(*args, "--targets", "exclusive")
     assert proc.returncode == 0, proc.stderr
     net, meta = load_model(out)
     assert net.cfg.exclusive_targets and "targets" not in meta
@@ -165,10 +161,9 @@ def test_train_command_stores_the_rule_and_keeps_it_on_resume(tmp_path):
     # a model trained shared, calibrated afterwards to run exclusive (no episodes left)
     plain = tmp_path / "p.pt"
     args[-2] = str(plain)
-    assert subprocess.run([PATROL, *args], capture_output=True).returncode == 0
-    proc = subprocess.run([PATROL, *args[:-3], "--resume", str(plain), "--out", str(plain),
-                           "--default-targets", "exclusive", "--no-progress"],
-                          capture_output=True, text=True)
+    assert patrol_here(*args).returncode == 0
+    proc = patrol_here(*args[:-3], "--resume", str(plain), "--out", str(plain),
+                       "--default-targets", "exclusive", "--no-progress")
     assert proc.returncode == 0, proc.stderr
     assert re.match(r"trained 0 episodes in \d+ s \(2 in all, ", proc.stdout), proc.stdout
     net, meta = load_model(plain)
@@ -176,11 +171,10 @@ def test_train_command_stores_the_rule_and_keeps_it_on_resume(tmp_path):
     spec = resolve_policies([f"gat_mat:model={plain}"])[0]
     assert spec.build(load_map("grid"), 3, 0)[0].exclusive
     # a later metadata rewrite keeps it
-    proc = subprocess.run([PATROL, *args[:-3], "--resume", str(plain), "--out", str(plain),
-                           "--default-temperature", "0.5", "--no-progress"],
-                          capture_output=True, text=True)
+    proc = patrol_here(*args[:-3], "--resume", str(plain), "--out", str(plain),
+                       "--default-temperature", "0.5", "--no-progress")
     assert proc.returncode == 0, proc.stderr
     _, meta = load_model(plain)
     assert meta["targets"] == "exclusive" and meta["temperature"] == 0.5
-    bad = subprocess.run([PATROL, *args, "--targets", "some"], capture_output=True, text=True)
+    bad = patrol_here(*args, "--targets", "some")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and "--targets" in bad.stderr

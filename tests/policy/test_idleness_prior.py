@@ -14,7 +14,7 @@ from patrol_sim.tour import ideal_revisit_interval
 
 from patrol_policy.checkpoint import load_model, read_checkpoint
 
-from policy_support import deciding_robot, model_file
+from policy_support import deciding_robot, model_file, patrol_here
 
 PATROL = str(Path(sys.executable).parent / "patrol")
 
@@ -102,7 +102,7 @@ def test_train_stores_the_default_weight_and_a_resume_keeps_it(tmp_path):
     out = tmp_path / "t.pt"
     base = ["train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
             "--steps", "40", "--seed", "5", "--no-progress"]
-    run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
+    run = lambda *extra: patrol_here(*base, *extra)
     proc = run("--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert "idleness_weight" not in load_model(out)[1]
@@ -205,7 +205,7 @@ def test_train_with_the_prior_records_it_and_a_resume_keeps_it(tmp_path):
     out = tmp_path / "k.pt"
     base = ["train", "--map", "grid", "--robots", "3", "--episodes", "6", "--envs", "2",
             "--steps", "40", "--seed", "5", "--no-progress"]
-    run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
+    run = lambda *extra: patrol_here(*base, *extra)
     config = lambda path: read_checkpoint(path)["train"]["config"]
     proc = run("--idleness-weight", "2.5", "--stop-after", "2", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
@@ -230,7 +230,7 @@ def test_train_with_the_prior_records_it_and_a_resume_keeps_it(tmp_path):
 def test_a_fine_tuning_keeps_a_trained_prior_and_says_when_it_leaves_a_decoding_one_out(tmp_path):
     base = ["train", "--map", "strip", "--robots", "2", "--episodes", "2", "--envs", "2",
             "--steps", "40", "--seed", "5", "--no-progress"]
-    run = lambda *extra: subprocess.run([PATROL, *base, *extra], capture_output=True, text=True)
+    run = lambda *extra: patrol_here(*base, *extra)
     proc = run("--init", "universal", "--out", str(tmp_path / "a.pt"))
     assert proc.returncode == 0, proc.stderr
     assert "decodes with idleness_weight 16" in proc.stderr

@@ -1,9 +1,6 @@
 """A model's calibrated default temperature, and the adaptive entropy bonus."""
 
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,9 +11,8 @@ from patrol_sim.policy import PolicyError
 from patrol_policy.checkpoint import load_model
 from patrol_policy.ppo import PPOConfig, adapt_ent_coef
 
-from policy_support import model_file, plugin_probs as _probs
+from policy_support import model_file, patrol_here, plugin_probs as _probs
 
-PATROL = str(Path(sys.executable).parent / "patrol")
 
 
 def test_model_temperature_is_the_default_and_an_explicit_one_wins(tmp_path, grid):
@@ -82,22 +78,19 @@ def test_train_stores_dense_team_temperatures_and_a_resume_keeps_them(tmp_path):
     out = tmp_path / "d.pt"
     args = ["train", "--map", "grid", "--robots", "3", "--episodes", "2", "--envs", "2",
             "--steps", "40", "--seed", "5", "--no-progress"]
-    proc = subprocess.run([PATROL, *args, "--out", str(out), "--default-temperature-below",
-                           "80:4", "--default-temperature-below", "50:2"],
-                          capture_output=True, text=True)
+    proc = patrol_here(*args, "--out", str(out), "--default-temperature-below", "80:4",
+                       "--default-temperature-below", "50:2")
     assert proc.returncode == 0, proc.stderr
     _, meta = load_model(out)
     assert meta["temperature_below"] == [[50.0, 2.0], [80.0, 4.0]]  # sorted by R
-    proc = subprocess.run([PATROL, *args, "--resume", str(out), "--out", str(out),
-                           "--default-temperature", "0.7"], capture_output=True, text=True)
+    proc = patrol_here(*args, "--resume", str(out), "--out", str(out), "--default-temperature", "0.7")
     assert proc.returncode == 0, proc.stderr
     _, meta = load_model(out)
     assert meta["temperature_below"] == [[50.0, 2.0], [80.0, 4.0]] and meta["temperature"] == 0.7
     for bad, says in ((["40"], "expected R:T"), (["40:0"], "positive"),
                       (["40:2", "40:4"], "one R twice")):
         flags = [a for value in bad for a in ("--default-temperature-below", value)]
-        proc = subprocess.run([PATROL, *args, "--out", str(tmp_path / "bad.pt"), *flags],
-                              capture_output=True, text=True)
+        proc = patrol_here(*args, "--out", str(tmp_path / "bad.pt"), *flags)
         assert proc.returncode == 2 and says in proc.stderr, (bad, proc.stderr)
         assert "Traceback" not in proc.stderr and not (tmp_path / "bad.pt").exists()
 
@@ -119,7 +112,7 @@ def test_train_stores_the_default_temperature_and_adapts_the_bonus(tmp_path):
     args = ["train", "--map", "grid", "--robots", "3", "--episodes", "4", "--envs", "2",
             "--steps", "60", "--seed", "5", "--target-entropy", "0.3", "--ent-coef", "0.05",
             "--out", str(out), "--no-progress"]
-    proc = subprocess.run([PATROL, *args], capture_output=True, text=True)
+    proc = patrol_here(*args)
     assert proc.returncode == 0, proc.stderr
     _, meta = load_model(out)
     assert "temperature" not in meta
@@ -129,9 +122,8 @@ def test_train_stores_the_default_temperature_and_adapts_the_bonus(tmp_path):
     assert float(rows[0]["ent_coef"]) == pytest.approx(0.05)
     assert float(rows[1]["ent_coef"]) < 0.05
     # calibrate afterwards: resume with no episodes left, store the temperature
-    proc = subprocess.run([PATROL, *args[:-3], "--resume", str(out), "--out", str(out),
-                           "--default-temperature", "1.5", "--no-progress"],
-                          capture_output=True, text=True)
+    proc = patrol_here(*args[:-3], "--resume", str(out), "--out", str(out),
+                       "--default-temperature", "1.5", "--no-progress")
     assert proc.returncode == 0, proc.stderr
     _, meta2 = load_model(out)
     assert meta2["temperature"] == 1.5 and meta2["episodes"] == 4

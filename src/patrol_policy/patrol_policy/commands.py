@@ -345,7 +345,7 @@ def _run_train(args):
         print(f"note: the --init model decodes with idleness_weight {init_prior:g}; this "
               f"training runs the network alone (--idleness-weight {init_prior:g} trains with "
               "its prior)", file=sys.stderr)
-    command = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = "patrol " + " ".join(shlex.quote(a) for a in args.argv)
     start, episodes_before = time.perf_counter(), trainer.episodes_done
     last = trainer.train(out, progress=not args.no_progress)
     meta = {"command": command}
@@ -795,7 +795,7 @@ def _run_calibrate(args):
     record["model"] = args.model or source.stem
     # every candidate ran with the model's own idleness prior, which the written file keeps
     record["idleness_weight"] = model_idleness_weight(meta, -1.0)
-    record["command"] = "patrol " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    record["command"] = "patrol " + " ".join(shlex.quote(a) for a in args.argv)
     # the chosen temperature is this map and team's: a dense-team rule would override it
     calibrated = {k: v for k, v in meta.items() if k != "temperature_below"}
     calibrated.update(temperature=result.chosen.temperature, targets=result.chosen.targets,

@@ -99,6 +99,7 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    args.argv = argv  # the command as given, for the files that record it
     if not getattr(args, "run", None):
         parser.print_help()
         return 2
