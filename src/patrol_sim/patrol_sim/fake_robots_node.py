@@ -42,9 +42,9 @@ from patrol_sim.fleet import nearest_node
 from patrol_sim.fleet_node import POSE_MSGS, ROBOT_TOPIC_PARAMS, robot_namespaces, topic_in
 from patrol_sim.files import OutputError, prepare_output_file, write_json_atomic
 from patrol_sim.kinematics import CorridorGraph, KinematicRobot, MotionGate, parse_faults
+from patrol_sim.maps import MapError, check_team, load_map
 
 POSE_MODES = ("continuous", "amcl")
-from patrol_sim.maps import MapError, check_team, load_map
 
 
 def _check_faults(text: str) -> str | None:

@@ -341,7 +341,7 @@ class FleetNode(Node):
         start = self.fleet.start(self._now())
         self.get_logger().info(f"all nodes ready: starting the run at start nodes {start}")
         self.pub_idleness.publish(idleness_msg(0, [0] * self.map.num_patrol))
-        self._publish_viz(0, force=True)
+        self._publish_viz(force=True)
         self._next_round()
 
     def _next_round(self):
@@ -372,7 +372,7 @@ class FleetNode(Node):
         for t, idle in steps:
             self.pub_idleness.publish(idleness_msg(t, idle))
         if steps:
-            self._publish_viz(steps[-1][0], force=self.fleet.done)
+            self._publish_viz(force=self.fleet.done)
         self._flush()
         if self.state == "running":
             if self.fleet.done:
@@ -380,7 +380,7 @@ class FleetNode(Node):
             else:
                 self._next_round()
 
-    def _publish_viz(self, t: int, force: bool = False):
+    def _publish_viz(self, force: bool = False):
         now = time.perf_counter()
         if not force and now - self._last_viz < self._viz_period:
             return
