@@ -31,6 +31,8 @@ def draw_start_nodes(num_patrol: int, robots: int, seed: int) -> list[int]:
 
 def _is_integer(x) -> bool:
     """A Python or numpy integer, not a bool (which Python counts as one)."""
+    if type(x) is int:  # the usual case, and cheap: this runs for every decision
+        return True
     return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
 
 
