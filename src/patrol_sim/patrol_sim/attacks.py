@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from patrol_sim.integers import is_integer
+
 MIN_LEARNING_OPPORTUNITIES = 5
 ATTACK_KEYS = ("random", "random_worst", "timing")
 
@@ -70,7 +72,7 @@ def check_durations(durations) -> list[int]:
     """Attack durations as a sorted list of distinct integers ≥ 1 (ValueError otherwise)."""
     out = []
     for d in durations:
-        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
+        if not is_integer(d) or d < 1:
             raise ValueError(f"attack durations must be integers >= 1 (got {d!r})")
         if d > MAX_DURATION:
             raise ValueError(f"attack duration {d} is over the limit of {MAX_DURATION} (2^63 - 1)")
@@ -98,7 +100,7 @@ def map_default_durations(patrol_map, robots: int) -> list[int]:
 
 def _flatten(intervals, steps: int):
     """All nodes' intervals as flat arrays: interval, node, visit time at its end."""
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+    if not is_integer(steps) or steps < 1:
         raise ValueError(f"steps must be a positive integer (got {steps!r})")
     m = len(intervals)
     if m < 1:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from patrol_sim.integers import is_integer
 from patrol_sim.maps import PatrolMap, check_team
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, IdlenessTracker, Metrics
 from patrol_sim.policy import STREAM_ORDER, STREAM_START, Observation, Policy
@@ -29,15 +30,8 @@ def draw_start_nodes(num_patrol: int, robots: int, seed: int) -> list[int]:
     return [int(x) for x in rng.choice(num_patrol, size=robots, replace=False)]
 
 
-def _is_integer(x) -> bool:
-    """A Python or numpy integer, not a bool (which Python counts as one)."""
-    if type(x) is int:  # the usual case, and cheap: this runs for every decision
-        return True
-    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
-
-
 def check_start_nodes(m: PatrolMap, robots: int, start_nodes) -> list[int]:
-    bad = [x for x in start_nodes if not _is_integer(x)]
+    bad = [x for x in start_nodes if not is_integer(x)]
     if bad:
         raise EngineError(f"start nodes must be integer patrol indices, got {bad[0]!r}")
     nodes = [int(x) for x in start_nodes]
@@ -71,9 +65,9 @@ class Engine:
                  start_nodes=None, order: str = "id", trace: bool = False,
                  bin_width: int = DEFAULT_ENTROPY_BIN):
         check_team(patrol_map, robots)
-        if not _is_integer(steps) or steps < 0:
+        if not is_integer(steps) or steps < 0:
             raise EngineError(f"steps must be an integer >= 0 (got {steps!r})")
-        if not _is_integer(seed) or seed < 0:
+        if not is_integer(seed) or seed < 0:
             raise EngineError(f"seed must be a non-negative integer (got {seed!r})")
         self.map = patrol_map
         self.num_robots = robots
@@ -127,7 +121,7 @@ class Engine:
             raise EngineError(f"robot {robot} out of range 0..{self.num_robots - 1}")
         if self.robot_target[robot] >= 0:
             raise EngineError(f"robot {robot} is travelling and cannot decide at t={self.t}")
-        if not _is_integer(target):
+        if not is_integer(target):
             raise EngineError(f"robot {robot}: target {target!r} is not a patrol node index")
         length = self._travel.get((self.robot_node[robot], int(target)))
         if length is None:

@@ -20,6 +20,8 @@ import networkx as nx
 import numpy as np
 import yaml
 
+from patrol_sim.integers import is_integer
+
 
 class MapError(ValueError):
     """A map that cannot be used; the message is one line naming the file and the problem."""
@@ -391,7 +393,7 @@ def map_yaml(data: dict) -> str:
 
 def check_team(m: PatrolMap, robots: int) -> None:
     """Reject a team that does not fit the map (robots start at distinct patrol nodes)."""
-    if not _is_int(robots) and not isinstance(robots, np.integer):
+    if not is_integer(robots):
         raise MapError(f"robots must be an integer (got {robots!r})")
     if robots < 1:
         raise MapError(f"robots must be at least 1 (got {robots})")

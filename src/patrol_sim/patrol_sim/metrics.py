@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from patrol_sim.integers import is_integer
+
 DEFAULT_ENTROPY_BIN = 10
 
 
@@ -54,7 +56,7 @@ def _entropy_of_counts(counts, total: int) -> float:
 
 
 def check_bin_width(bin_width) -> int:
-    if isinstance(bin_width, bool) or not isinstance(bin_width, (int, np.integer)) or bin_width < 1:
+    if not is_integer(bin_width) or bin_width < 1:
         raise ValueError(f"entropy bin width must be a positive integer (got {bin_width!r})")
     return int(bin_width)
 
@@ -135,11 +137,11 @@ class IdlenessTracker:
 
 def metrics_from_intervals(intervals, steps: int, bin_width: int = DEFAULT_ENTROPY_BIN) -> Metrics:
     """Metrics of a finished run from its per-node interval lists (as in `runs.jsonl`)."""
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+    if not is_integer(steps) or steps < 1:
         raise ValueError(f"steps must be a positive integer (got {steps!r})")
     if not intervals:
         raise ValueError("no patrol nodes")
-    if any(isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1
+    if any(not is_integer(d) or d < 1
            for ivs in intervals for d in ivs):
         raise ValueError("intervals must be positive integers")
     tracker = IdlenessTracker(len(intervals), bin_width)
