@@ -331,21 +331,26 @@ def test_use_sim_time_idleness_follows_the_simulated_clock(stack, tmp_path, peer
 
 
 @pytest.mark.timeout(120)
-def test_patrol_launch_world_fleet_with_stand_ins(stack, tmp_path):
+@pytest.mark.parametrize("poses", [[], ["--pose-mode", "amcl", "--pose-source", "on_motion", "--verbose"]],
+                         ids=["continuous", "amcl"])
+def test_patrol_launch_world_fleet_with_stand_ins(stack, tmp_path, poses):
     """The one command: stand-ins, fleet node and the rest; progress, final metrics and the
-    fleet's counts; run.json with them; exit status 0."""
+    fleet's counts; run.json with them; exit status 0. Also with stand-ins that publish as AMCL
+    does and a fleet node told so: nobody lost, nothing resent."""
     from ros_support import BIN
 
     out = tmp_path / "out"
     proc = stack.command("launch", [BIN / "patrol", "launch", "--world", "fleet", "--fake-robots",
                                     "--map", "grid", "--robots", "2", "--duration", "6",
-                                    "--step-duration", "0.1", "--out", out])
+                                    "--step-duration", "0.1", "--out", out, *poses])
     assert proc.wait(timeout=90) == 0, proc.output()
     text = proc.output()
     res = read_results(out / "run.json")
     visits = sum(len(iv) for iv in res["intervals"])  # (two robots arriving together: one visit)
     assert res["steps"] == 60 and res["fleet"]["arrivals"] >= visits >= 6
     assert "fleet: 6 s in steps of 0.1 s, stand-in robots" in text
+    if poses:  # the nodes were given them (their start-up lines, shown by --verbose)
+        assert "poses amcl;" in text and "source on_motion) on /robot_0/amcl_pose" in text, text
     assert f"final metrics: AGI {res['agi']:.3f}" in text
     f = res["fleet"]
     assert (f"fleet: {f['goals_sent']} goals sent, {f['arrivals']} arrivals, 0 resent, 0 dropped goals, "

@@ -115,6 +115,9 @@ def test_a_policy_node_that_refuses_its_parameters_ends_the_launch(monkeypatch):
     ("fleet.launch.py", {"fake_robots": "yes"}, ["'fake_robots'", "true or false"]),
     ("fleet.launch.py", {"use_sim_time": "on"}, ["'use_sim_time'", "true or false"]),
     ("fleet.launch.py", {"duration": "nan"}, ["'duration'", "number"]),
+    ("fleet.launch.py", {"pose_source": "sometimes"}, ["'pose_source'", "auto, continuous, on_motion"]),
+    ("fleet.launch.py", {"pose_mode": "gps"}, ["'pose_mode'", "continuous, amcl", "gps"]),
+    ("patrol.launch.py", {"order": "alphabetical"}, ["'order'", "id, random"]),
 ])
 def test_a_bad_launch_argument_is_an_error_naming_it(monkeypatch, name, overrides, words):
     with pytest.raises(ValueError) as info:
@@ -133,21 +136,24 @@ def test_launch_arguments_read_as_launch_reads_them(monkeypatch):
 
 def test_fleet_launch_starts_fleet_node_and_stand_ins_or_points_at_nav2_robots(monkeypatch):
     mod, nodes = run_launch_file(monkeypatch, "fleet.launch.py", duration=60, robots=3, policy="gat_mat")
+    _, amcl = run_launch_file(monkeypatch, "fleet.launch.py", pose_mode="amcl")
+    assert params(amcl["fake_robots"][0])["pose_mode"] == "amcl"
     assert sorted(nodes) == ["coordinator_node", "fake_robots", "fleet_node", "metrics_node", "policy_node"]
     fleet, fake = params(nodes["fleet_node"][0]), params(nodes["fake_robots"][0])
     assert fleet["duration"] == 60.0 and fleet["robots"] == 3 and fleet["use_sim_time"] is False
     assert fleet["step_duration"] == fake["step_duration"] == 0.25
     assert fleet["namespace_pattern"] == fake["namespace_pattern"] == "/robot_{i}"
+    assert fleet["pose_source"] == "auto" and fake["pose_mode"] == "continuous"
     for name in ("metrics_node", "fleet_node", "fake_robots", "coordinator_node"):
         assert type(nodes[name][0].kwargs["on_exit"]).__name__ == "Shutdown", name
     # Nav2 robots: no stand-ins; namespaces /robot1.., the simulated clock
     _, nodes = run_launch_file(monkeypatch, "fleet.launch.py", fake_robots="false", robots=2,
                                namespace_pattern="/robot{i}", namespace_first=1, use_sim_time="true",
-                               pose_type="Odometry", pose_topic="odom", rviz="true")
+                               pose_type="Odometry", pose_topic="odom", pose_source="on_motion", rviz="true")
     assert "fake_robots" not in nodes and "sim_node" not in nodes
     fleet = params(nodes["fleet_node"][0])
-    assert (fleet["namespace_pattern"], fleet["namespace_first"], fleet["use_sim_time"],
-            fleet["pose_type"], fleet["pose_topic"]) == ("/robot{i}", 1, True, "Odometry", "odom")
+    assert (fleet["namespace_pattern"], fleet["namespace_first"], fleet["use_sim_time"], fleet["pose_type"],
+            fleet["pose_topic"], fleet["pose_source"]) == ("/robot{i}", 1, True, "Odometry", "odom", "on_motion")
     assert nodes["rviz2"][0].kwargs["cmd"] == ["rviz2", "-d", "/share/patrol_sim/config/patrol.rviz",
                                                "--ros-args", "-p", "use_sim_time:=true"]
     for name in ("coordinator_node", "metrics_node", "policy_node"):  # every node, as Nav2 does

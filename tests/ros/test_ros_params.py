@@ -143,6 +143,8 @@ def _patrol(*args, timeout=120):
     (["--world", "fleet", "--namespace-pattern", "/robot"], "must contain '{i}' exactly once"),
     (["--world", "fleet", "--duration", "0.1"], "--duration 0.1 is less than one step of 0.25 s"),
     (["--world", "fleet", "--pose-type", "Twist"], "--pose-type: invalid choice: 'Twist'"),
+    (["--world", "fleet", "--pose-source", "sometimes"], "--pose-source: invalid choice: 'sometimes'"),
+    (["--world", "fleet", "--fake-robots", "--pose-mode", "gps"], "--pose-mode: invalid choice: 'gps'"),
     # a fleet run lasts --duration: a horizon or a rate given with it would be ignored
     (["--world", "fleet", "--steps", "100"], "--steps: not with --world fleet"),
     (["--world", "fleet", "--rate", "5"], "--rate: not with --world fleet"),

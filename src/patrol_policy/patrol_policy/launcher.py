@@ -28,6 +28,8 @@ from pathlib import Path
 from patrol_sim.cli import CLIError
 from patrol_sim.commands import (add_attack_argument, add_run_arguments, int_list, load_team_map,
                                  positive_int)
+from patrol_sim.fleet import POSE_SOURCES
+from patrol_sim.kinematics import POSE_MODES
 
 
 def _float_at_least(lo: float, strict: bool):
@@ -96,6 +98,10 @@ def launch_command(sub, name):
     fleet.add_argument("--pose-type", default="PoseWithCovarianceStamped",
                        choices=("PoseWithCovarianceStamped", "Odometry", "PoseStamped"),
                        help="pose message type (default PoseWithCovarianceStamped)")
+    fleet.add_argument("--pose-source", default="auto", choices=POSE_SOURCES,
+                       help="what a robot's silence means: continuous (lost after --pose-timeout), "
+                            "on_motion (AMCL: lost only with no pose publisher left), auto (on_motion "
+                            "for latched poses; default)")
     fleet.add_argument("--goal-topic", default="goal_pose", help="goal topic per robot (default goal_pose)")
     fleet.add_argument("--frame-id", default="", help="frame of goals and poses (default: the map's)")
     fleet.add_argument("--use-sim-time", action="store_true", help="follow /clock (Gazebo)")
@@ -103,6 +109,8 @@ def launch_command(sub, name):
                        help="stand-ins: m/s (default 0 = the map's pace: an edge of w steps takes w steps)")
     fleet.add_argument("--noise", type=_float_at_least(0.0, False), default=0.0,
                        help="stand-ins: standard deviation (m) of their poses (default 0)")
+    fleet.add_argument("--pose-mode", default="continuous", choices=POSE_MODES,
+                       help="stand-ins: continuous (20 Hz; default) or amcl (latched, on motion, as AMCL)")
     p.add_argument("--verbose", action="store_true", help="show every log line of every node")
     p.set_defaults(run=run_launch)
 
@@ -171,13 +179,13 @@ def fleet_nodes(args, map_arg: str):
         shared["frame_id"] = args.frame_id
     nodes = []
     if args.fake_robots:
-        fake = {**shared, "speed": args.speed, "noise": args.noise}
+        fake = {**shared, "speed": args.speed, "noise": args.noise, "pose_mode": args.pose_mode}
         if args.start_nodes:
             fake["start_nodes"] = args.start_nodes
         nodes.append(NodeProcess("fake_robots", [find_executable("patrol_sim", "fake_robots"),
                                                  *ros_args(fake)], "robots"))
     fleet = {**shared, "duration": args.duration, "pose_timeout": args.pose_timeout,
-             "goal_timeout_factor": args.goal_timeout_factor}
+             "goal_timeout_factor": args.goal_timeout_factor, "pose_source": args.pose_source}
     nodes.append(NodeProcess("fleet_node", [find_executable("patrol_sim", "fleet_node"),
                                             *ros_args(fleet)], "sim"))
     return nodes

@@ -8,14 +8,18 @@ Starts fleet_node (in sim_node's place), coordinator_node, metrics_node, one pol
 robot and, with `fake_robots:=true` (the default), kinematic stand-in robots. For Nav2 robots
 set `fake_robots:=false` and point the fleet node at them: `namespace_pattern` /
 `namespace_first` (Nav2's multi-robot examples: /robot1, /robot2, ...), `goal_topic`
-(goal_pose), `pose_topic` / `pose_type` (amcl_pose, PoseWithCovarianceStamped), `frame_id`
-(map), `use_sim_time:=true` under Gazebo; see docs/fleet.md. A finite run (duration > 0) ends
-the launch once its results are written, with status 0, as patrol.launch.py does; so does the
-exit of fleet_node, the coordinator, the stand-ins or a policy node that refused its parameters.
+(goal_pose), `pose_topic` / `pose_type` (amcl_pose, PoseWithCovarianceStamped), `pose_source`
+(auto: latched AMCL poses are on-motion), `frame_id` (map), `use_sim_time:=true` under Gazebo;
+see docs/fleet.md. `pose_mode:=amcl` makes the stand-ins publish as AMCL does. A finite run
+(duration > 0) ends the launch once its results are written, with status 0, as
+patrol.launch.py does; so does the exit of fleet_node, the coordinator, the stand-ins or a
+policy node that refused its parameters.
 """
 
-from patrol_sim.launch_support import (COMMON_ARGUMENTS, launch_bool, launch_description,
-                                       launch_number, required, stack_nodes)
+from patrol_sim.fleet import POSE_SOURCES
+from patrol_sim.kinematics import POSE_MODES
+from patrol_sim.launch_support import (COMMON_ARGUMENTS, launch_bool, launch_choice,
+                                       launch_description, launch_number, required, stack_nodes)
 
 ARGUMENTS = {
     **COMMON_ARGUMENTS,
@@ -29,11 +33,15 @@ ARGUMENTS = {
     "goal_topic": ("goal_pose", "goal topic in each robot namespace"),
     "pose_topic": ("amcl_pose", "pose topic in each robot namespace"),
     "pose_type": ("PoseWithCovarianceStamped", "PoseWithCovarianceStamped, Odometry or PoseStamped"),
+    "pose_source": ("auto", "what a robot's silence means: continuous (lost after pose_timeout), "
+                    "on_motion (as AMCL: lost only with no pose publisher left) or auto "
+                    "(on_motion for latched poses)"),
     "frame_id": ("", "frame of goals and poses; empty = the map's frame_id"),
     "use_sim_time": ("false", "every node follows /clock (Gazebo) instead of the system clock"),
     "fake_robots": ("true", "start kinematic stand-in robots (false: drive real / Nav2 robots)"),
     "speed": ("0.0", "stand-ins: m/s; 0 = the map's pace (edge length x step_duration s)"),
     "noise": ("0.0", "stand-ins: standard deviation (m) of their poses"),
+    "pose_mode": ("continuous", "stand-ins: continuous (20 Hz) or amcl (latched, on motion, as AMCL)"),
 }
 
 SHARED = ("map", "robots", "seed", "step_duration", "arrival_radius", "namespace_pattern",
@@ -52,13 +60,15 @@ def nodes(arg):
     sim_time = launch_bool("use_sim_time", arg("use_sim_time"))
     shared = {k: value(k) for k in SHARED}
     fleet = {**shared, "duration": value("duration"), "pose_timeout": value("pose_timeout"),
-             "goal_timeout_factor": value("goal_timeout_factor"), "use_sim_time": sim_time}
+             "goal_timeout_factor": value("goal_timeout_factor"), "use_sim_time": sim_time,
+             "pose_source": launch_choice("pose_source", arg("pose_source"), POSE_SOURCES)}
     actions = stack_nodes(arg, finite=value("duration") > 0, use_sim_time=sim_time)
     actions.append(Node(package="patrol_sim", executable="fleet_node", output="screen",
                         parameters=[fleet], on_exit=required("fleet_node")))
     if launch_bool("fake_robots", arg("fake_robots")):
         actions.append(Node(package="patrol_sim", executable="fake_robots", output="screen",
                             parameters=[{**shared, "speed": value("speed"), "noise": value("noise"),
+                                         "pose_mode": launch_choice("pose_mode", arg("pose_mode"), POSE_MODES),
                                          "use_sim_time": sim_time}],
                             on_exit=required("fake_robots")))
     return actions

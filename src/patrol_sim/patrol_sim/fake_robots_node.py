@@ -41,10 +41,8 @@ from patrol_sim.engine import EngineError, check_start_nodes, draw_start_nodes
 from patrol_sim.fleet import nearest_node
 from patrol_sim.fleet_node import POSE_MSGS, ROBOT_TOPIC_PARAMS, robot_namespaces, topic_in
 from patrol_sim.files import OutputError, prepare_output_file, write_json_atomic
-from patrol_sim.kinematics import CorridorGraph, KinematicRobot, MotionGate, parse_faults
+from patrol_sim.kinematics import POSE_MODES, CorridorGraph, KinematicRobot, MotionGate, parse_faults
 from patrol_sim.maps import MapError, check_team, load_map
-
-POSE_MODES = ("continuous", "amcl")
 
 
 def _check_faults(text: str) -> str | None:

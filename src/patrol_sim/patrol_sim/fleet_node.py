@@ -220,7 +220,8 @@ class FleetNode(Node):
             f"map {self.map.name} ({self.map.num_patrol} patrol nodes, frame {self.frame}), "
             f"{self.n} robots at {self.namespaces[0]}..{self.namespaces[-1]}, "
             f"T = {steps or 'unbounded'} steps of {p['step_duration']:g} s; goals on "
-            f"{topic_in(self.namespaces[0], p['goal_topic'])}, poses ({p['pose_type']}) on "
+            f"{topic_in(self.namespaces[0], p['goal_topic'])}, poses ({p['pose_type']}, source "
+            f"{p['pose_source']}) on "
             f"{topic_in(self.namespaces[0], p['pose_topic'])}; waiting for every robot's pose")
 
     def _now(self) -> float:

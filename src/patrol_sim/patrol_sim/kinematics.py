@@ -119,6 +119,11 @@ class KinematicRobot:
         return bool(self.route)
 
 
+# How the stand-ins publish poses: `continuous` at a steady rate, or `amcl` as AMCL does (a
+# latched first pose, then one per MotionGate step of motion).
+POSE_MODES = ("continuous", "amcl")
+
+
 class MotionGate:
     """AMCL's rule for publishing a pose (nav2_amcl: `update_min_d`, `update_min_a`): the first
     pose, then a pose only once the robot has moved more than `min_d` metres or turned more than

@@ -12,7 +12,8 @@ policy node that dies otherwise does not: the coordinator's fallback decides for
 it is back, as it would for a robot on a flaky link.
 
 Launch arguments are read as launch reads them: a boolean is true/false or 1/0 (any case) and
-anything else is an error naming the argument; a number may be given as 3 or 3.0.
+anything else is an error naming the argument; a number may be given as 3 or 3.0; a word with a
+fixed set of values (`order`, `pose_source`, `pose_mode`) must be one of them.
 """
 
 from __future__ import annotations
@@ -67,6 +68,14 @@ def launch_number(name: str, text: str, kind: type):
     raise ValueError(f"launch argument '{name}': expected {what}, got {text!r}")
 
 
+def launch_choice(name: str, text: str, choices: tuple[str, ...]) -> str:
+    """A launch argument that takes one of `choices`, checked before any node starts."""
+    value = text.strip()
+    if value not in choices:
+        raise ValueError(f"launch argument '{name}': expected one of {', '.join(choices)}, got {text!r}")
+    return value
+
+
 def required(what: str):
     """on_exit for a node the run needs: its exit ends the launch."""
     from launch.actions import Shutdown
@@ -92,6 +101,8 @@ def stack_nodes(arg: Callable[[str], str], finite: bool, use_sim_time: bool = Fa
     from launch.actions import ExecuteProcess, Shutdown
     from launch_ros.actions import Node
 
+    from patrol_sim.engine import ORDERS
+
     clock = {"use_sim_time": True} if use_sim_time else {}
     robots = launch_number("robots", arg("robots"), int)
     actions = []
@@ -102,7 +113,7 @@ def stack_nodes(arg: Callable[[str], str], finite: bool, use_sim_time: bool = Fa
                             parameters=[{"robot_id": r, "policy": name, **plugin, **clock}],
                             on_exit=_ends_the_launch_if_refused))
     actions.append(Node(package="patrol_policy", executable="coordinator_node", output="screen",
-                        parameters=[{"order": arg("order"), "decision_timeout": launch_number(
+                        parameters=[{"order": launch_choice("order", arg("order"), ORDERS), "decision_timeout": launch_number(
                             "decision_timeout", arg("decision_timeout"), float), **clock}],
                         on_exit=required("coordinator_node")))
     actions.append(Node(package="patrol_sim", executable="metrics_node", output="screen",
