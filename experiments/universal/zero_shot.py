@@ -13,7 +13,10 @@ Their generated maps come from the five families of the universal training (`SET
 fixed before the `wing` family was added. Two more sets have wing maps: `validation-wing`
 (map seed 777: 50 nodes with N = 4, 20 nodes with N = 2), for choosing among models trained
 with wing maps, and `wing`, a diagnostic (map seed 31337: 12 nodes with N = 2 and 4, 27 with
-N = 4 and 8, 40 with N = 2 and 4). `validation-dense` (map seed 2718, never used before it)
+N = 4 and 8, 40 with N = 2 and 4). `test-wing` is the zero-shot test of the one family the
+bundled model never trained on, in the test's shapes (map seed 4242: 40 nodes with N = 4, 120
+with N = 8) and 40 nodes with N = 2, the team of the reference maps' 2-robot misses; fixed after
+every choice of the bundled model was made. `validation-dense` (map seed 2718, never used before it)
 has twelve dense teams of every family, ideal revisit intervals R = lap / N of 13-64 steps, for
 choosing a default temperature by R. `--set a,b` takes the cases of both.
 
@@ -76,7 +79,7 @@ TEAMS = (2, 4, 8)
 # the sets' generated maps come from the five families the universal model was trained on; the
 # sets were fixed before the `wing` family existed and stay as they were
 SET_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
-SETS = ("test", "validation", "validation-wing", "validation-dense", "small", "wing")
+SETS = ("test", "test-wing", "validation", "validation-wing", "validation-dense", "small", "wing")
 TEST_MAP_SEED, VALIDATION_MAP_SEED, SMALL_MAP_SEED = 4242, 777, 31337
 DENSE_MAP_SEED = 2718
 # (family, patrol nodes, robots) of `validation-dense`: short ideal revisit intervals
@@ -113,6 +116,8 @@ def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
             out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
                     if patrol_map.num_patrol >= 2 * n]
         out += generated(SET_FAMILIES, ((40, 4), (120, 8)), TEST_MAP_SEED)
+    elif which == "test-wing":  # the one family the bundled model never trained on
+        out += generated(("wing",), ((40, 4), (120, 8), (40, 2)), TEST_MAP_SEED)
     elif which == "validation":
         out += generated(SET_FAMILIES, ((50, 4),), VALIDATION_MAP_SEED)
     elif which == "validation-wing":  # the wing family's validation maps
