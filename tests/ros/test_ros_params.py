@@ -215,10 +215,15 @@ def test_sim_time_empty_arrays_and_live_plugin_parameters(stack, peer, tmp_path)
     params.write_text("/**:\n  ros__parameters:\n    map: grid\n    robots: 3\n    steps: 200\n"
                       "    seed: 5\n    start_nodes: []  # drawn from the seed\n    use_sim_time: true\n")
     sim_time = {"use_sim_time": True}
+    robot2 = tmp_path / "robot2.yaml"
+    robot2.write_text("/**:\n  ros__parameters:\n    robot_id: 2\n    use_sim_time: true\n")
     team = [stack.node("policy", robot_id=0, policy="cbls", __ns="/robot_0", **sim_time,
                        **{"cbls.lookahead_weight": 1}),
             stack.node("policy", robot_id=1, __ns="/robot_1", **sim_time),
-            stack.node("policy", robot_id=2, __ns="/robot_2", **sim_time)]
+            # robot_id from a params file: it decides for robot 2, at /policy_node, and says
+            # how to put it in /robot_2
+            stack.command("policy2", [BIN / "patrol_policy_node", "--ros-args", "--params-file", robot2],
+                          new_session=False)]
     others = [stack.node("coordinator", **sim_time),
               stack.node("metrics", output=str(out), attack_durations=[], **sim_time),
               stack.command("sim", [BIN / "patrol_sim_node", "--ros-args", "--params-file", params],
@@ -254,6 +259,9 @@ def test_sim_time_empty_arrays_and_live_plugin_parameters(stack, peer, tmp_path)
     result = robot0.set("bogus", 1)
     assert not result.successful and "unknown parameter 'bogus' (known: policy, robot_id)" in result.reason
     assert "bogus" not in robot0.names()
+
+    assert ("robot 2: this node is /policy_node; give it -r __ns:=/robot_2" in team[2].output()
+            and "[WARN]" in team[2].output()), team[2].output()
 
     robot1 = Params(peer, "/robot_1/policy_node", stack)
     assert not any(n.startswith("cbls.") for n in robot1.names())

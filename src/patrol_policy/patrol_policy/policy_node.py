@@ -125,6 +125,12 @@ class PolicyNode(Node):
         self.add_post_set_parameters_callback(self._after_set)
         self.get_logger().info(f"robot {self.robot_id}: policy {self._label()}; waiting for the "
                                f"run description on {names.MAP}")
+        if self.get_namespace() == "/":  # robot_id came from a params file, not from -p
+            ns = names.robot_namespace(self.robot_id)
+            self.get_logger().warning(
+                f"robot {self.robot_id}: this node is {self.get_fully_qualified_name()}; give it "
+                f"-r __ns:={ns} (as -p robot_id:= does), since policy nodes sharing one name "
+                f"confuse ros2 node and ros2 param")
 
     # -- parameters ----------------------------------------------------------------------------
     def _plugin_param_names(self) -> list[str]:
