@@ -54,7 +54,8 @@ def env_loop(env, spec, seeds):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--policy", default="greedy")

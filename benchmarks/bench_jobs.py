@@ -18,7 +18,8 @@ from patrol_sim.maps import load_map
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--policy", default="gat_mat:model=universal")

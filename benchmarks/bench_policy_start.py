@@ -78,7 +78,8 @@ def ros_peaks(spec: str, map_name: str, robots: int) -> list[int]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--map", default="grid")
     ap.add_argument("--robots", type=int, default=3)

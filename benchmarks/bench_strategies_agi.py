@@ -36,7 +36,8 @@ def mean_agi(m, robots, spec, runs, steps) -> tuple[float, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--policy", action="append", help="NAME[:k=v,...] (repeatable)")

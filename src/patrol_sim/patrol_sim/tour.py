@@ -1,13 +1,19 @@
 """The shared closed patrol walk and the ideal equally-spaced cyclic AGI (DESIGN.md §6).
 
 The walk is a short closed tour through every patrol node on the shortest-path metric, expanded
-to action-graph moves. networkx's Christofides tour is the start; its own refinements
-(simulated annealing, threshold accepting) only swap nodes and stay stuck on lattice maps (grid:
-288 steps), so the tour is improved by 2-opt and Or-opt local search from that start and from a
-few seeded random restarts (grid: 234, the optimum). Deterministic for a map.
+to action-graph moves. Up to 200 patrol nodes, networkx's Christofides tour is the start; its
+own refinements (simulated annealing, threshold accepting) only swap nodes and stay stuck on
+lattice maps (grid: 288 steps), so the tour is improved by 2-opt and Or-opt local search from
+that start and from a few seeded random restarts (grid: 234, the optimum). Christofides' matching
+grows as M^3 (85 s at 1000 nodes), so larger maps start from the double-tree tour (the preorder
+of a minimum spanning tree, at most twice the optimum) improved by 2-opt alone. Both moves weigh
+all their candidates with numpy and take the move a plain loop would take first, so the walk is
+the same as the loops gave, at a fraction of the time. Deterministic for a map.
 """
 
 from __future__ import annotations
+
+import functools
 
 import networkx as nx
 import numpy as np
@@ -16,48 +22,77 @@ from networkx.algorithms import approximation as approx
 from patrol_sim.maps import PatrolMap
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, IdlenessTracker, Metrics
 
-_REFINE_MAX_NODES = 200  # local search is O(M^2) per sweep; larger maps keep Christofides' tour
+_REFINE_MAX_NODES = 200  # larger maps: the double-tree tour and 2-opt (Christofides is O(M^3))
 _RESTARTS = 12
+_TWO_OPT_ROWS = 16  # rows of 2-opt gains weighed at once: the first improving move is often early
 
 
 def _cycle_cost(dist, tour) -> int:
     return int(sum(dist[tour[i - 1], tour[i]] for i in range(len(tour))))
 
 
+@functools.lru_cache(maxsize=8)
+def _two_opt_pairs(n: int) -> np.ndarray:
+    """The (i, j) pairs a 2-opt move may join, as a mask: j >= i + 2, and not the pair of the
+    first and the last edge (they share a node)."""
+    i, j = np.indices((n, n))
+    return (j >= i + 2) & ((i > 0) | (j < n - 1))
+
+
 def _two_opt(dist, tour) -> bool:
+    """Apply the first improving 2-opt move, in (i, j) order: reverse tour[i+1..j] when the edges
+    (t_i, t_j), (t_i+1, t_j+1) are shorter than (t_i, t_i+1), (t_j, t_j+1). The gains of a block
+    of rows i are computed at once, block after block; the move taken is the one the plain double
+    loop would take first."""
     n = len(tour)
-    for i in range(n - 1):
-        a, b = tour[i], tour[i + 1]
-        for j in range(i + 2, n if i > 0 else n - 1):
-            c, e = tour[j], tour[(j + 1) % n]
-            if dist[a, c] + dist[b, e] < dist[a, b] + dist[c, e]:
-                tour[i + 1:j + 1] = tour[i + 1:j + 1][::-1]
-                return True
+    t = np.asarray(tour)
+    nxt = np.roll(t, -1)
+    edge = dist[t, nxt]                      # dist(t_i, t_i+1)
+    pairs = _two_opt_pairs(n)
+    for r0 in range(0, n, _TWO_OPT_ROWS):
+        r1 = min(r0 + _TWO_OPT_ROWS, n)
+        delta = dist[t[r0:r1]][:, t] + dist[nxt[r0:r1]][:, nxt] - edge[r0:r1, None] - edge[None, :]
+        hits = np.flatnonzero((delta < 0) & pairs[r0:r1])
+        if hits.size:
+            i, j = divmod(int(hits[0]), n)
+            i += r0
+            tour[i + 1:j + 1] = tour[i + 1:j + 1][::-1]
+            return True
     return False
 
 
 def _or_opt(dist, tour) -> bool:
-    """Move one segment of 1-3 nodes (either way round) to its best other place."""
+    """Move one segment of 1-3 nodes (either way round) to its best other place: the first
+    segment (by length, then start) that gains, to the place that gains most (the first such
+    place in the order of the rest of the tour, the segment's own orientation first). All
+    segments of one length are weighed at once."""
     n = len(tour)
+    t = np.asarray(tour)
+    pos = np.arange(n)
     for length in (1, 2, 3):
         if length >= n - 2:
             break
-        for i in range(n):
-            seg = [tour[(i + k) % n] for k in range(length)]
-            before, after = tour[(i - 1) % n], tour[(i + length) % n]
-            removed = dist[before, seg[0]] + dist[seg[-1], after] - dist[before, after]
-            rest = [x for x in tour if x not in seg]
-            best = None
-            for k in range(len(rest)):
-                x, y = rest[k], rest[(k + 1) % len(rest)]
-                for s in (seg, seg[::-1]):
-                    gain = removed - (dist[x, s[0]] + dist[s[-1], y] - dist[x, y])
-                    if gain > 0 and (best is None or gain > best[0]):
-                        best = (gain, k, s)
-            if best is not None:
-                _, k, s = best
-                tour[:] = rest[:k + 1] + s + rest[k + 1:]
-                return True
+        # row i: the segment at positions i..i+length-1 (mod n), and the rest of the tour in
+        # tour order, as (x, y) = (rest[k], rest[k+1]) pairs it could go between
+        inside = ((pos[None, :] - pos[:, None]) % n) < length
+        rest = t[np.nonzero(~inside)[1].reshape(n, n - length)]
+        x, y = rest, np.roll(rest, -1, axis=1)
+        first, last = t, t[(pos + length - 1) % n]
+        before, after = t[(pos - 1) % n], t[(pos + length) % n]
+        removed = dist[before, first] + dist[last, after] - dist[before, after]
+        base = dist[x, y]
+        gains = np.stack([removed[:, None] - (dist[x, first[:, None]] + dist[last[:, None], y] - base),
+                          removed[:, None] - (dist[x, last[:, None]] + dist[first[:, None], y] - base)],
+                         axis=2).reshape(n, -1)
+        best = gains.argmax(axis=1)
+        gaining = np.flatnonzero(gains[pos, best] > 0)
+        if gaining.size:
+            i = int(gaining[0])
+            k, reverse = divmod(int(best[i]), 2)
+            seg = [tour[(i + m) % n] for m in range(length)]
+            rest_i = [int(v) for v in rest[i]]
+            tour[:] = rest_i[:k + 1] + (seg[::-1] if reverse else seg) + rest_i[k + 1:]
+            return True
     return False
 
 
@@ -67,18 +102,47 @@ def _local_search(dist, tour: list[int]) -> list[int]:
     return tour
 
 
+def _double_tree(dist) -> list[int]:
+    """The preorder (children by index) from node 0 of a minimum spanning tree of the metric
+    `dist` (Prim's, ties to the lowest index): a Hamiltonian cycle at most twice the optimum."""
+    n = len(dist)
+    parent = np.zeros(n, dtype=np.int64)
+    best = dist[0].astype(np.float64)
+    done = np.zeros(n, dtype=bool)
+    done[0] = True
+    best[0] = np.inf
+    children: list[list[int]] = [[] for _ in range(n)]
+    for _ in range(n - 1):
+        v = int(np.argmin(best))
+        children[int(parent[v])].append(v)
+        done[v] = True
+        best[v] = np.inf
+        closer = ~done & (dist[v] < best)
+        best[closer] = dist[v][closer]
+        parent[closer] = v
+    order, stack = [], [0]
+    while stack:
+        v = stack.pop()
+        order.append(v)
+        stack.extend(sorted(children[v], reverse=True))
+    return order
+
+
 def _short_cycle(dist) -> list[int]:
     """A short Hamiltonian cycle of the metric `dist` (an n x n matrix; node order, not closed)."""
     n = len(dist)
     if n <= 3:
         return list(range(n))  # every order is the same cycle
+    if n > _REFINE_MAX_NODES:
+        tour = _double_tree(dist)
+        while _two_opt(dist, tour):
+            pass
+        return tour
     metric = nx.Graph()
     for a in range(n):
         for b in range(a + 1, n):
             metric.add_edge(a, b, weight=int(dist[a, b]))
     best = approx.christofides(metric, weight="weight")[:-1]
-    if n > _REFINE_MAX_NODES:
-        return best
     best = _local_search(dist, list(best))
     rng = np.random.default_rng(0)
     for _ in range(_RESTARTS):
@@ -88,17 +152,19 @@ def _short_cycle(dist) -> list[int]:
     return best
 
 
-def closed_walk(graph: nx.Graph, nodes) -> list[int]:
+def closed_walk(graph: nx.Graph, nodes, dist: np.ndarray | None = None) -> list[int]:
     """A short closed walk over the edges of `graph` (weighted, connected on `nodes`' component)
     through every node of `nodes`: [w0, ..., wk] with wk == w0 == min(nodes).
 
     The tour is found on the shortest-path metric of `graph` and expanded along its shortest
-    paths, so a walk of an induced subgraph never leaves it. A single node gives [v, v]."""
+    paths, so a walk of an induced subgraph never leaves it. A single node gives [v, v]. `dist`:
+    that metric between the sorted `nodes`, when the caller has it (a map's `distances`)."""
     nodes = sorted(int(v) for v in nodes)
     if len(nodes) == 1:
         return [nodes[0], nodes[0]]
-    lengths = {a: nx.single_source_dijkstra_path_length(graph, a, weight="weight") for a in nodes}
-    dist = np.array([[lengths[a][b] for b in nodes] for a in nodes], dtype=np.int64)
+    if dist is None:
+        lengths = {a: nx.single_source_dijkstra_path_length(graph, a, weight="weight") for a in nodes}
+        dist = np.array([[lengths[a][b] for b in nodes] for a in nodes], dtype=np.int64)
     cycle = [nodes[i] for i in _short_cycle(dist)]
     # Start the walk at the lowest node so that it does not depend on the heuristic's start.
     k = cycle.index(nodes[0])
@@ -114,7 +180,7 @@ def patrol_walk(m: PatrolMap) -> list[int]:
     cached = m.__dict__.get("_patrol_walk")
     if cached is not None:
         return list(cached)
-    walk = closed_walk(m.action_graph, range(m.num_patrol))
+    walk = closed_walk(m.action_graph, range(m.num_patrol), m.distances)
     m.__dict__["_patrol_walk"] = tuple(walk)
     return walk
 
