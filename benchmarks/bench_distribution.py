@@ -62,14 +62,15 @@ def main():
         for name, tr in trainers.items():
             times[name].append(one_update(tr))
     print(f"CPU s per 1000-step episode, {args.repeats} updates of 16 episodes each (mean)")
-    base = None
+    def per_episode(rows, part):
+        return statistics.fmean(r[part] for r in rows) / 16
+
+    one_map = list(times)[-1]  # the baseline: the training on one map
+    base = per_episode(times[one_map], 0) + per_episode(times[one_map], 1)
     for name, rows in times.items():
-        roll = statistics.fmean(r[0] for r in rows) / 16
-        upd = statistics.fmean(r[1] for r in rows) / 16
-        dec = statistics.fmean(r[2] for r in rows) / 16
-        base = base if base is not None else roll + upd
+        roll, upd, dec = (per_episode(rows, part) for part in range(3))
         print(f"  {name:40s} rollout {roll:6.3f}  update {upd:6.3f}  total {roll + upd:6.3f}"
-              f"  ({dec:.0f} decisions per episode; {(roll + upd) / base:.2f}x the first)")
+              f"  ({dec:.0f} decisions per episode; {(roll + upd) / base:.2f}x the one-map training)")
 
 
 if __name__ == "__main__":

@@ -80,7 +80,6 @@ def main():
                     feature_set="history", critic_time=True, gat_blocks=3, update_epochs=2,
                     hg_weight=0.27, threads=args.threads).check()
     trainer = Trainer(cfg)
-    trainer.collect()  # warm-up
     memory = features.VisitMemory
     numpy_act, new_memory = trainer.act, (memory.update, memory.gains)
     variants = {"torch act, old gains": (torch_act(trainer), (old_update, old_gains)),
@@ -88,12 +87,15 @@ def main():
                 "numpy act (now)": (numpy_act, new_memory)}
     seconds = {name: [] for name in variants}
     try:
-        for _ in range(args.repeats):
+        # one untimed round first: every variant pays its first-call costs (torch's kernels and
+        # allocator, the numpy mirror's caches) before any is timed
+        for repeat in range(-1, args.repeats):
             for name, (act, (update, gains)) in variants.items():
                 trainer.act, memory.update, memory.gains = act, update, gains
                 t0 = time.perf_counter()
                 trainer.collect()
-                seconds[name].append(time.perf_counter() - t0)
+                if repeat >= 0:
+                    seconds[name].append(time.perf_counter() - t0)
     finally:
         trainer.act, (memory.update, memory.gains) = numpy_act, new_memory
     print(f"{args.map}, {args.robots} robots, {cfg.num_envs} episodes of {cfg.steps} steps per "

@@ -8,7 +8,8 @@ processes over DDS) and prints:
 
 - steps/s of the simulator, from its first round to its end status (start-up excluded);
 - decision-round latency p50 / p99 (round request published -> joint action applied, in the sim);
-- the same run offline in this process (Engine + run_episode) as the baseline, and the ratio.
+- the same run offline in this process (Engine + run_episode, without attack figures, as the
+  simulator's run) as the baseline, and the ratio.
 
 The machine is shared: run it when nothing else is heavy, and read figures of one run together.
 Target (issue 4): >= 500 steps/s for greedy on grid (T = 5000 in <= 10 s).
@@ -30,14 +31,13 @@ LINE = re.compile(r"simulator: (\d+) steps in ([\d.]+) s \((\d+) steps/s\); "
                   r"decision round p50 ([\d.]+) ms, p99 ([\d.]+) ms")
 
 
-def offline_seconds(map_name, robots, spec, seed, steps) -> float:
+def offline_seconds(patrol_map, robots, spec, seed, steps) -> float:
+    """The same run offline, without attack figures: what the simulator's run s covers."""
     from patrol_sim.evaluation import resolve_policies, run_one
-    from patrol_sim.maps import load_map
 
-    m = load_map(map_name)
     ps = resolve_policies([spec])[0]
     t0 = time.perf_counter()
-    run_one(m, robots, ps, seed, steps)
+    run_one(patrol_map, robots, ps, seed, steps, attacks=False)
     return time.perf_counter() - t0
 
 
@@ -100,10 +100,13 @@ def main() -> int:
              f"{'total s':>7} {'offline s':>9} {'ROS/offline':>11}"
     print(header)
     print("-" * len(header))
+    from patrol_sim.maps import load_map
+
     for map_name, robots, spec in cases:
+        patrol_map = load_map(map_name)
         for k in range(args.repeats):
-            offline_seconds(map_name, robots, spec, args.seed, 10)  # warm: imports, model load
-            base = offline_seconds(map_name, robots, spec, args.seed, args.steps)
+            offline_seconds(patrol_map, robots, spec, args.seed, 10)  # warm: imports, model load
+            base = offline_seconds(patrol_map, robots, spec, args.seed, args.steps)
             r = ros_run(map_name, robots, spec, args.seed, args.steps, domain, str(tmp / "log"))
             domain += 1
             label = spec.split(":")[0]
