@@ -86,6 +86,33 @@ def test_eval_with_a_bad_model_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in proc.stderr
 
 
+def test_a_model_whose_weights_are_not_finite_is_refused_wherever_it_is_read(tmp_path):
+    """What a diverged training leaves: NaN weights. gat_mat would act on NaN logits (robots
+    that never move, exit 0); eval, export and --init refuse the file in one line instead."""
+    from patrol_policy.inference_model import InferenceModelError, read_inference_model, save_inference_model
+
+    net = make_net(seed=1)
+    with torch.no_grad():
+        next(net.parameters()).fill_(float("nan"))
+    bad = tmp_path / "nan.pt"
+    save_checkpoint(bad, net, {"map": "grid", "robots": 3})
+    with pytest.raises(CheckpointError, match="has weights that are not finite"):
+        load_model(bad)
+    for args in (["eval", "--map", "grid", "--robots", "3", "--runs", "1", "--steps", "50",
+                  "--policy", f"gat_mat:model={bad}"],
+                 ["export", "--model", str(bad), "--out", str(tmp_path / "nan.npz")],
+                 ["train", "--init", str(bad), "--map", "grid", "--robots", "3", "--episodes", "2",
+                  "--envs", "2", "--steps", "20", "--out", str(tmp_path / "tuned.pt")]):
+        proc = subprocess.run([PATROL, *args], capture_output=True, text=True)
+        assert proc.returncode == 2, (args[0], proc.stderr)
+        assert proc.stderr.strip().count("\n") == 0 and "weights that are not finite" in proc.stderr
+    assert not (tmp_path / "nan.npz").exists() and not (tmp_path / "tuned.pt").exists()
+    weights = {k: v.detach().numpy() for k, v in net.state_dict().items()}
+    save_inference_model(tmp_path / "nan_direct.npz", net.cfg, weights, {})
+    with pytest.raises(InferenceModelError, match="has weights that are not finite"):
+        read_inference_model(tmp_path / "nan_direct.npz")
+
+
 def test_a_per_map_model_on_another_map_says_what_it_was_trained_for(grid, irregular):
     spec = resolve_policies(["gat_mat:model=grid_n3"])[0]
     assert spec.build(grid, 3, 0)[0].note == ""

@@ -181,6 +181,41 @@ def test_part_episode_rollouts_update_within_episodes_and_resume_between_them(tm
         assert (va - vb).abs().max().item() < 1e-5, ka
 
 
+def test_an_interrupted_training_leaves_a_log_and_curve_that_match_its_checkpoint(tmp_path):
+    """Ctrl-C (a KeyboardInterrupt between updates) after the checkpoint of update 4 and two
+    more updates: the log and the curve are those of the checkpoint's 4 updates, not 6. A
+    resume goes on from them with no update logged twice (the log used to be appended to as the
+    training went, so the same stop left 6 rows, and the resume logged updates 5 and 6 again)."""
+    out = tmp_path / "m.pt"
+    cfg = PPOConfig(map="grid", robots=3, seed=2, episodes=20, num_envs=2, steps=40, threads=1)
+
+    def stop_at_update_6(row):
+        if row["update"] == 6:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        Trainer(cfg).train(out, progress=False, save_every=2, log=stop_at_update_6)
+    logged = [int(r["update"]) for r in csv.DictReader(open(out.with_suffix(".csv")))]
+    assert read_checkpoint(out)["train"]["update"] == 4 and logged == [1, 2, 3, 4]
+    assert out.with_suffix(".png").is_file()
+    assert not [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    Trainer(replace(cfg, episodes=14), resume=str(out)).train(out, progress=False)
+    assert [int(r["update"]) for r in csv.DictReader(open(out.with_suffix(".csv")))] == list(range(1, 8))
+
+
+def test_a_diverging_training_exits_2_with_one_line_and_writes_nothing(tmp_path):
+    """A learning rate far too high makes the weights NaN at the first update: one line naming
+    it, exit 2, no model, log or curve (it used to be torch.multinomial's traceback, exit 1,
+    and a log of NaN losses)."""
+    out = tmp_path / "diverged.pt"
+    proc = _patrol("train", "--map", "grid", "--robots", "3", "--episodes", "8", "--envs", "4",
+                   "--steps", "60", "--lr", "1e10", "--out", str(out), "--no-progress")
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr, proc.stderr
+    assert "training diverged at update 1" in proc.stderr and "--lr" in proc.stderr
+    assert not any(out.with_suffix(s).exists() for s in (".pt", ".csv", ".png"))
+
+
 def _patrol(*args):
     return subprocess.run([PATROL, *args], capture_output=True,
                           text=True)

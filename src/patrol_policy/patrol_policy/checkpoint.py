@@ -9,7 +9,7 @@ tensors, numbers, strings, lists and dicts, never pickled code):
     train: optional trainer state for resuming (optimizer, target critic, rng states, config).
 
 Anything wrong (missing, unreadable, not a checkpoint, other version, weights that do not fit
-the config) raises CheckpointError with one line naming the file.
+the config or are not finite) raises CheckpointError with one line naming the file.
 """
 
 from __future__ import annotations
@@ -67,6 +67,10 @@ def read_checkpoint(path) -> dict:
     for key in ("net", "weights", "meta"):
         if not isinstance(data.get(key), dict):
             raise CheckpointError(f"model file '{path}' lacks '{key}'")
+    bad = non_finite_weights(data["weights"])
+    if bad:  # a diverged training's weights: a policy would act on NaN logits
+        raise CheckpointError(f"model file '{path}' has weights that are not finite "
+                              f"({', '.join(bad[:3])}{', ...' if len(bad) > 3 else ''})")
     return data
 
 
@@ -82,6 +86,12 @@ def net_from_checkpoint(data: dict, path="<checkpoint>") -> GatMatNet:
         raise CheckpointError(f"model file '{path}' does not fit the network: {first}") from None
     net.eval()
     return net
+
+
+def non_finite_weights(weights: dict) -> list[str]:
+    """The names of the floating-point tensors of a state dict holding a NaN or an infinity."""
+    return [k for k, v in weights.items() if isinstance(v, torch.Tensor) and v.is_floating_point()
+            and not bool(torch.isfinite(v).all())]
 
 
 def load_model(path) -> tuple[GatMatNet, dict]:

@@ -97,6 +97,10 @@ def read_inference_model(path) -> tuple[NetConfig, dict[str, np.ndarray], dict]:
     if weights_digest(weights) != _text(data, "weights_sha256"):
         raise InferenceModelError(f"model file '{path}': its weights do not match their digest "
                                   f"(a damaged or edited file)")
+    bad = [k for k, v in weights.items() if v.dtype.kind == "f" and not np.isfinite(v).all()]
+    if bad:
+        raise InferenceModelError(f"model file '{path}' has weights that are not finite "
+                                  f"({', '.join(sorted(bad)[:3])}{', ...' if len(bad) > 3 else ''})")
     try:
         net = json.loads(_text(data, "net"))
         meta = json.loads(_text(data, "meta"))

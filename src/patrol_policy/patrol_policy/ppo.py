@@ -56,9 +56,11 @@ import torch
 import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
+from patrol_sim.files import write_atomically
 from patrol_sim.maps import check_team, load_map
 
-from patrol_policy.checkpoint import CheckpointError, read_checkpoint, save_checkpoint
+from patrol_policy.checkpoint import (CheckpointError, non_finite_weights, read_checkpoint,
+                                     save_checkpoint)
 from patrol_policy.fast_forward import NumpyGatMat
 from patrol_policy.features import idleness_prior, map_context
 from patrol_policy.net_config import NetConfig
@@ -447,19 +449,22 @@ class Trainer:
         return out
 
     def train(self, out_path, progress: bool = True, save_every: int = 10, log=None) -> dict:
-        """Train until `episodes` episodes; writes MODEL.pt, MODEL.csv, MODEL.png beside it."""
+        """Train until `episodes` episodes; writes MODEL.pt, MODEL.csv, MODEL.png beside it.
+
+        The log and the curve are written with each checkpoint, from the history it holds, so
+        after an interruption they describe exactly the updates the checkpoint has (a resume
+        rewrites them from it before its first update). Weights that stop being finite end the
+        training with TrainingDiverged before anything of that update is saved."""
         from tqdm import tqdm
 
         cfg = self.cfg
         out_path = Path(out_path)
-        csv_path = out_path.with_suffix(".csv")
         tb = _tensorboard(out_path.with_suffix(".tb"))
         total_updates = math.ceil(cfg.episodes / cfg.num_envs) * self.updates_per_batch()
         bar = tqdm(total=cfg.episodes, initial=min(self.episodes_done, cfg.episodes), unit="ep",
                    desc="train", disable=not progress, file=sys.stderr, dynamic_ncols=True)
-        if self.history and not csv_path.exists():
-            for row in self.history:  # resumed into a new file: its log starts with the old updates
-                _append_csv(csv_path, row, self.log_columns)
+        if self.history:  # resumed: the log of the checkpoint's updates, none after them
+            self._write_log(out_path)
         try:
             last_save = self.update_index
             while self.episodes_done < cfg.episodes or self.in_progress:
@@ -479,6 +484,12 @@ class Trainer:
                 t_roll = time.perf_counter()
                 stats = self.update(parts)
                 t_upd = time.perf_counter()
+                bad = non_finite_weights(self.net.state_dict())
+                if bad:
+                    raise TrainingDiverged(
+                        f"training diverged at update {self.update_index + 1}: the network's "
+                        f"weights are no longer finite ({bad[0]}); nothing of it was saved "
+                        f"(try a lower --lr)")
                 self.update_index += 1
                 # none finished in a rollout from the middle of the episodes
                 finished = [m for p in parts for m in p.rollout.episodes]
@@ -493,7 +504,6 @@ class Trainer:
                        "rollout_s": round(t_roll - start, 3),
                        "update_s": round(t_upd - t_roll, 3), **self._family_stats(parts)}
                 self.history.append(row)
-                _append_csv(csv_path, row, self.log_columns)
                 if tb is not None:
                     for k, v in row.items():
                         if k not in ("update", "episodes"):
@@ -509,25 +519,33 @@ class Trainer:
                     log(row)
                 if self.update_index - last_save >= save_every and not self.in_progress:
                     self.save(out_path)
+                    self._write_log(out_path)
                     last_save = self.update_index
         finally:
             bar.close()
             if tb is not None:
                 tb.close()
         self.save(out_path)
-        plot_learning_curve(self.history, out_path.with_suffix(".png"), cfg.describe(),
-                            self.labels)
+        self._write_log(out_path)
         finished = [r for r in self.history if math.isfinite(r["agi"])]
         return finished[-1] if finished else {}
 
+    def _write_log(self, out_path: Path) -> None:
+        """MODEL.csv (one row per update of the history) and MODEL.png (its learning curve),
+        each written whole: complete or not at all."""
+        def write(tmp):
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=self.log_columns, extrasaction="ignore")
+                w.writeheader()
+                w.writerows(self.history)
 
-def _append_csv(path: Path, row: dict, columns=LOG_COLUMNS) -> None:
-    new = not path.exists()
-    with open(path, "a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        if new:
-            w.writeheader()
-        w.writerow(row)
+        write_atomically(out_path.with_suffix(".csv"), write)
+        plot_learning_curve(self.history, out_path.with_suffix(".png"), self.cfg.describe(),
+                            self.labels)
+
+
+class TrainingDiverged(ValueError):
+    """The weights stopped being finite (a learning rate too high, or a bad start)."""
 
 
 def _tensorboard(logdir: Path):
