@@ -9,6 +9,7 @@ import re
 import statistics
 from fractions import Fraction
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -216,6 +217,14 @@ def test_bad_durations_are_refused(bad):
         check_durations(bad)
 
 
+@pytest.mark.parametrize("bad", [5, "20", b"20"])
+def test_durations_that_are_no_list_are_refused_by_name(bad):
+    # a bare number is no list, and a string's characters must not pass for durations
+    with pytest.raises(ValueError, match=re.escape(f"attack durations must be a list of "
+                                                   f"integers >= 1 (got {bad!r})")):
+        attack_figures([[2, 3]], 10, bad)
+
+
 def test_durations_are_sorted():
     assert check_durations([45, 20]) == [20, 45]
 
@@ -225,6 +234,19 @@ def test_durations_are_sorted():
 def test_bad_intervals_are_refused(bad_intervals, steps):
     with pytest.raises(ValueError):
         attack_figures(bad_intervals, steps, [2])
+
+
+@pytest.mark.parametrize("bad_intervals,message", [
+    # 2^63 as uint64 would wrap to a negative int64 and fail on an index
+    ([[np.uint64(2**63)]], "node 0 has an interval of 9223372036854775808, past the horizon 10"),
+    ([[np.uint64(3)], [np.uint64(2**64 - 1)]], "node 1 has an interval of 18446744073709551615"),
+    ([[[1, 2]]], "intervals must be one list of positive integers per patrol node"),
+    ([[1, [2]]], "intervals must be one list of positive integers per patrol node"),
+    ([5], "intervals must be one list of positive integers per patrol node"),
+])
+def test_malformed_intervals_are_refused_by_name(bad_intervals, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        attack_figures(bad_intervals, 10, [1])
 
 
 @pytest.mark.parametrize("far", [10**6, 2**60, 2**62, 2**63 - 1])
@@ -370,7 +392,10 @@ def test_eval_default_durations_are_half_and_whole_ideal_revisit_interval(patrol
     assert list(rec["attacks"]) == ["39", "78"]
 
 
-@pytest.mark.parametrize("value", ["0", "-5", "20,20", "x", "", "2.5"])
+@pytest.mark.parametrize("value", ["0", "-5", "20,20", "x", "", "2.5",
+                                   # the first three read as 20 or 20,45 when blanks are skipped;
+                                   # int() takes the others
+                                   "20,,45", ",20", "20,", "+7", "007", "\u0663", "20, 45"])
 def test_eval_bad_attack_durations_exit_2(patrol, tmp_path, value):
     out = tmp_path / "out"
     r = patrol("eval", "--map", "grid", "--robots", "3", "--runs", "1", "--steps", "20",

@@ -68,10 +68,21 @@ class AttackFigures:
 MAX_DURATION = 2**63 - 1
 
 
+def duration_items(durations) -> list:
+    """The given durations as a list, refusing what is not a collection of them: a bare number
+    (not iterable) and a string (whose characters would pass for digits)."""
+    if not isinstance(durations, (str, bytes)):
+        try:
+            return list(durations)
+        except TypeError:
+            pass
+    raise ValueError(f"attack durations must be a list of integers >= 1 (got {durations!r})")
+
+
 def check_durations(durations) -> list[int]:
     """Attack durations as a sorted list of distinct integers ≥ 1 (ValueError otherwise)."""
     out = []
-    for d in durations:
+    for d in duration_items(durations):
         if not is_integer(d) or d < 1:
             raise ValueError(f"attack durations must be integers >= 1 (got {d!r})")
         if d > MAX_DURATION:
@@ -102,13 +113,23 @@ def _flatten(intervals, steps: int):
     """All nodes' intervals as flat arrays: interval, node, visit time at its end."""
     if not is_integer(steps) or steps < 1:
         raise ValueError(f"steps must be a positive integer (got {steps!r})")
-    m = len(intervals)
+    shape = "intervals must be one list of positive integers per patrol node"
+    try:
+        m = len(intervals)
+        lens = np.fromiter((len(iv) for iv in intervals), dtype=np.int64, count=m)
+        flat = np.array(list(itertools.chain.from_iterable(intervals)))
+    except (TypeError, ValueError):  # a node's entry is no list, or the lists nest unevenly
+        raise ValueError(shape) from None
     if m < 1:
         raise ValueError("no patrol nodes")
-    lens = np.fromiter((len(iv) for iv in intervals), dtype=np.int64, count=m)
-    flat = np.array(list(itertools.chain.from_iterable(intervals)))
+    if flat.ndim != 1:  # a node's list holds lists
+        raise ValueError(shape)
     if flat.size and (flat.dtype.kind not in "iu" or flat.min() < 1):
         raise ValueError("intervals must be positive integers")
+    if flat.size and int(flat.max()) > steps:
+        # checked before the int64 cast, which would wrap a uint64 beyond 2^63 - 1 to < 0
+        v = int(np.repeat(np.arange(m), lens)[np.argmax(flat)])
+        raise ValueError(f"node {v} has an interval of {int(flat.max())}, past the horizon {steps}")
     flat = flat.astype(np.int64)
     node = np.repeat(np.arange(m), lens)
     first = np.concatenate([[0], np.cumsum(lens)[:-1]])

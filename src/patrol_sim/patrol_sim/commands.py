@@ -48,10 +48,19 @@ def int_list(text: str) -> list[int]:
 
 
 def attack_durations_arg(text: str) -> list[int]:
+    """Plain decimal integers, comma-separated. int() alone would also take '+7', '007', ' 7'
+    and non-ASCII digits, and skipping blanks would make '20,,45' read as 20,45."""
     from patrol_sim.attacks import check_durations
 
+    items = text.split(",") if text else []
+    for i, item in enumerate(items, start=1):
+        if not item:
+            raise argparse.ArgumentTypeError(f"item {i} of '{text}' is empty")
+        if not (item.isascii() and item.isdigit()) or (item[0] == "0" and len(item) > 1):
+            raise argparse.ArgumentTypeError(
+                f"'{item}' is not a plain positive integer (digits 0-9, no sign or leading zero)")
     try:
-        return check_durations(int_list(text))
+        return check_durations([int(x) for x in items])
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

@@ -7,7 +7,8 @@ import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from patrol_sim.attacks import ATTACK_KEYS, attacks_record, check_durations, map_default_durations
+from patrol_sim.attacks import (ATTACK_KEYS, attacks_record, check_durations, duration_items,
+                                 map_default_durations)
 from patrol_sim.engine import Engine, RunResult, run_episode
 from patrol_sim.files import StagedFiles, prepare_output_dir
 from patrol_sim.maps import PatrolMap, check_team
@@ -91,9 +92,10 @@ def policy_notes(patrol_map: PatrolMap, robots: int, specs: list[PolicySpec]) ->
 
 def attack_durations_for(patrol_map: PatrolMap, robots: int, durations=None) -> list[int]:
     """The given attack durations, checked, or the map's default ones (docs/attacks.md)."""
-    if durations is None or len(durations) == 0:
+    items = None if durations is None else duration_items(durations)
+    if not items:
         return map_default_durations(patrol_map, robots)
-    return check_durations(durations)
+    return check_durations(items)
 
 
 def run_one(patrol_map: PatrolMap, robots: int, spec: PolicySpec, seed: int, steps: int,
