@@ -1,11 +1,27 @@
-"""Helpers of the environment tests: play an episode through the AEC env with patrol policy
-plugins deciding, as `patrol eval` builds them."""
+"""Helpers of the environment tests: small maps, and an episode played through the AEC env
+with patrol policy plugins deciding, as `patrol eval` builds them."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from patrol_sim.evaluation import resolve_policies
+from patrol_sim.maps import map_from_dict
+
+
+def ring(n=6, length=4):
+    """Every node of degree 2 and one travel time: unmasked sampling is always legal."""
+    nodes = {i: [math.cos(2 * math.pi * i / n), math.sin(2 * math.pi * i / n)] for i in range(n)}
+    return map_from_dict({"name": "ring", "nodes": nodes,
+                          "edges": [[i, (i + 1) % n, length] for i in range(n)]})
+
+
+def path3():
+    """0 -(2)- 1 -(3)- 2: the worked example of test_observation_and_rewards_by_hand."""
+    return map_from_dict({"name": "path3", "nodes": {0: [0, 0], 1: [2, 0], 2: [5, 0]},
+                          "edges": [[0, 1, 2], [1, 2, 3]]})
 
 
 def play_with_plugin(env, policy: str, seed: int, view: str = "engine"):

@@ -4,16 +4,16 @@ and bad input."""
 
 from __future__ import annotations
 
-import math
+import re
 import warnings
 
 import numpy as np
 import pytest
-from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 
 import patrol_env
+from env_support import path3, ring
 from patrol_sim.engine import draw_start_nodes
-from patrol_sim.maps import map_from_dict
 
 # api_test's advice for Box/Discrete observations: ours is PettingZoo's action-mask convention,
 # a Dict of the observation and the mask (as its classic environments have).
@@ -21,19 +21,6 @@ DICT_OBS_WARNINGS = {
     "Observation space for each agent probably should be gymnasium.spaces.box or gymnasium.spaces.discrete",
     "Observation is not a NumPy array",
 }
-
-
-def ring(n=6, length=4):
-    """Every node of degree 2 and one travel time: unmasked sampling is always legal."""
-    nodes = {i: [math.cos(2 * math.pi * i / n), math.sin(2 * math.pi * i / n)] for i in range(n)}
-    return map_from_dict({"name": "ring", "nodes": nodes,
-                          "edges": [[i, (i + 1) % n, length] for i in range(n)]})
-
-
-def path3():
-    """0 -(2)- 1 -(3)- 2: the worked example of test_observation_and_rewards_by_hand."""
-    return map_from_dict({"name": "path3", "nodes": {0: [0, 0], 1: [2, 0], 2: [5, 0]},
-                          "edges": [[0, 1, 2], [1, 2, 3]]})
 
 
 def warning_messages(fn) -> set[str]:
@@ -207,6 +194,12 @@ def test_parallel_round_is_the_aec_round_in_id_order():
     (dict(map="strip", start_nodes=[3, 3]), "start nodes must be distinct"),
     (dict(map=path3()), "no default team size"),
     (dict(map="strip", attack_durations=[0]), "attack durations must be integers >= 1"),
+    (dict(map="strip", start_nodes=5), "start_nodes must be a list of patrol indices.*got 5"),
+    (dict(map="strip", start_nodes="01"), "start_nodes must be a list of patrol indices"),
+    (dict(map="strip", attack_durations=5), "attack durations must be a list.*got 5"),
+    (dict(map="strip", attack_durations="20"), "attack durations must be a list.*got '20'"),
+    (dict(map="strip", trace="no"), "trace must be True or False \\(got 'no'\\)"),
+    (dict(map="strip", render_mode="rgb_array"), "render_mode must be None, 'human' or 'ansi'"),
 ])
 def test_bad_arguments_are_one_line_errors(kwargs, message):
     with pytest.raises(ValueError, match=message) as err:
@@ -241,3 +234,65 @@ def test_masked_or_malformed_action_is_refused():
         patrol_env.env(map="strip", robots=2, steps=100).last()
     with pytest.raises(RuntimeError, match="call reset\\(\\) before step\\(\\)"):
         patrol_env.env(map="strip").step(0)
+
+
+def test_use_before_reset_says_call_reset():
+    env = patrol_env.env(map="strip", robots=2, steps=100)
+    for what, call in [("policy_inputs()", env.policy_inputs),
+                       ("action_of()", lambda: env.action_of("robot_0", 1)),
+                       ("agent_iter()", env.agent_iter), ("using agents", lambda: env.agents),
+                       ("observe()", lambda: env.observe("robot_0"))]:
+        with pytest.raises(RuntimeError, match=f"call reset\\(\\) before {re.escape(what)}"):
+            call()
+    env.reset(seed=0)
+    assert env.agents == ["robot_0", "robot_1"] and env.policy_inputs()[0].t == 0
+
+
+def test_unknown_agent_and_last_after_the_end_are_clear():
+    env = patrol_env.env(map="strip", robots=2, steps=30)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"unknown agent 'robot_9' \(agents: robot_0 \.\. robot_1\)"):
+        env.observe("robot_9")
+    with pytest.raises(ValueError, match="unknown agent 'robot_7'"):
+        env.action_of("robot_7", 1)
+    for _ in env.agent_iter():
+        obs, _, term, trunc, _ = env.last()
+        env.step(None if term or trunc else int(np.flatnonzero(obs["action_mask"])[0]))
+    with pytest.raises(RuntimeError, match=r"the episode is over: call reset\(\) before last\(\)"):
+        env.last()
+
+
+def test_parallel_step_checks_the_whole_action_dict_first():
+    par = patrol_env.parallel_env(map="strip", robots=2, steps=50)
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        par.step({"robot_0": 0, "robot_1": 0})
+    obs, _ = par.reset(seed=0)
+    ok = {a: int(np.flatnonzero(obs[a]["action_mask"])[0]) for a in par.agents}
+    bad_slot = dict(ok, robot_1=par.unwrapped.max_degree)  # past every node's slots
+    for actions, message in [({"robot_0": ok["robot_0"]}, "missing robot_1"),
+                             (dict(ok, robot_5=0), "unknown 'robot_5'"),
+                             (bad_slot, "robot_1: action 2 is masked out")]:
+        with pytest.raises(ValueError, match=message):
+            par.step(actions)
+        # nothing was applied: the round is still robot_0's, at t = 0
+        assert par.unwrapped.agent_selection == "robot_0" and par.unwrapped.engine.t == 0
+    obs, *_ = par.step(ok)
+    assert par.unwrapped.engine.t > 0
+    while par.agents:
+        par.step({a: int(np.flatnonzero(obs[a]["action_mask"])[0]) for a in par.agents})
+    with pytest.raises(RuntimeError, match=r"the episode is over: call reset\(\) before step\(\)"):
+        par.step({})
+
+
+def test_render_modes(capsys):
+    render_test(lambda render_mode=None: patrol_env.env(map="strip", robots=2, steps=50,
+                                                        render_mode=render_mode))
+    env = patrol_env.env(map="strip", robots=2, steps=50, render_mode="human", start_nodes=[0, 5])
+    env.reset(seed=0)
+    capsys.readouterr()
+    assert env.render() is None
+    line = capsys.readouterr().out
+    assert line.startswith("t=0/50 IGI=0.00") and line.count("\n") == 1
+    ansi = patrol_env.env(map="strip", robots=2, steps=50, render_mode="ansi", start_nodes=[0, 5])
+    ansi.reset(seed=0)
+    assert ansi.render() == line.rstrip("\n")

@@ -7,14 +7,14 @@
 
 from __future__ import annotations
 
-from pettingzoo.utils.conversions import aec_to_parallel
-
-from patrol_env.env import ENV_NAME, PatrolEnv, agent_name, is_synchronous, observation_layout
+from patrol_env.env import (ENV_NAME, PatrolEnv, agent_name, is_synchronous, observation_layout,
+                            state_layout)
+from patrol_env.parallel import PatrolParallelEnv
 
 raw_env = PatrolEnv
 
-__all__ = ["ENV_NAME", "PatrolEnv", "agent_name", "env", "is_synchronous", "observation_layout",
-           "parallel_env", "raw_env"]
+__all__ = ["ENV_NAME", "PatrolEnv", "PatrolParallelEnv", "agent_name", "env", "is_synchronous",
+           "observation_layout", "parallel_env", "raw_env", "state_layout"]
 
 
 def env(**kwargs) -> PatrolEnv:
@@ -24,9 +24,10 @@ def env(**kwargs) -> PatrolEnv:
     return PatrolEnv(**kwargs)
 
 
-def parallel_env(**kwargs):
+def parallel_env(**kwargs) -> PatrolParallelEnv:
     """The parallel form, for maps whose robots always decide together (one travel time on
-    every action edge) and `order="id"`: PettingZoo's `aec_to_parallel` over the AEC env. Each
+    every action edge) and `order="id"`: PettingZoo's `aec_to_parallel` wrapper over the AEC
+    env, checking each action dict whole before applying any of it (patrol_env.parallel). Each
     robot's observation is taken at the start of the round, before anyone has chosen, so the
     buffer it shows holds no choices of this round; the actions are then applied in id order.
     Asynchronous maps are refused: their robots decide at different times (use `env`)."""
@@ -40,4 +41,4 @@ def parallel_env(**kwargs):
     if aec.order_name != "id":
         raise ValueError("parallel_env decides simultaneously, so it takes order='id' only "
                          f"(got order='{aec.order_name}'); use patrol_env.env() for a random order")
-    return aec_to_parallel(aec)
+    return PatrolParallelEnv(aec)

@@ -54,6 +54,18 @@ def observation_layout(num_patrol: int, robots: int, max_degree: int) -> dict[st
         ("slot_travel", K),      # travel time to that neighbour (0: no such slot)
         ("time", 1),             # t
     ]
+    return _slices(sizes)
+
+
+def state_layout(num_patrol: int, robots: int) -> dict[str, slice]:
+    """Where each part of the global state vector lies (docs/env.md, "Global state"): the
+    observation's parts that are the same for every agent, in the same order."""
+    M, N = num_patrol, robots
+    return _slices([("idleness", M), ("robot_node", N * M), ("buffer_target", N * M),
+                    ("buffer_position", N), ("remaining", N), ("time", 1)])
+
+
+def _slices(sizes) -> dict[str, slice]:
     layout, at = {}, 0
     for name, size in sizes:
         layout[name] = slice(at, at + size)
@@ -76,6 +88,16 @@ def _finite(name: str, value, low: float, high: float = math.inf, low_open: bool
     return v
 
 
+def _start_nodes(value) -> list | None:
+    # list() of an int fails with a TypeError, and of a string makes characters of it
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+        raise ValueError(f"start_nodes must be a list of patrol indices, one per robot "
+                         f"(got {value!r})")
+    return list(value)
+
+
 def is_synchronous(patrol_map: PatrolMap) -> bool:
     """Every action edge has the same travel time, so robots that start together (t = 0)
     always arrive, and decide, together: every round is a full round of all N robots."""
@@ -85,7 +107,7 @@ def is_synchronous(patrol_map: PatrolMap) -> bool:
 class PatrolEnv(AECEnv):
     """PettingZoo AEC environment over the patrol engine (docs/env.md)."""
 
-    metadata = {"name": ENV_NAME, "render_modes": ["ansi"], "is_parallelizable": False}
+    metadata = {"name": ENV_NAME, "render_modes": ["human", "ansi"], "is_parallelizable": False}
 
     def __init__(self, map: str | PatrolMap = "strip", robots: int | None = None,
                  steps: int = 1000, order: str = "id", start_nodes=None,
@@ -105,12 +127,14 @@ class PatrolEnv(AECEnv):
         self.gamma = _finite("gamma", gamma, 0.0, 1.0, low_open=True)
         self.hg_weight = _finite("hg_weight", hg_weight, 0.0)
         self.entropy_bin = check_bin_width(entropy_bin)
-        if render_mode not in (None, "ansi"):
-            raise ValueError(f"render_mode must be None or 'ansi' (got {render_mode!r})")
+        if render_mode not in (None, "human", "ansi"):
+            raise ValueError(f"render_mode must be None, 'human' or 'ansi' (got {render_mode!r})")
         self.render_mode = render_mode
+        if not isinstance(trace, (bool, np.bool_)):  # bool("no") is True
+            raise ValueError(f"trace must be True or False (got {trace!r})")
         self.trace = bool(trace)
         self.order_name = order
-        self.start_nodes = None if start_nodes is None else list(start_nodes)
+        self.start_nodes = _start_nodes(start_nodes)
         # Check order and start nodes now, not at the first reset.
         Engine(self.map, self.num_robots, seed=0, steps=self.steps, start_nodes=self.start_nodes,
                order=order)
@@ -138,6 +162,12 @@ class PatrolEnv(AECEnv):
             "observation": spaces.Box(0.0, high, dtype=np.float32),
             "action_mask": spaces.Box(0, 1, (K,), dtype=np.int8),
         })
+        # The global state is the agent-independent part of the observation, same bounds.
+        self.state_layout = state_layout(M, N)
+        self._state_index = np.concatenate([
+            np.arange(self.layout[part].start, self.layout[part].stop)
+            for part in self.state_layout])
+        self.state_space = spaces.Box(0.0, high[self._state_index], dtype=np.float32)
         self.observation_spaces = {a: obs_space for a in self.possible_agents}
         self.action_spaces = {a: spaces.Discrete(K) for a in self.possible_agents}
 
@@ -156,6 +186,23 @@ class PatrolEnv(AECEnv):
         self._next_seed = None
         self.engine: Engine | None = None
         self.result = None  # the finished episode's RunResult
+
+    def __getattr__(self, name):
+        # reached only while `agents` is unset, i.e. before the first reset()
+        if name == "agents":
+            raise RuntimeError("call reset() before using agents")
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _require_reset(self, what: str) -> None:
+        if self.engine is None:
+            raise RuntimeError(f"call reset() before {what}")
+
+    def _robot(self, agent) -> int:
+        r = self._robot_of.get(agent) if isinstance(agent, str) else None
+        if r is None:
+            raise ValueError(f"unknown agent {agent!r} (agents: {self._names[0]} .. "
+                             f"{self._names[-1]})")
+        return r
 
     # -- spaces -------------------------------------------------------------------------------
     def observation_space(self, agent):
@@ -237,6 +284,10 @@ class PatrolEnv(AECEnv):
         self.agent_selection = self.agents[0]
 
     # -- acting -------------------------------------------------------------------------------
+    def agent_iter(self, max_iter: int = 2**63):
+        self._require_reset("agent_iter()")
+        return super().agent_iter(max_iter)
+
     def step(self, action) -> None:
         if self.engine is None:
             raise RuntimeError("call reset() before step()")
@@ -313,12 +364,14 @@ class PatrolEnv(AECEnv):
     def last(self, observe: bool = True):
         if self.engine is None:  # AECEnv.last would fail on an attribute that reset() sets
             raise RuntimeError("call reset() before last()")
+        if not self.agents:  # the selected agent's entries were removed with it
+            raise RuntimeError("the episode is over: call reset() before last()")
         return super().last(observe)
 
     def observe(self, agent: str) -> dict:
         if self.engine is None:
             raise RuntimeError("call reset() before observe()")
-        r = self._robot_of[agent]
+        r = self._robot(agent)
         at = self._at
         node = self._obs.robot_node[r]
         vec = self._base.copy()
@@ -337,20 +390,36 @@ class PatrolEnv(AECEnv):
     def policy_inputs(self) -> tuple[Observation, Buffer]:
         """What a patrol policy plugin's `decide(obs, buffer)` gets for `agent_selection`: the
         round's observation and the action buffer so far (as `decide_round` passes them)."""
+        self._require_reset("policy_inputs()")
         return self._obs, list(self._buffer)
 
     def action_of(self, agent: str, target: int) -> int:
         """The action slot that sends `agent` from its node to the patrol node `target`."""
-        node = self._obs.robot_node[self._robot_of[agent]]
+        self._require_reset("action_of()")
+        node = self._obs.robot_node[self._robot(agent)]
         nbrs = self.map.neighbours[node]
         if target not in nbrs:
             raise ValueError(f"{agent}: node {target} is not a neighbour of node {node}")
         return nbrs.index(target)
 
+    def state(self) -> np.ndarray:
+        """The global state (docs/env.md, "Global state"): the round's idleness, every robot's
+        node, the buffer so far, the remaining travel times and t; `state_space` bounds it."""
+        self._require_reset("state()")
+        return self._base[self._state_index]
+
     # -- rendering ----------------------------------------------------------------------------
     def render(self) -> str | None:
+        """"ansi": the one-line picture of the state; "human": the same line printed."""
         if self.render_mode is None:
             return None
+        line = self._render_line()
+        if self.render_mode == "human":
+            print(line)
+            return None
+        return line
+
+    def _render_line(self) -> str:
         if self.engine is None:
             return "patrol env: not reset"
         eng = self.engine
