@@ -78,6 +78,8 @@ def test_same_seed_same_trajectory_and_seeds_like_patrol_eval():
         starts[seed] = list(a.unwrapped.engine.start_nodes)
         assert starts[seed] == draw_start_nodes(20, 4, seed)
     assert len({tuple(s) for s in starts.values()}) > 1
+    # but not always (docs/env.md's example): strip's 24 nodes, 2 robots, seeds 3 and 13
+    assert draw_start_nodes(24, 2, 3) == draw_start_nodes(24, 2, 13)
     # a reset without a seed continues the batch: run k uses seed + k
     a.reset(seed=40)
     a.reset()
@@ -104,6 +106,8 @@ def test_observation_and_rewards_by_hand():
     assert env.agent_selection == "robot_1"
     assert p["buffer_target"] == [0, 1, 0, 0, 0, 0] and p["buffer_position"] == [1, 0]
     assert p["slot_claimed"] == [1, 0] and p["slot_travel"] == [3, 0] and p["mask"] == [1, 0]
+    # remaining is the round's start's: robot_0 is on its way (2 steps) but still shows 0
+    assert p["remaining"] == [0, 0] and raw.engine.remaining() == [2, 0]
     assert parts(env.observe("robot_0"))["mask"] == [0, 0]  # it has chosen
     env.step(0)  # robot_1: 2 -> 1, arrives at t = 3
     # t = 2: IGI(1) = 1, IGI(2) = (2 + 0 + 2) / 3; discounted from t = 0 with gamma = 0.5
