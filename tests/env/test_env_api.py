@@ -248,6 +248,7 @@ def test_use_before_reset_says_call_reset():
                        ("observe()", lambda: env.observe("robot_0"))]:
         with pytest.raises(RuntimeError, match=f"call reset\\(\\) before {re.escape(what)}"):
             call()
+    assert not hasattr(env, "agents")  # as wrappers test it: an AttributeError too
     env.reset(seed=0)
     assert env.agents == ["robot_0", "robot_1"] and env.policy_inputs()[0].t == 0
 

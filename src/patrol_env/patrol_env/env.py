@@ -34,6 +34,10 @@ AGENT_PREFIX = "robot_"
 ENV_NAME = "patrol_v0"
 
 
+class NotResetError(RuntimeError, AttributeError):
+    """An attribute that exists only once the environment has been reset."""
+
+
 def agent_name(robot: int) -> str:
     return f"{AGENT_PREFIX}{robot}"
 
@@ -188,9 +192,10 @@ class PatrolEnv(AECEnv):
         self.result = None  # the finished episode's RunResult
 
     def __getattr__(self, name):
-        # reached only while `agents` is unset, i.e. before the first reset()
+        # reached only while `agents` is unset, i.e. before the first reset(); an
+        # AttributeError too, so that hasattr(env, "agents") is False then, as wrappers expect
         if name == "agents":
-            raise RuntimeError("call reset() before using agents")
+            raise NotResetError("call reset() before using agents")
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def _require_reset(self, what: str) -> None:
