@@ -357,14 +357,19 @@ def test_bound_and_map_draw_bad_input(patrol, tmp_path):
 
 
 # -- map commands ---------------------------------------------------------------------------------------
-def test_patrol_maps_lists_counts(patrol, tmp_path):
+def test_patrol_maps_lists_counts_and_decisions_as_the_readme_shows_them(patrol, tmp_path):
     r = patrol("maps", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    rows = {line.split()[0]: line.split()[1:] for line in r.stdout.splitlines()[1:]}
-    # nodes, corridor edges, patrol nodes, action edges, paper team
-    assert rows["strip"] == ["24", "23", "24", "23", "2"]
-    assert rows["grid"] == ["25", "37", "25", "37", "3"]
-    assert rows["irregular"] == ["34", "39", "20", "27", "4"]
+    rows = [re.split(r"\s{2,}", line.strip()) for line in r.stdout.splitlines()]
+    listed = {row[0]: row[1:] for row in rows[1:]}
+    # nodes, corridor edges, patrol nodes, action edges, paper team, how robots decide
+    assert listed["strip"] == ["24", "23", "24", "23", "2", "synchronous (all edges 5)"]
+    assert listed["grid"] == ["25", "37", "25", "37", "3", "synchronous (all edges 9)"]
+    assert listed["irregular"] == ["34", "39", "20", "27", "4", "asynchronous"]
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    table = readme.split("`patrol maps` lists the paper's three maps:", 1)[1].split("\n\n")[1]
+    shown = [[c.strip() for c in line.strip("|").split("|")] for line in table.splitlines()]
+    assert shown[0] == rows[0] and shown[2:] == rows[1:]  # the same columns, rows and order
 
 
 def test_map_draw_writes_a_png(patrol, tmp_path):

@@ -162,10 +162,14 @@ def test_the_longest_length_is_accepted():
     assert m.travel_time(0, 1) == m.travel_time(0, 2) == MAX_LENGTH
 
 
-def test_a_coordinate_yaml_reads_as_a_string_says_how_to_write_it(tmp_path):
+@pytest.mark.parametrize("written", ["1e5", "1.0e5"])
+def test_a_coordinate_yaml_reads_as_a_string_says_how_to_write_it(tmp_path, written):
     path = tmp_path / "e.yaml"
-    path.write_text("nodes: {0: [0, 0], 1: [1e5, 0]}\nedges: [[0, 1]]\n")
-    rejected(path, "node 1", "write 1.0e5")
+    path.write_text(f"nodes: {{0: [0, 0], 1: [{written}, 0]}}\nedges: [[0, 1]]\n")
+    rejected(path, "node 1", "write 1.0e+5 or 100000.0")
+    # and what the message says to write is read as the number
+    path.write_text("nodes: {0: [0, 0], 1: [1.0e+5, 0]}\nedges: [[0, 1, 3]]\n")
+    assert load_map(path).nodes[1].xy == (100000.0, 0.0)
 
 
 def test_a_map_nested_too_deep_is_refused(tmp_path):

@@ -25,7 +25,7 @@ from pettingzoo import AECEnv
 
 from patrol_sim.engine import Engine, episode_result
 from patrol_sim.evaluation import add_attacks, attack_durations_for
-from patrol_sim.maps import PatrolMap, check_team, load_map
+from patrol_sim.maps import PatrolMap, check_team, is_synchronous, load_map
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, check_bin_width
 from patrol_sim.policy import Buffer, Observation
 from patrol_sim.rewards import discounted_igi_sum_of_totals, entropy_gains
@@ -100,12 +100,6 @@ def _start_nodes(value) -> list | None:
         raise ValueError(f"start_nodes must be a list of patrol indices, one per robot "
                          f"(got {value!r})")
     return list(value)
-
-
-def is_synchronous(patrol_map: PatrolMap) -> bool:
-    """Every action edge has the same travel time, so robots that start together (t = 0)
-    always arrive, and decide, together: every round is a full round of all N robots."""
-    return len({e.length for e in patrol_map.action_edges.values()}) <= 1
 
 
 class PatrolEnv(AECEnv):

@@ -105,16 +105,18 @@ def maps_command(sub, name):
 
 
 def _run_maps(args):
-    from patrol_sim.maps import bundled_map_names, load_map
+    from patrol_sim.maps import bundled_map_names, decisions_label, load_map
 
-    rows = [("map", "nodes", "edges", "patrol nodes", "action edges", "paper team")]
+    rows = [("map", "nodes", "edges", "patrol nodes", "action edges", "paper team", "decisions")]
     for n in bundled_map_names():
-        s = load_map(n).summary()
+        m = load_map(n)
+        s = m.summary()
         rows.append((n, *(str(s[k]) for k in ("nodes", "edges", "patrol_nodes", "action_edges")),
-                     str(s["paper_robots"] or "-")))
+                     str(s["paper_robots"] or "-"), decisions_label(m)))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
-        print("  ".join(c.ljust(w) if i == 0 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths))))
+        print("  ".join(c.ljust(w) if i in (0, len(r) - 1) else c.rjust(w)
+                        for i, (c, w) in enumerate(zip(r, widths))).rstrip())
 
 
 # -- patrol map draw / generate -------------------------------------------------------------

@@ -165,6 +165,20 @@ class PatrolMap:
         }
 
 
+def is_synchronous(patrol_map: PatrolMap) -> bool:
+    """Every action edge has the same travel time, so robots that start together (t = 0)
+    always arrive, and decide, together: every round is a full round of all N robots."""
+    return len({e.length for e in patrol_map.action_edges.values()}) <= 1
+
+
+def decisions_label(patrol_map: PatrolMap) -> str:
+    """How robots decide on the map: 'synchronous (all edges 5)' or 'asynchronous'."""
+    if not is_synchronous(patrol_map):
+        return "asynchronous"
+    (length,) = {e.length for e in patrol_map.action_edges.values()}
+    return f"synchronous (all edges {length})"
+
+
 # -- loading ------------------------------------------------------------------------------------
 def bundled_maps_dir() -> Path:
     return Path(str(resources.files("patrol_sim") / "maps"))
@@ -307,7 +321,8 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
             hint = ""
             if isinstance(xy, (list, tuple)) and any(isinstance(c, str) and _reads_as_float(c)
                                                      for c in xy):
-                hint = " (YAML reads a number such as 1e5, without a dot, as a string: write 1.0e5)"
+                hint = (" (YAML reads a number such as 1e5 or 1.0e5, without a dot and a sign in "
+                        "the exponent, as a string: write 1.0e+5 or 100000.0)")
             fail(f"node {nid}: coordinates must be [x, y] with two finite numbers{hint}")
         nodes[nid] = MapNode(nid, (float(xy[0]), float(xy[1])), patrol)
 
