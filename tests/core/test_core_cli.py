@@ -234,6 +234,7 @@ BAD_INPUTS = {
     "start nodes out of range": with_flag("--start-nodes", "0,1,25"),
     "start nodes count": with_flag("--start-nodes", "0,1"),
     "start nodes not ints": with_flag("--start-nodes", "a,b,c"),
+    "start nodes with an empty item": with_flag("--start-nodes", "0,,5"),
     "team of another size": GOOD + ["--team", "greedy;cbls"],
     "team with an empty spec": GOOD + ["--team", "greedy;;cbls"],
     "team with an unknown policy": GOOD + ["--team", "greedy;tabu;cbls"],
@@ -252,6 +253,14 @@ def test_bad_input_exit_2_one_line_nothing_written(patrol, tmp_path, case):
     assert len(lines) == 1, r.stderr
     assert "Traceback" not in r.stderr and "error" in lines[0]
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_an_empty_out_is_refused_not_a_run_that_writes_nothing(patrol, tmp_path):
+    for command in (["eval", *GOOD], ["map", "generate", "--family", "ring", "--nodes", "12"]):
+        r = patrol(*command, "--out", "", cwd=tmp_path)
+        assert r.returncode == 2 and "--out: must not be empty" in r.stderr, (command, r.stderr)
+        assert len(r.stderr.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
 
 
 @pytest.mark.parametrize("doc", [

@@ -144,6 +144,10 @@ def _patrol(*args, timeout=120):
     (["--world", "fleet", "--duration", "0.1"], "--duration 0.1 is less than one step of 0.25 s"),
     (["--world", "fleet", "--pose-type", "Twist"], "--pose-type: invalid choice: 'Twist'"),
     (["--world", "fleet", "--pose-source", "sometimes"], "--pose-source: invalid choice: 'sometimes'"),
+    # the nodes' own checks of their topic names, made before any node starts
+    (["--world", "fleet", "--goal-topic", "bad topic!"], "--goal-topic bad topic!: must be a relative ROS topic name"),
+    (["--world", "fleet", "--pose-topic", "/abs"], "--pose-topic /abs: must be a relative ROS topic name"),
+    (["--world", "fleet", "--namespace-first", "-1"], "--namespace-first -1: must be >= 0"),
     (["--world", "fleet", "--fake-robots", "--pose-mode", "gps"], "--pose-mode: invalid choice: 'gps'"),
     # a fleet run lasts --duration: a horizon or a rate given with it would be ignored
     (["--world", "fleet", "--steps", "100"], "--steps: not with --world fleet"),

@@ -13,7 +13,7 @@ from pathlib import Path
 from patrol_sim.cli import CLIError
 from patrol_sim.files import prepare_output_dir, prepare_output_file
 from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, nonnegative_int,
-                                 positive_int)
+                                 output_path, positive_int)
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 REPRODUCE_POLICIES = ("gat_mat", "cbls", "greedy", "random", "softmax")  # softmax: its default temperature
@@ -185,7 +185,7 @@ def train_command(sub, name):
                         "parameter is given (default: the rule it was trained with)")
     p.add_argument("--threads", type=positive_int, default=d.threads)
     p.add_argument("--resume", metavar="MODEL.pt", help="continue a training from its checkpoint")
-    p.add_argument("--out", required=True, metavar="MODEL.pt",
+    p.add_argument("--out", required=True, type=output_path, metavar="MODEL.pt",
                    help="model file; MODEL.csv (log) and MODEL.png (learning curve) go beside it")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_train)
@@ -462,7 +462,8 @@ def reproduce_command(sub, name):
                    help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
     add_attack_argument(p)
     add_jobs_argument(p)
-    p.add_argument("--out", required=True, help="directory for the table, plots and runs")
+    p.add_argument("--out", required=True, type=output_path,
+                   help="directory for the table, plots and runs")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_reproduce)
 
@@ -556,7 +557,7 @@ def frontier_command(sub, name):
     p.add_argument("--seed", type=any_int, default=0)
     add_attack_argument(p)
     add_jobs_argument(p)
-    p.add_argument("--out", required=True,
+    p.add_argument("--out", type=output_path, required=True,
                    help="directory for " + ", ".join(FRONTIER_FILES))
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_frontier)
@@ -754,7 +755,8 @@ def calibrate_command(sub, name):
     p.add_argument("--seed", type=any_int, default=cal.SEED,
                    help=f"base seed; run k uses seed + k (default {cal.SEED})")
     add_jobs_argument(p)
-    p.add_argument("--out", required=True, help="the calibrated model file to write: .pt, or "
+    p.add_argument("--out", required=True, type=output_path,
+                   help="the calibrated model file to write: .pt, or "
                    ".npz for an inference file (patrol export)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(run=_run_calibrate)
@@ -834,7 +836,8 @@ def export_command(sub, name):
                        "decodes without torch")
     p.add_argument("--model", required=True,
                    help="model file (.pt) or bundled model name, e.g. universal")
-    p.add_argument("--out", required=True, help="the inference file to write (.npz)")
+    p.add_argument("--out", required=True, type=output_path,
+                   help="the inference file to write (.npz)")
     p.set_defaults(run=_run_export)
 
 

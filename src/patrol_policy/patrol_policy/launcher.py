@@ -27,7 +27,7 @@ from pathlib import Path
 
 from patrol_sim.cli import CLIError
 from patrol_sim.commands import (add_attack_argument, add_run_arguments, int_list, load_team_map,
-                                 positive_int)
+                                 output_path, positive_int)
 from patrol_sim.fleet import POSE_SOURCES
 from patrol_sim.kinematics import POSE_MODES
 
@@ -64,7 +64,8 @@ def launch_command(sub, name):
     p.add_argument("--rate", type=_float_at_least(0.0, False), default=None,
                    help="steps per second; 0 = lockstep, deterministic (default 0; not with "
                         "--world fleet)")
-    p.add_argument("--out", help="directory for run.json (the metrics node's results file)")
+    p.add_argument("--out", type=output_path,
+                   help="directory for run.json (the metrics node's results file)")
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn from the seed")
     p.add_argument("--entropy-bin", type=positive_int, default=10, help="H_G bin width (default 10)")
@@ -241,13 +242,13 @@ def run_launch(args) -> int:
             raise CLIError(f"{' and '.join(given)}: not with --world fleet, whose run lasts "
                            f"--duration seconds of the robots' own motion")
         args.rate = 0.0
-        from patrol_sim.fleet_node import check_namespace_pattern
+        from patrol_sim.fleet_node import ROBOT_TOPIC_PARAMS
 
-        problem = check_namespace_pattern(args.namespace_pattern)
-        if problem:
-            raise CLIError(f"--namespace-pattern {args.namespace_pattern}: {problem}")
-        if args.namespace_first < 0:
-            raise CLIError("--namespace-first must be >= 0")
+        for spec in ROBOT_TOPIC_PARAMS:  # the nodes' own checks, before any node starts
+            value = getattr(args, spec.name)
+            problem = spec.check(value) if spec.check is not None else None
+            if problem:
+                raise CLIError(f"--{spec.name.replace('_', '-')} {value}: {problem}")
         args.steps = fleet_steps(args.duration, args.step_duration)
         if args.steps < 1:
             raise CLIError(f"--duration {args.duration:g} is less than one step of {args.step_duration:g} s")

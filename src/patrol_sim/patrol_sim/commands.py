@@ -18,6 +18,13 @@ def _int_at_least(text: str, low: int, kind: str) -> int:
     return v
 
 
+def output_path(text: str) -> str:
+    """An --out path: not empty (an empty one would silently write nothing)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("must not be empty")
+    return text
+
+
 def positive_int(text: str) -> int:
     return _int_at_least(text, 1, "positive")
 
@@ -41,8 +48,13 @@ def non_negative_int(text: str) -> int:
 
 
 def int_list(text: str) -> list[int]:
+    """Comma-separated integers; an empty item ('0,,5') is refused, not skipped."""
+    items = text.split(",") if text.strip() else []
+    for i, item in enumerate(items, start=1):
+        if not item.strip():
+            raise argparse.ArgumentTypeError(f"item {i} of '{text}' is empty")
     try:
-        return [int(x) for x in text.split(",") if x.strip()]
+        return [int(x) for x in items]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got '{text}'") from None
 
@@ -127,14 +139,14 @@ def map_command(sub, name):
     msub = p.add_subparsers(dest="map_command", metavar="ACTION", parser_class=type(p))
     d = msub.add_parser("draw", help="draw a map to a PNG file")
     d.add_argument("map", help="bundled map name or a .yaml/.graph path")
-    d.add_argument("--out", required=True, help="PNG file to write")
+    d.add_argument("--out", required=True, type=output_path, help="PNG file to write")
     d.set_defaults(run=_run_map_draw, prog=d.prog)
     g = msub.add_parser("generate", help="generate a map of a family (docs/generator.md)")
     g.add_argument("--family", required=True, choices=FAMILIES)
     g.add_argument("--nodes", type=node_count, required=True,
                    help=f"patrol nodes, {MIN_NODES}..{MAX_NODES} (waypoints come on top)")
     g.add_argument("--seed", type=non_negative_int, default=0)
-    g.add_argument("--out", required=True, help="map file to write (.yaml)")
+    g.add_argument("--out", required=True, type=output_path, help="map file to write (.yaml)")
     g.set_defaults(run=_run_map_generate, prog=g.prog)
     p.set_defaults(run=lambda a: (p.print_help(), 2)[1])
 
@@ -219,7 +231,8 @@ def eval_command(sub, name):
                         "--policy; repeat for more teams")
     add_attack_argument(p)
     add_jobs_argument(p)
-    p.add_argument("--out", help="directory for summary.json, runs.jsonl, agi.png, entropy.png")
+    p.add_argument("--out", type=output_path,
+                   help="directory for summary.json, runs.jsonl, agi.png, entropy.png")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.set_defaults(run=_run_eval)
 
