@@ -353,6 +353,7 @@ def test_bound_and_map_draw_bad_input(patrol, tmp_path):
     for args in (["bound", "--map", "grid", "--robots", "40"],
                  ["bound", "--map", "grid", "--robots", "0"],
                  ["bound", "--map", "nowhere", "--robots", "1"],
+                 ["bound", "--map", "grid", "--robots", "3", "--steps", "10000001"],  # (it ran out of memory)
                  ["map", "draw", "grid", "--out", str(tmp_path / "x.txt")],
                  ["map", "draw", "nowhere", "--out", str(tmp_path / "x.png")],
                  ["map", "draw", "grid", "--out", str(tmp_path / "plain.txt" / "x.png")],

@@ -198,6 +198,11 @@ def _run_map_draw(args):
 
 
 # -- patrol bound ---------------------------------------------------------------------------
+# The ideal team's visits are counted one by one (10^7 steps: about 8 s and 300 MB on grid);
+# its AGI settles within a few laps, so a longer horizon tells nothing more.
+MAX_BOUND_STEPS = 10_000_000
+
+
 def bound_command(sub, name):
     p = sub.add_parser(name, help="ideal equally-spaced cyclic AGI of a map and team")
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
@@ -209,6 +214,9 @@ def bound_command(sub, name):
 def _run_bound(args):
     from patrol_sim.tour import ideal_cyclic_metrics, patrol_walk, walk_length
 
+    if args.steps > MAX_BOUND_STEPS:
+        raise CLIError(f"--steps {args.steps}: patrol bound takes at most {MAX_BOUND_STEPS:,} "
+                       f"(the ideal AGI settles within a few laps)")
     m = load_team_map(args)
     walk = patrol_walk(m)
     metrics = ideal_cyclic_metrics(m, args.robots, args.steps)
