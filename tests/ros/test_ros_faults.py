@@ -274,6 +274,7 @@ def test_sigint_mid_run_writes_the_steps_done(stack, tmp_path):
                for c in children), "a node outlived the launcher"
     rec = read_results(out / "run.json")
     assert 0 < rec["steps"] < 400000
+    assert rec["interrupted"] is True and rec["planned_steps"] == 400000  # (a complete run: neither)
     assert_same_run(rec, offline("grid", 3, "greedy", 0, rec["steps"]), extra=("intervals", "steps"))
     assert f"metrics of the {rec['steps']} steps done (interrupted)" in text
     assert "Traceback" not in text

@@ -226,6 +226,9 @@ class MetricsNode(Node):
     def _write(self, state: str):
         self.done = True
         rec = self.record()
+        if state == "interrupted":  # else it reads as a complete run of fewer steps
+            rec["interrupted"] = True
+            rec["planned_steps"] = self.run.steps
         if self.output:
             try:
                 write_json_atomic(self.output, rec)
