@@ -107,6 +107,9 @@ def test_fewer_patrol_nodes_than_robots(write_map):
         check_team(m, 3)
     msg = str(info.value)
     assert "\n" not in msg and str(path) in msg and "fewer patrol nodes" in msg
+    # a bundled map is named as it was asked for, not by its path inside the installation
+    with pytest.raises(MapError, match=r"^grid: fewer patrol nodes \(25\) than robots \(26\)$"):
+        check_team(load_map("grid"), 26)
 
 
 def test_unknown_map_name_lists_bundled():

@@ -5,6 +5,7 @@ at once to save time."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import time
@@ -129,6 +130,17 @@ def test_signals_stop_nodes_cleanly(stack):
 def _patrol(*args, timeout=120):
     return subprocess.run([str(BIN / "patrol"), *map(str, args)], capture_output=True, text=True,
                           timeout=timeout)
+
+
+@pytest.mark.parametrize("domain", ["233", "-1", "abc"])
+def test_launch_refuses_a_domain_id_dds_cannot_use(domain):
+    """Above 232 Fast DDS's ports run out: the nodes would fail with a raw RTPS error."""
+    result = subprocess.run([str(BIN / "patrol"), "launch", "--map", "grid", "--robots", "2",
+                             "--steps", "10"], capture_output=True, text=True, timeout=60,
+                            env={**os.environ, "ROS_DOMAIN_ID": domain})
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert f"ROS_DOMAIN_ID={domain}: must be an integer from 0 to 232" in lines[0]
 
 
 @pytest.mark.timeout(120)

@@ -413,6 +413,6 @@ def check_team(m: PatrolMap, robots: int) -> None:
     if robots < 1:
         raise MapError(f"robots must be at least 1 (got {robots})")
     if robots > m.num_patrol:
-        raise MapError(
-            f"{m.source}: fewer patrol nodes ({m.num_patrol}) than robots ({robots})"
-        )
+        # a bundled map by the name it was asked for, not by its path inside the installation
+        where = m.name if Path(m.source).parent == bundled_maps_dir() else m.source
+        raise MapError(f"{where}: fewer patrol nodes ({m.num_patrol}) than robots ({robots})")
