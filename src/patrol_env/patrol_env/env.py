@@ -288,8 +288,7 @@ class PatrolEnv(AECEnv):
         return super().agent_iter(max_iter)
 
     def step(self, action) -> None:
-        if self.engine is None:
-            raise RuntimeError("call reset() before step()")
+        self._require_reset("step()")
         if not self.agents:  # every agent is done and was removed
             raise RuntimeError("the episode is over: call reset() before step()")
         agent = self.agent_selection
@@ -361,15 +360,13 @@ class PatrolEnv(AECEnv):
 
     # -- observing ----------------------------------------------------------------------------
     def last(self, observe: bool = True):
-        if self.engine is None:  # AECEnv.last would fail on an attribute that reset() sets
-            raise RuntimeError("call reset() before last()")
+        self._require_reset("last()")  # AECEnv.last would fail on an attribute reset() sets
         if not self.agents:  # the selected agent's entries were removed with it
             raise RuntimeError("the episode is over: call reset() before last()")
         return super().last(observe)
 
     def observe(self, agent: str) -> dict:
-        if self.engine is None:
-            raise RuntimeError("call reset() before observe()")
+        self._require_reset("observe()")
         r = self._robot(agent)
         at = self._at
         node = self._obs.robot_node[r]

@@ -20,8 +20,7 @@ class PatrolParallelEnv(aec_to_parallel_wrapper):
 
     def step(self, actions):
         aec = self.aec_env
-        if aec.engine is None:
-            raise RuntimeError("call reset() before step()")
+        aec._require_reset("step()")
         if not aec.agents:
             raise RuntimeError("the episode is over: call reset() before step()")
         if not isinstance(actions, dict):
