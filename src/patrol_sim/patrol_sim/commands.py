@@ -47,12 +47,19 @@ def non_negative_int(text: str) -> int:
     return v
 
 
-def int_list(text: str) -> list[int]:
-    """Comma-separated integers; an empty item ('0,,5') is refused, not skipped."""
-    items = text.split(",") if text.strip() else []
+def _comma_items(text: str) -> list[str]:
+    """The comma-separated items of a flag's value; an empty item ('0,,5') is refused, not
+    skipped."""
+    items = text.split(",") if text else []
     for i, item in enumerate(items, start=1):
         if not item.strip():
             raise argparse.ArgumentTypeError(f"item {i} of '{text}' is empty")
+    return items
+
+
+def int_list(text: str) -> list[int]:
+    """Comma-separated integers."""
+    items = _comma_items(text)
     try:
         return [int(x) for x in items]
     except ValueError:
@@ -64,10 +71,8 @@ def attack_durations_arg(text: str) -> list[int]:
     and non-ASCII digits, and skipping blanks would make '20,,45' read as 20,45."""
     from patrol_sim.attacks import check_durations
 
-    items = text.split(",") if text else []
-    for i, item in enumerate(items, start=1):
-        if not item:
-            raise argparse.ArgumentTypeError(f"item {i} of '{text}' is empty")
+    items = _comma_items(text)
+    for item in items:
         if not (item.isascii() and item.isdigit()) or (item[0] == "0" and len(item) > 1):
             raise argparse.ArgumentTypeError(
                 f"'{item}' is not a plain positive integer (digits 0-9, no sign or leading zero)")

@@ -321,8 +321,8 @@ def map_from_dict(data, source: str = "<memory>", default_name: str = "map") -> 
             hint = ""
             if isinstance(xy, (list, tuple)) and any(isinstance(c, str) and _reads_as_float(c)
                                                      for c in xy):
-                hint = (" (YAML reads a number such as 1e5 or 1.0e5, without a dot and a sign in "
-                        "the exponent, as a string: write 1.0e+5 or 100000.0)")
+                hint = (" (YAML reads 1e5 and 1.0e5 as strings: a float needs a dot and a signed "
+                        "exponent, so write 1.0e+5 or 100000.0)")
             fail(f"node {nid}: coordinates must be [x, y] with two finite numbers{hint}")
         nodes[nid] = MapNode(nid, (float(xy[0]), float(xy[1])), patrol)
 
