@@ -75,27 +75,29 @@ class CBLSPolicy(Policy):
         self._weight, self._zero = self.p.lookahead_weight, self.p.zero_idleness
         self._rate = self.p.learning_rate
         self._clip = (self.p.min_count, self.p.max_count)
+        self._degree = [len(n) for n in m.neighbours]
 
     def _learn(self, obs) -> None:
         u, cand, h_norm = self._pending
         self._pending = None
         if len(cand) < 2:
             return
-        idle = obs.idleness.tolist()  # python ints: numpy scalars are slow in this small loop
-        degree = [len(self.map.neighbours[c]) for c in cand]
-        ratio = [obs.visit_counts[c] / d for c, d in zip(cand, degree)]
-        # smallest visits/degree, ties to higher idleness; largest, ties to lower idleness
-        best = min(range(len(cand)), key=lambda i: (ratio[i], -idle[cand[i]]))
-        worst = max(range(len(cand)), key=lambda i: (ratio[i], -idle[cand[i]]))
+        t, last, visits, degree = obs.t, obs.last_visit, obs.visit_counts, self._degree
+        # (visits/degree, -idleness) per candidate: the least visited per arc, ties to the
+        # longest waiting, is rewarded; the most visited, ties to the shortest waiting, punished
+        keys = [(visits[c] / degree[c], int(last[c]) - t) for c in cand]
+        best = min(range(len(cand)), key=keys.__getitem__)
+        worst = max(range(len(cand)), key=keys.__getitem__)
         if best == worst:
             return
         low, high = self._clip
         reward = self._rate * (1.0 - h_norm)
+        counts = self.counts
         for i, sign in ((best, 1.0), (worst, -1.0)):
             key = (u, cand[i])
-            old = self.counts[key]
+            old = counts[key]
             new = min(high, max(low, old + sign * reward))
-            self.counts[key] = new
+            counts[key] = new
             self._count_total += new - old
 
     def decide(self, obs, buffer):
@@ -106,17 +108,27 @@ class CBLSPolicy(Policy):
         cand, claimed = unclaimed(nbrs[u], buffer, self.robot_id, with_claimed=True)
         # every neighbour claimed: all are candidates, and the look-ahead skips none (the reference)
         skip = () if cand[0] in claimed else claimed
-        if self._average:
-            t, visits = obs.t, obs.visit_counts
-            avg = {v: t / (visits[v] + 1) for c in cand for v in (c, *nbrs[c])}  # only these
-        else:
-            avg = obs.idleness.tolist()
         w, zero = self._weight, self._zero
+        own_weight = 1.0 - w
         scores = []
-        for c in cand:
-            best = max([avg[n] for n in nbrs[c] if n not in skip], default=0.0)
-            dead_end = len(nbrs[c]) == 1
-            scores.append(avg[c] if dead_end or best <= zero else (1.0 - w) * avg[c] + w * best)
+        if self._average:
+            # avg = t / (visits + 1) falls as visits grow, so the largest avg around a candidate
+            # is that of its least visited neighbour: compare the integer counts, divide once
+            t, visits = obs.t, obs.visit_counts
+            for c in cand:
+                own = t / (visits[c] + 1)
+                around = [visits[n] for n in nbrs[c] if n not in skip]
+                if not around or len(nbrs[c]) == 1:
+                    scores.append(own)
+                    continue
+                best = t / (min(around) + 1)
+                scores.append(own if best <= zero else own_weight * own + w * best)
+        else:
+            idle = obs.idleness.tolist()
+            for c in cand:
+                best = max([idle[n] for n in nbrs[c] if n not in skip], default=0.0)
+                dead_end = len(nbrs[c]) == 1
+                scores.append(idle[c] if dead_end or best <= zero else own_weight * idle[c] + w * best)
         total = sum(scores)
         if total <= zero:
             prior = [1.0 / len(cand)] * len(cand)
