@@ -17,10 +17,9 @@ from patrol_sim.policy import Observation, PolicyError, check_policy, make_polic
 from patrol_sim.tour import closed_walk, patrol_walk
 
 from patrol_baselines.bayesian import gbs_posterior, sebs_state_factor
-from patrol_baselines.dtag import greedy_auction
 from patrol_baselines.markov import (laziness_free_matrix, lifted_plans, metropolis_hastings_matrix,
                                      resample_matrix, stationary_distribution, transition_matrix)
-from patrol_baselines.msp import partition, region_walk
+from patrol_baselines.msp import greedy_auction, partition, region_walk
 
 FIELD = ("cr", "hcr", "hpcc", "msp", "gbs", "sebs", "dtag", "markov")
 GRAPH_MAPS = sorted((Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps").glob("*.graph"))
@@ -37,6 +36,13 @@ def star_map():
     """Patrol node 0 joined to 1 (length 1), 2 (length 4) and 3 (length 2)."""
     return map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [0, 4], 3: [-2, 0]},
                           "edges": [[0, 1, 1], [0, 2, 4], [0, 3, 2], [1, 2, 4], [2, 3, 4]]})
+
+
+def remember(pol, t, idleness):
+    """Give a conscientious policy (cr, hcr, hpcc) the own idleness `idleness` at time t: what
+    its own visits would have left it with."""
+    pol.own.last_visit[:] = t - np.asarray(idleness, dtype=float)
+    return pol
 
 
 def visits_of(m, name, robots, seed, steps, params=None):
@@ -71,12 +77,8 @@ def test_cr_goes_where_it_has_been_least_recently_and_ignores_shared_idleness():
     pol = make_policy("cr", m, 0, 2, seed=0)
     # its own history: at 0 (t=0) -> 1 (t=1) -> 0 (t=2): 1 was seen at t=1, 5 never (t=0)
     assert pol.decide(obs_for(m, 0, [0] * 6, [0, 3]), []) in (1, 5)
-    pol = make_policy("cr", m, 0, 2, seed=0)
-    pol.own_last_visit[:] = 0
-    pol.own_last_visit[1] = 1
     for shared in ([0, 9, 0, 0, 0, 0], [0, 0, 0, 0, 0, 9], [5, 5, 5, 5, 5, 5]):
-        twin = make_policy("cr", m, 0, 2, seed=0)
-        twin.own_last_visit[:] = pol.own_last_visit
+        twin = remember(make_policy("cr", m, 0, 2, seed=0), 2, [2, 1, 2, 2, 2, 2])
         # whatever the shared idleness and the other robot say, it picks 5 (own memory: 1 is fresh)
         assert twin.decide(obs_for(m, 2, shared, [0, 1], [-1, 2], [0, 0]), [(1, 5)]) == 5
 
@@ -96,15 +98,43 @@ def test_cr_trajectory_independent_of_the_shared_idleness():
         node = a
 
 
+def test_conscientious_agents_do_not_walk_straight_back_to_their_start():
+    # patrolling_sim marks the start node visited at 0.1 s: at t = 1 the robot, which left the
+    # dead end 0 for 1, sees own idleness 0.9 at 0 against 1 at 2 and 3, never visited
+    m = map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [2, 1], 3: [2, -1]},
+                       "edges": [[0, 1], [1, 2], [1, 3], [2, 3]]})
+    for name in ("cr", "hcr"):
+        seconds = set()
+        for seed in range(40):
+            pol = make_policy(name, m, 0, 1, seed=seed)
+            assert pol.decide(obs_for(m, 0, [0, 0, 0, 0], [0]), []) == 1
+            seconds.add(pol.decide(obs_for(m, 1, [1, 0, 1, 1], [1]), []))
+        assert seconds == {2, 3}, name
+
+
+def test_hcr_and_hpcc_read_their_own_visits_not_the_shared_idleness():
+    # triangle 0-1 (1), 0-2 (1), 1-2 (2); at t = 10 robot 0 is at 0, it visited 1 itself at t = 2,
+    # and robot 1 visited 2 at t = 9: shared idleness [0, 8, 1], its own [0, 8, 10]
+    m = map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [0, 1]},
+                       "edges": [[0, 1, 1], [0, 2, 1], [1, 2, 2]]})
+    shared = obs_for(m, 10, [0, 8, 1], [0, 2])
+    for name in ("hcr", "hpcc"):
+        pol = remember(make_policy(name, m, 0, 2, seed=0), 10, [0, 8, 10])
+        # hcr by hand: 1: 8/10 + 0, 2: 10/10 + 0 (equal edges); hpcc: the same with D = 1
+        assert pol.decide(shared, []) == 2, name
+        greedy = make_policy("greedy", m, 0, 2, seed=0)
+        assert greedy.decide(shared, []) == 1  # the shared idleness would say 1
+
+
 # -- hcr: idleness against distance --------------------------------------------------------------
 def test_hcr_trades_idleness_against_edge_length():
     m = star_map()  # from 0: node 1 at length 1, node 2 at 4, node 3 at 2
     pol = make_policy("hcr", m, 0, 1, seed=0)
     # scores by hand: I/maxI + (4 - d)/4
     # idleness 1:8, 2:10, 3:0 -> 1: 0.8 + 0.75 = 1.55, 2: 1.0 + 0 = 1.0, 3: 0 + 0.5
-    assert pol.decide(obs_for(m, 20, [0, 8, 10, 0], [0]), []) == 1
+    assert remember(pol, 20, [0, 8, 10, 0]).decide(obs_for(m, 20, [0, 8, 10, 0], [0]), []) == 1
     # idleness 1:1, 2:10 -> 1: 0.1 + 0.75 = 0.85 < 2: 1.0 -> the far, much idler node wins
-    assert pol.decide(obs_for(m, 20, [0, 1, 10, 0], [0]), []) == 2
+    assert remember(pol, 20, [0, 1, 10, 0]).decide(obs_for(m, 20, [0, 1, 10, 0], [0]), []) == 2
     # greedy would take 2 in the first case: the distance term is what differs
     assert make_policy("greedy", m, 0, 1, 0).decide(obs_for(m, 20, [0, 8, 10, 0], [0]), []) == 2
 
@@ -120,7 +150,7 @@ def test_hpcc_goes_to_its_goal_along_a_shortest_path_one_edge_per_decision():
     pol = make_policy("hpcc", m, 0, 1, seed=0)
     idle = [0, 1, 1, 1, 7, 1, 1, 1]
     # goal values by hand: idleness/7 + (4 - d)/4: node 4: 1 + 0 = 1; nodes 1, 7: 1/7 + 0.75 ≈ 0.89
-    first = pol.decide(obs_for(m, 10, idle, [0]), [])
+    first = remember(pol, 10, idle).decide(obs_for(m, 10, idle, [0]), [])
     assert pol.goal == 4 and first in (1, 7)
     path = [0, first]
     while path[-1] != 4:
@@ -139,7 +169,7 @@ def test_hpcc_pathfinder_prefers_idle_nodes_on_equally_long_paths():
     # goal values: 4: 40/40 + 0 = 1; 7: 3/40 + 3/4 = 0.825; 1: 1/40 + 3/4 -> the goal is 4.
     # Arc costs (40 - I(v))/40: via 7, 6, 5 3 * 37/40, via 1, 2, 3 3 * 39/40 -> the idler side
     idle = [0, 1, 1, 1, 40, 3, 3, 3]
-    assert pol.decide(obs_for(m, 10, idle, [0]), []) == 7 and pol.goal == 4
+    assert remember(pol, 40, idle).decide(obs_for(m, 40, idle, [0]), []) == 7 and pol.goal == 4
     assert pol.path == [0, 7, 6, 5, 4]
 
 
@@ -206,18 +236,26 @@ def test_interference_skips_an_edge_another_robot_takes_from_here(name):
     idle = [0, 8, 1, 6]
     pol = make_policy(name, m, 0, 2, seed=0, params=params)
     pure = make_policy(name, m, 0, 2, seed=0, params={**params, "interference": "false"})
+
+    def decide(policy, t, idleness, obs, buffer):
+        if name == "hcr":  # hcr reads its own visits: give it the same idleness
+            remember(policy, t, idleness)
+        return policy.decide(obs, buffer)
+
     alone = obs_for(m, 20, idle, [0, 2], [-1, 3], [0, 1])
-    assert pol.decide(alone, [(1, 3)]) == 1  # robot 1 left node 2: no interference
+    assert decide(pol, 20, idle, alone, [(1, 3)]) == 1  # robot 1 left node 2: no interference
     # robot 1 decided before it in this round, at node 0, for node 1: the next best is 3
     together = obs_for(m, 20, idle, [0, 0])
-    assert pol.decide(together, [(1, 1)]) == 3 and pure.decide(together, [(1, 1)]) == 1
+    assert decide(pol, 20, idle, together, [(1, 1)]) == 3
+    assert decide(pure, 20, idle, together, [(1, 1)]) == 1
     # robot 1 left node 0 for node 1 earlier and is still on that edge (0 -> 1 has length 1, so
     # use 0 -> 3: robot 1 is one step along its two): 3 is skipped when it would be chosen
     idle2 = [0, 1, 0, 8]  # hcr: 1: 0.125 + 0.75, 3: 1 + 0.5 -> 3; gbs: 1: 1, 3: 4 -> 3
     on_edge = obs_for(m, 21, idle2, [0, 0], [-1, 3], [0, 1])
-    assert pure.decide(on_edge, [(1, 3)]) == 3 and pol.decide(on_edge, [(1, 3)]) == 1
+    assert decide(pure, 21, idle2, on_edge, [(1, 3)]) == 3
+    assert decide(pol, 21, idle2, on_edge, [(1, 3)]) == 1
     # its own entry is no interference
-    assert pol.decide(together, [(0, 1)]) == 1
+    assert decide(pol, 20, idle, together, [(0, 1)]) == 1
 
 
 def test_interference_keeps_the_only_way_out():
@@ -231,17 +269,18 @@ def test_hpcc_interference_takes_the_best_goal_reached_by_another_edge():
     m = ring_map([1] * 8)
     idle = [0, 1, 1, 1, 40, 3, 3, 3]
     # alone its goal is 4 by 7, 6, 5 (the idler side; see the pathfinder test above)
-    pure = make_policy("hpcc", m, 0, 2, seed=0, params={"interference": "false"})
-    together = obs_for(m, 10, idle, [0, 0])
+    pure = remember(make_policy("hpcc", m, 0, 2, seed=0, params={"interference": "false"}), 40, idle)
+    together = obs_for(m, 40, idle, [0, 0])
     assert pure.decide(together, [(1, 7)]) == 7 and pure.goal == 4
     # robot 1 leaves 0 for 7 now: goal values 4: 1, 7: 3/40 + 0.75, 1: 1/40 + 0.75, ...; the
     # pathfinder reaches 4, 5, 6, 7 through 7, so the best goal left is 1 (3 is less near)
-    pol = make_policy("hpcc", m, 0, 2, seed=0)
+    pol = remember(make_policy("hpcc", m, 0, 2, seed=0), 40, idle)
     assert pol.decide(together, [(1, 7)]) == 1 and pol.goal == 1 and pol.path == [0, 1]
-    # on its way, a robot whose next edge is taken plans again from there
-    pol = make_policy("hpcc", m, 0, 2, seed=0)
-    assert pol.decide(obs_for(m, 10, idle, [0, 3]), []) == 7 and pol.path == [0, 7, 6, 5, 4]
-    at7 = obs_for(m, 11, [1, 2, 2, 2, 41, 4, 4, 0], [7, 7])
+    # on its way, a robot whose next edge is taken plans again from there (its own idleness at
+    # 7 one step later: [1, 2, 2, 2, 41, 4, 4, 0])
+    pol = remember(make_policy("hpcc", m, 0, 2, seed=0), 40, idle)
+    assert pol.decide(obs_for(m, 40, idle, [0, 3]), []) == 7 and pol.path == [0, 7, 6, 5, 4]
+    at7 = obs_for(m, 41, [1, 2, 2, 2, 41, 4, 4, 0], [7, 7])
     assert pol.decide(at7, [(1, 6)]) == 0 and pol.goal != 4
 
 
@@ -272,35 +311,55 @@ def test_interference_never_puts_two_robots_on_one_edge_in_one_direction(name, m
     assert pure_total > 0  # the pure rule does move robots as packs
 
 
-# -- dtag: the auction ----------------------------------------------------------------------------------
-def test_greedy_auction_by_hand_and_distinct_tasks():
-    u = np.array([[5.0, 9.0, 1.0], [4.0, 8.0, 7.0]])
-    # best pair (0, 1) = 9; then robot 1's best free task is 2 (7)
-    assert greedy_auction(u) == [1, 2]
-    assert greedy_auction(u, forbidden=np.array([[0, 1, 0], [0, 0, 0]], bool)) == [0, 1]
-    rng = np.random.default_rng(1)
-    for _ in range(200):
-        robots, tasks = int(rng.integers(1, 6)), int(rng.integers(5, 12))
-        got = greedy_auction(rng.normal(size=(robots, tasks)))
-        assert len(set(got)) == robots and min(got) >= 0
+# -- dtag: own utility, announced targets count as just visited -----------------------------------
+def line_map():
+    """Patrol nodes 0..4 on a line, x = 10 i, every edge 10 steps long."""
+    return map_from_dict({"nodes": {i: [10 * i, 0] for i in range(5)},
+                          "edges": [[i, i + 1, 10] for i in range(4)]})
 
 
-def test_dtag_robots_deciding_together_take_distinct_tasks():
+def test_dtag_takes_its_own_best_task_and_not_a_travelling_robots():
+    m = line_map()
+    # robot 0 at 2 (origin 2), robot 1 on its way from 3 to 4 (5 steps left, announced: 4);
+    # U = I - 0.5 d - 2 |x - x_origin|: 0: -10 - 40, 1: 20 - 5 - 20 = -5, 3: 60 - 5 - 20 = 35,
+    # 4: announced, so I = 0: -10 - 40 -> robot 0 heads for 3, which nobody heads to
+    pol = make_policy("dtag", m, 0, 2, seed=0)
+    obs = obs_for(m, 60, [0, 20, 0, 60, 0], [2, 3], [-1, 4], [0, 5])
+    assert pol.decide(obs, [(1, 4)]) == 3 and pol.goal == 3
+    assert pol.utilities(obs, {4}).tolist() == [-50.0, -5.0, 0.0, 35.0, -50.0]
+
+
+def test_dtag_an_announced_target_counts_as_just_visited_not_as_forbidden():
+    m = line_map()
+    no_origin = {"theta_origin": "0"}
+    # robot 0 at 1, idleness 8 at 2, 0 elsewhere; U = I - 0.5 d: 0: -5, 2: 8 - 5 = 3, 3: -10, 4: -15
+    obs = obs_for(m, 50, [0, 0, 8, 0, 0], [1, 3], [-1, 2], [0, 7])
+    assert make_policy("dtag", m, 0, 2, seed=0, params=no_origin).decide(obs, []) == 2
+    # robot 1 announces 2: its idleness counts as 0, U(2) = -5 ties U(0), the first is taken
+    pol = make_policy("dtag", m, 0, 2, seed=0, params=no_origin)
+    assert pol.decide(obs, [(1, 2)]) == 0 and pol.goal == 0
+    # an announced node that is still the best is taken: from 0 in the star (1 at length 1, 2 at
+    # 4, 3 at 2), all idleness 0, robot 1 announces 1: U = -0.5 d: 1: -0.5, 3: -1, 2: -2
+    star = star_map()
+    pol = make_policy("dtag", star, 0, 2, seed=0, params=no_origin)
+    assert pol.decide(obs_for(star, 9, [0, 0, 0, 0], [0, 2], [-1, 1], [0, 2]), [(1, 1)]) == 1
+
+
+def test_dtag_moves_along_a_shortest_path_to_its_goal():
     for name, robots in (("grid", 3), ("strip", 2), ("irregular", 4)):
         m = load_map(name)
-        for seed in range(5):
+        for seed in range(3):
             e = Engine(m, robots, seed=seed, steps=1)
             pols = [make_policy("dtag", m, r, robots, seed) for r in range(robots)]
             obs = e.observation()
             buffer = []
             for r in range(robots):
                 buffer.append((r, pols[r].decide(obs, buffer)))
-            goals = [p.goal for p in pols]
-            assert len(set(goals)) == robots, (name, seed, goals)
             for r, (robot, nxt) in enumerate(buffer):
-                node = obs.robot_node[r]
+                node, goal = obs.robot_node[r], pols[r].goal
+                assert goal != node
                 assert nxt == min(m.neighbours[node], key=lambda n: (
-                    m.travel_time(node, n) + m.distances[n, goals[r]], n))
+                    m.travel_time(node, n) + m.distances[n, goal], n))
 
 
 def test_dtag_keeps_its_goal_and_replans_on_a_conflict():
@@ -314,6 +373,18 @@ def test_dtag_keeps_its_goal_and_replans_on_a_conflict():
     assert pol.goal == 5  # kept, though 5 is no longer idler than the rest
     pol.decide(obs_for(m, 32, idle, [2, 9]), [(1, 5)])  # another robot heads to 5: choose again
     assert pol.goal != 5
+
+
+def test_greedy_auction_by_hand_and_distinct_tasks():
+    u = np.array([[5.0, 9.0, 1.0], [4.0, 8.0, 7.0]])
+    # best pair (0, 1) = 9; then robot 1's best free task is 2 (7)
+    assert greedy_auction(u) == [1, 2]
+    assert greedy_auction(-u) == [2, 0]  # 0's cheapest is 2 (-1), then 1's is 0 (-4)
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        robots, tasks = int(rng.integers(1, 6)), int(rng.integers(5, 12))
+        got = greedy_auction(rng.normal(size=(robots, tasks)))
+        assert len(set(got)) == robots and min(got) >= 0
 
 
 # -- msp: regions --------------------------------------------------------------------------------

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from patrol_sim.policy import Buffer
+
+# patrolling_sim's PatrolAgent::init marks each robot's start node as visited at 0.1 s ("avoids
+# getting back at the initial vertex"), so at the first decisions it loses every tie against the
+# nodes the robot has not seen.
+START_VISIT = 0.1
 
 
 def unclaimed(neighbours: list[int], buffer: Buffer, robot_id: int, with_claimed: bool = False):
@@ -11,6 +18,22 @@ def unclaimed(neighbours: list[int], buffer: Buffer, robot_id: int, with_claimed
     claimed = {g for r, g in buffer if r != robot_id}
     free = [v for v in neighbours if v not in claimed] or list(neighbours)
     return (free, claimed) if with_claimed else free
+
+
+class OwnVisits:
+    """One robot's record of its own visits: all the idleness patrolling_sim's conscientious
+    agents (cr, hcr, hpcc) know. They keep no record of other robots' arrivals: PatrolAgent's
+    `update_idleness` runs only when the robot itself reaches a node. Every node counts as seen
+    at t = 0, the start node at START_VISIT."""
+
+    def __init__(self, num_nodes: int):
+        self.last_visit = np.zeros(num_nodes, dtype=np.float64)
+
+    def arrive(self, node: int, t: int) -> None:
+        self.last_visit[node] = max(float(t), START_VISIT)
+
+    def idleness(self, t: int) -> np.ndarray:
+        return t - self.last_visit
 
 
 def pick_best(cand: list[int], scores, rng) -> int:

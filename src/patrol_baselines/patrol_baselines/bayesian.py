@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 
-from patrol_sim.policy import Param, Policy
+from patrol_sim.policy import Param, Policy, PolicyError
 
 from patrol_baselines._common import INTERFERENCE_DOC, interfering_moves, pick_best_avoiding
 
@@ -57,6 +57,16 @@ class GBSPolicy(Policy):
 
     name = "gbs"
     params = {**_BAYES_PARAMS, "interference": Param(bool, True, INTERFERENCE_DOC)}
+
+    @classmethod
+    def validate_params(cls, params: dict) -> dict:
+        # each value can be fine alone while the posterior's rate ln(1/G1) / G2 overflows, and
+        # an infinite rate times a zero gain is NaN, which no argmax can order
+        out = super().validate_params(params)
+        if not math.isfinite(math.log(1.0 / out["g1"]) / out["g2"]):
+            raise PolicyError(f"policy '{cls.name}': ln(1/g1) / g2 overflows (g1 = {out['g1']!r}, "
+                              f"g2 = {out['g2']!r}): take a larger g1 or g2")
+        return out
 
     def posteriors(self, obs, buffer, cand) -> list[float]:
         node = obs.robot_node[self.robot_id]

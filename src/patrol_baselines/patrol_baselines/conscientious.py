@@ -9,29 +9,30 @@ scalability" (Advanced Robotics 2013) for the heuristic variant; patrolling_sim'
 `heuristic_conscientious_reactive`), whose decision rules these follow.
 
 Both move to an adjacent node, one action edge per decision, as the simulator's decision model
-asks. Neither reads intentions (patrolling_sim's visit messages carry only the sender and the
-node it reached). `hcr` has patrolling_sim's interference handling (`interference`, see
-`_common.interfering_moves`): without it, robots that meet at a node see the same shared idleness,
-make the same choices and move as a pack from then on.
+asks. Both are conscientious: the idleness they read is the robot's own (`_common.OwnVisits`),
+the time since *it* last visited each node, because patrolling_sim's agents of this family
+update their idleness table only at their own arrivals and ignore the others' visit messages.
+Neither reads intentions. `hcr` has patrolling_sim's interference handling (`interference`, see
+`_common.interfering_moves`), which is about robots, not idleness: it reads where the other
+robots are and go.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from patrol_sim.policy import Param, Policy
 
-from patrol_baselines._common import (INTERFERENCE_DOC, interfering_moves, pick_best,
+from patrol_baselines._common import (INTERFERENCE_DOC, OwnVisits, interfering_moves, pick_best,
                                       pick_best_avoiding)
 
 
 class ConscientiousReactivePolicy(Policy):
     """`cr`: go to the neighbour this robot itself visited longest ago.
 
-    Reads only the robot's own memory: the times of its own visits (every node counts as seen at
-    t = 0, when all idleness is 0), kept in the instance and updated at each of its decisions
-    from `obs.t` and its own node. The shared idleness, the other robots and the buffer are not
-    read. Ties are broken uniformly at random from the robot's stream.
+    Reads only the robot's own memory (`OwnVisits`: every node counts as seen at t = 0, its start
+    node a little later, so it does not walk straight back there), kept in the instance and
+    updated at each of its decisions from `obs.t` and its own node. The shared idleness, the
+    other robots and the buffer are not read. Ties are broken uniformly at random from the
+    robot's stream.
     """
 
     name = "cr"
@@ -39,13 +40,14 @@ class ConscientiousReactivePolicy(Policy):
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self.own_last_visit = np.zeros(self.map.num_patrol, dtype=np.int64)
+        self.own = OwnVisits(self.map.num_patrol)
 
     def decide(self, obs, buffer):
         node = obs.robot_node[self.robot_id]
-        self.own_last_visit[node] = obs.t  # it is here now: its own visit
+        self.own.arrive(node, obs.t)  # it is here now: its own visit
         cand = self.map.neighbours[node]
-        return pick_best(cand, [obs.t - int(self.own_last_visit[v]) for v in cand], self.rng)
+        idle = self.own.idleness(obs.t)
+        return pick_best(cand, [float(idle[v]) for v in cand], self.rng)
 
 
 def hcr_scores(idleness: list[float], lengths: list[int]) -> list[float]:
@@ -60,10 +62,9 @@ def hcr_scores(idleness: list[float], lengths: list[int]) -> list[float]:
 class HeuristicConscientiousReactivePolicy(Policy):
     """`hcr`: trade a neighbour's idleness against the length of the edge to it.
 
-    Reads the shared idleness (patrolling_sim's HCR robots broadcast their arrivals, so every
-    robot knows every node's idleness) and the action-edge lengths; not the buffer. Picks the
-    neighbour of largest `hcr_scores` (idleness over the neighbours' largest plus nearness over
-    the longest edge); ties uniformly at random. With `interference` (default) it reads where the
+    Reads the robot's own idleness (`OwnVisits`, as `cr`) and the action-edge lengths; not the
+    shared idleness, not the buffer. Picks the neighbour of largest `hcr_scores` (idleness over
+    the neighbours' largest plus nearness over the longest edge); ties uniformly at random. With `interference` (default) it reads where the
     other robots are and go, as patrolling_sim's robots sense each other: a neighbour another
     robot is moving to from this node now is skipped for the next best (kept if it is the only one).
     """
@@ -71,10 +72,15 @@ class HeuristicConscientiousReactivePolicy(Policy):
     name = "hcr"
     params = {"interference": Param(bool, True, INTERFERENCE_DOC)}
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.own = OwnVisits(self.map.num_patrol)
+
     def decide(self, obs, buffer):
         node = obs.robot_node[self.robot_id]
+        self.own.arrive(node, obs.t)
         cand = self.map.neighbours[node]
-        idle = obs.idleness
+        idle = self.own.idleness(obs.t)
         scores = hcr_scores([float(idle[v]) for v in cand], self.map.travel[node])
         blocked = interfering_moves(obs, buffer, self.robot_id, node) if self.p.interference else set()
         return pick_best_avoiding(cand, scores, self.rng, blocked)

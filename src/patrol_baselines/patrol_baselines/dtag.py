@@ -9,21 +9,21 @@ A task is a patrol node; a robot's utility for node v is
 
     U = theta_idleness * I(v) + theta_navigation * cost + theta_origin * |xy(v) - xy(origin)|,
 
-I(v) the shared idleness, cost the travel time from where the robot will next be free (its node,
-or its target plus the steps it still needs) to v, origin the node where the robot started.
+I(v) the shared idleness, with 0 at every node another robot is heading to, cost the shortest
+travel time from the robot's node to v, origin the node where the robot started.
 
-Reads the shared idleness, every robot's node / target / remaining time (from the observation),
-the map's travel times and coordinates, and the action buffer (to detect a conflict).
+Reads the shared idleness, the map's travel times and coordinates, and the action buffer.
 
-patrolling_sim's robots each take their best task and, when two find they are heading to the same
-node, one of them chooses again. Without messages, the same outcome is reached here by a greedy
-auction that every robot can compute from the shared observation: repeatedly the (robot, task)
-pair of highest utility among the robots and tasks still free is fixed (ties to the lower robot,
-then the lower node), which gives every robot a distinct task; a robot takes its own. It keeps
-that goal in the instance, moves one action edge per decision along a shortest path, and runs the
-auction again when it reaches the goal or when another robot in the buffer is heading to its goal
-(patrolling_sim's conflict rule). Origins are the robots' nodes at this instance's first decision
-(the start nodes when the run starts with this policy).
+As patrolling_sim's `DTAGreedy_Agent::compute_next_vertex`: at its node the robot takes the node
+of highest utility but its own (the first of equal ones, in node order). The coordination is the
+reference's: a robot announces its target with idleness 0 (`send_results` sends `ms = 0` for
+it), so the others value it as just visited, and a robot that learns another one heads to its
+own goal chooses again. In the decision model the announced targets are the action buffer (the
+next node of every travelling robot and of those that decided earlier in the round). The robot
+keeps its goal in the instance, moves one action edge per decision along a shortest path, and
+chooses again when it reaches the goal or when another robot in the buffer is heading to it.
+Its origin is its node at this instance's first decision (the start node when the run starts
+with this policy).
 """
 
 from __future__ import annotations
@@ -33,25 +33,6 @@ import numpy as np
 from patrol_sim.policy import Param, Policy
 
 from patrol_baselines._common import next_hop
-
-
-def greedy_auction(utility: np.ndarray, forbidden: np.ndarray | None = None) -> list[int]:
-    """Sequential greedy assignment of distinct tasks: utility[r, v] of robot r for task v;
-    forbidden[r, v] True where r may not take v. Returns task per robot (-1 if none is left)."""
-    u = np.array(utility, dtype=float)
-    robots, tasks = u.shape
-    if forbidden is not None:
-        u[np.asarray(forbidden, dtype=bool)] = -np.inf
-    out = [-1] * robots
-    for _ in range(min(robots, tasks)):
-        if not np.isfinite(u).any():
-            break
-        # argmax over the flattened array takes the first maximum: lower robot, then lower node
-        r, v = divmod(int(np.argmax(u)), tasks)
-        out[r] = v
-        u[r, :] = -np.inf
-        u[:, v] = -np.inf
-    return out
 
 
 class DTAGreedyPolicy(Policy):
@@ -65,38 +46,26 @@ class DTAGreedyPolicy(Policy):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.goal = None
-        self.origins = None  # (N, 2) coordinates of every robot's origin
+        self.origin = None  # coordinates of the robot's node at its first decision
 
-    def utilities(self, obs) -> tuple[np.ndarray, np.ndarray]:
-        """(N, M) utility of every robot for every node, and where each robot may not go (the
-        node it will next be free at: a task must be a move)."""
+    def utilities(self, obs, claimed: set[int]) -> np.ndarray:
+        """(M,) utility of every node for this robot at its node; `claimed`: the nodes other
+        robots head to, which count as just visited."""
         m, p = self.map, self.p
-        free_at = np.array([obs.robot_node[r] if obs.robot_remaining[r] == 0 else obs.robot_target[r]
-                            for r in range(self.num_robots)])
-        delay = np.array([obs.robot_remaining[r] for r in range(self.num_robots)], dtype=float)
-        cost = m.distances[free_at].astype(float) + delay[:, None]
-        odist = np.linalg.norm(m.coords[None, :, :] - self.origins[:, None, :], axis=2)
-        u = (p.theta_idleness * obs.idleness.astype(float)[None, :] + p.theta_navigation * cost
-             + p.theta_origin * odist)
-        forbidden = np.zeros_like(u, dtype=bool)
-        forbidden[np.arange(self.num_robots), free_at] = True
-        return u, forbidden
+        node = obs.robot_node[self.robot_id]
+        idle = obs.idleness.astype(float)
+        idle[sorted(claimed)] = 0.0
+        odist = np.linalg.norm(m.coords - self.origin[None, :], axis=1)
+        return (p.theta_idleness * idle + p.theta_navigation * m.distances[node].astype(float)
+                + p.theta_origin * odist)
 
     def decide(self, obs, buffer):
         node = obs.robot_node[self.robot_id]
-        if self.origins is None:
-            self.origins = self.map.coords[list(obs.robot_node)]
+        if self.origin is None:
+            self.origin = self.map.coords[node].astype(float)
         claimed = {g for r, g in buffer if r != self.robot_id}
         if self.goal is None or node == self.goal or self.goal in claimed:
-            u, forbidden = self.utilities(obs)
-            # a node another robot is already heading to is not a task for this one
-            forbidden[self.robot_id, sorted(claimed)] = True
-            goal = greedy_auction(u, forbidden)[self.robot_id]
-            if goal < 0:  # every task went to others (M close to N): take its own best
-                mine = np.where(forbidden[self.robot_id], -np.inf, u[self.robot_id])
-                if not np.isfinite(mine).any():  # all claimed: a shared goal beats none
-                    mine = u[self.robot_id].copy()
-                mine[node] = -np.inf
-                goal = int(np.argmax(mine))
-            self.goal = goal
+            u = self.utilities(obs, claimed)
+            u[node] = -np.inf
+            self.goal = int(np.argmax(u))  # the first maximum, as the reference's strict '>'
         return next_hop(self.map, node, self.goal)

@@ -5,8 +5,10 @@ using balanced graph partitioning" (SAC 2010) and "Multi-robot patrolling algori
 performance and scalability" (Advanced Robotics 2013); patrolling_sim's `algorithms.cpp`
 (`heuristic_pathfinder_conscientious_cognitive`, `dijkstra_mcost`), whose rule this follows.
 
-Reads the shared idleness of every node (patrolling_sim's HPCC robots share their arrivals) and
-the map's shortest travel times; not the buffer.
+Reads the robot's own idleness of every node (`_common.OwnVisits`: patrolling_sim's
+conscientious cognitive agent updates its table only at its own arrivals, the nodes of its path
+included, and ignores the others' visit messages) and the map's shortest travel times; not the
+shared idleness, not the buffer.
 
 - Goal: over every patrol node but the robot's own, the largest normalised idleness I / max I
   (over all nodes; 0 when all are 0) plus normalised nearness (D - d) / D, d the shortest travel
@@ -19,9 +21,7 @@ the map's shortest travel times; not the buffer.
   instance, the robot takes the next edge of its path at each decision, and plans again when it
   has reached the goal (or is found off its path, e.g. after a live policy switch).
 - Interference (`interference`, default true): patrolling_sim's robots sense each other and back
-  off when close (see `_common.interfering_moves`); its visit messages carry only the sender and
-  the node reached, no goals. Without it, robots that meet at a node choose the same goal and
-  path and move as a pack from then on. With it, a robot whose next edge another robot is taking
+  off when close (see `_common.interfering_moves`); its visit messages carry no goals. With it, a robot whose next edge another robot is taking
   from the same node now plans again and takes the best goal whose pathfinder path starts on
   another edge (keeping its choice if every path starts on a taken edge).
 """
@@ -32,7 +32,8 @@ import networkx as nx
 
 from patrol_sim.policy import Param, Policy
 
-from patrol_baselines._common import INTERFERENCE_DOC, interfering_moves, pick_best, pick_best_avoiding
+from patrol_baselines._common import (INTERFERENCE_DOC, OwnVisits, interfering_moves, pick_best,
+                                      pick_best_avoiding)
 
 # Weight of the travel time in the path cost: small enough never to overturn a difference in
 # the pathfinder's own costs (each arc costs at most 2, a path has < M arcs), large enough to
@@ -80,11 +81,13 @@ class HPCCPolicy(Policy):
         super().__init__(*args, **kwargs)
         self.goal = None
         self.path: list[int] = []  # the planned path, from the node where it was planned
+        self.own = OwnVisits(self.map.num_patrol)
 
     def decide(self, obs, buffer):
         node = obs.robot_node[self.robot_id]
+        self.own.arrive(node, obs.t)
         if self.goal is None or node == self.goal or node not in self.path[:-1]:
-            idle = obs.idleness.tolist()
+            idle = self.own.idleness(obs.t).tolist()
             scores = goal_scores(idle, self.map.distances[node].tolist(), node)
             cand = [v for v in range(self.map.num_patrol) if v != node]
             self.goal = pick_best(cand, [scores[v] for v in cand], self.rng)
@@ -98,7 +101,7 @@ class HPCCPolicy(Policy):
 
     def _replan_avoiding(self, obs, node: int, blocked: set[int]) -> int:
         """The best goal whose pathfinder path leaves `node` by an edge not in `blocked`."""
-        idle = obs.idleness.tolist()
+        idle = self.own.idleness(obs.t).tolist()
         scores = goal_scores(idle, self.map.distances[node].tolist(), node)
         _, paths = nx.single_source_dijkstra(pathfinder_graph(self.map, idle), node, weight="cost")
         cand = [v for v in range(self.map.num_patrol) if v != node]

@@ -35,9 +35,22 @@ from patrol_sim.policy import Policy
 from patrol_sim.tour import closed_walk, walk_length
 
 from patrol_baselines._common import next_hop
-from patrol_baselines.dtag import greedy_auction
-
 _MAX_BALANCE_MOVES = 200
+
+
+def greedy_auction(utility: np.ndarray) -> list[int]:
+    """Sequential greedy assignment of distinct tasks: utility[r, v] of robot r for task v.
+    Returns the task of each robot (-1 if none is left)."""
+    u = np.array(utility, dtype=float)
+    robots, tasks = u.shape
+    out = [-1] * robots
+    for _ in range(min(robots, tasks)):
+        # argmax over the flattened array takes the first maximum: lower robot, then lower task
+        r, v = divmod(int(np.argmax(u)), tasks)
+        out[r] = v
+        u[r, :] = -np.inf
+        u[:, v] = -np.inf
+    return out
 
 
 def _seeds(dist: np.ndarray, parts: int) -> list[int]:

@@ -27,7 +27,13 @@ DEFAULT_TEMPERATURE = 0.05
 def softmax_probabilities(idleness, revisit_interval: float, temperature: float) -> np.ndarray:
     """P(v) ∝ exp(I(v) / (temperature · R)) over the given idleness values (float64; the
     largest exponent is subtracted first, so any temperature > 0 stays finite)."""
-    z = np.asarray(idleness, dtype=np.float64) / (temperature * revisit_interval)
+    idle = np.asarray(idleness, dtype=np.float64)
+    with np.errstate(over="ignore"):
+        z = idle / (temperature * revisit_interval)
+        if not np.isfinite(z).all():
+            # a temperature so small that I / (temperature · R) overflows: its limit, the argmax
+            # (ties shared evenly), from differences that are 0 at the largest and -inf elsewhere
+            z = (idle - idle.max()) / temperature / revisit_interval
     e = np.exp(z - z.max())
     return e / e.sum()
 
