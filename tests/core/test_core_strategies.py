@@ -69,6 +69,10 @@ def test_bad_parameters_are_refused():
         check_policy("gbs", {"g1": "1.5"})
     with pytest.raises(PolicyError, match="unknown parameter"):
         check_policy("cr", {"x": "1"})
+    # each value is positive, but the posterior's rate ln(1/g1) / g2 is infinite
+    for name, params in (("gbs", {"g2": "1e-320"}), ("sebs", {"g1": "1e-320"})):
+        with pytest.raises(PolicyError, match=rf"policy '{name}': ln\(1/g1\) / g2 overflows"):
+            check_policy(name, params)
 
 
 # -- cr: own memory only ------------------------------------------------------------------------

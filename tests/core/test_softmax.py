@@ -123,6 +123,21 @@ def test_a_huge_temperature_is_a_uniform_draw_over_the_candidates():
     assert len(cand) == len(m.neighbours[u]) and np.allclose(probs, 1 / len(cand), atol=1e-6)
 
 
+@pytest.mark.parametrize("temperature", [1e-300, 1e-310, 5e-324])
+def test_a_temperature_whose_exponents_overflow_is_the_argmax(temperature):
+    # I / (temperature * R) is inf here: the limit is greedy's choice, ties shared evenly
+    m = load_map("grid")
+    u = 12  # neighbours 7, 11, 17
+    p = make_policy("softmax", m, 0, 3, seed=0, params={"temperature": temperature})
+    idle = np.zeros(m.num_patrol)
+    idle[[7, 17]] = 500
+    cand, probs = p.probabilities(observe(m, idle, [u, 0, 1]), [])
+    assert np.isfinite(probs).all()
+    assert dict(zip(cand, probs.tolist())) == {7: 0.5, 11: 0.0, 17: 0.5}
+    idle[17] = 499
+    assert p.decide(observe(m, idle, [u, 0, 1]), []) == 7
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "nan", "inf", "hot"])
 def test_bad_temperatures_are_refused(value):
     with pytest.raises(PolicyError, match="temperature"):
