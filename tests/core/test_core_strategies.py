@@ -568,9 +568,9 @@ def test_markov_empirical_moves_follow_its_matrix():
 
 # -- every strategy on every map --------------------------------------------------------------------
 # Margin rule: mean AGI over seeds 0..2 at T = 1500 at most 0.85 x random's on the same seeds, for
-# every strategy at N = 2 and 4. hcr, gbs and hpcc meet it through their interference handling:
-# with `interference=false` they move as packs and are worse than random at N = 4 on irregular and
-# 1r5 (benchmarks/bench_strategies_agi.py); markov through its lift (variant=lifted, the
+# every strategy at N = 2 and 4. gbs meets it through its interference handling: with
+# `interference=false` its robots move as packs and are worse than random at N = 4 on irregular
+# and 1r5 (benchmarks/bench_strategies_agi.py); markov through its lift (variant=lifted, the
 # default): the unlifted chains are random walks about as slow as random (0.96-1.27 x).
 STEPS = 1500
 

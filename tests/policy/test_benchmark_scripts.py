@@ -28,6 +28,8 @@ BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
      r"attack time / run time = [\d.]+"),
     ("bench_strategies_agi.py", ["--runs", "1", "--steps", "200", "--policy", "greedy"],
      r"\| grid\.graph \| 4 \|"),
+    ("bench_strategies_agi.py", ["--packs", "--runs", "1", "--steps", "200", "--policy", "hcr"],
+     r"\| irregular \| 4 \| [\d.]+ % of \d+ \| [\d.]+ % of \d+ \|"),
 ])
 def test_benchmark_script_runs(tmp_path, script, args, expect):
     done = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], cwd=tmp_path,
