@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from patrol_msgs_py.protocol import (DecisionRequest, RoundRequest, Snapshot, WireError, decode,
                                      encode, team_of)
 from patrol_sim.fleet import (ACTIVE, APPROACH, LOST, WAITING, Fleet, StepClock, arrival_heading,
-                              nearest_node, pose_problem)
+                              distinct_nearest_nodes, nearest_node, pose_problem)
 from patrol_sim.kinematics import CorridorGraph, KinematicRobot, MotionGate, parse_faults
 from patrol_sim.maps import load_map, map_from_dict
 
@@ -233,6 +233,106 @@ def test_fleet_ends_at_T_and_merges_simultaneous_arrivals():
     f.pose(1, 10.1, 0.0, 30.0)
     f.tick(30.0)
     assert f.t == 12 and f.done
+
+
+def test_an_arrival_is_a_visit_and_a_decision_at_its_steps_boundary():
+    """DESIGN.md section 4: a robot that arrives during step t is applied at t's boundary and
+    decides in t's round, seeing its visit; one round per step. Steps of 1 s from 10.0 s."""
+    f = Fleet(line_map(), 1, step_duration=1.0, trace=True)
+    f.pose(0, 0.0, 0.0, now=9.0)
+    f.start(now=10.0)
+    first = f.take_round()
+    assert (first.t, first.deciding) == (0, [0]) and f.take_round() is None  # one round in step 0
+    assert f.assign(0, 1, now=10.0) is None
+    f.take_goals()
+    f.pose(0, 10.0, 0.0, now=10.3)   # at node 1 0.3 s into step 1
+    assert f.deciding() == [] and f.counts.arrivals == 0
+    assert f.assign(0, 2, now=10.3) == "robot 0 is no longer deciding (active)"
+    snap = f.snapshot()              # until the boundary it is still on its way to node 1
+    assert (snap.robot_target, snap.last_visit[1]) == ([1], 0) and snap.robot_remaining[0] >= 1
+    f.pose(0, 10.1, 0.0, now=10.6)   # more poses at the node: the same arrival, not a second one
+    assert f.tick(10.5) == [] and f.visits == []  # still step 0
+    assert f.tick(11.0) == [(1, [1, 0, 1])]  # the boundary of step 1: the visit is in its idleness
+    assert f.visits == [[1, 0, 1]] and f.counts.arrivals == 1
+    snap = f.take_round()
+    assert (snap.t, snap.deciding, snap.robot_node, snap.last_visit[1]) == (1, [0], [1], 1)
+    assert f.assign(0, 2, now=11.0) is None and f.robots[0].depart_step == 1
+    assert f.take_round() is None    # step 1 had its round
+    # a fast robot: at node 2 0.1 s later, still in step 2 -- it waits for step 2's boundary
+    f.pose(0, 20.0, 0.0, now=11.1)
+    assert f.deciding() == [] and f.tick(11.9) == [] and f.take_round() is None
+    assert f.tick(12.0) == [(2, [2, 1, 0])] and f.take_round().deciding == [0]
+    # seen just after a boundary its tick has published already: the next step's visit
+    assert f.assign(0, 1, now=12.0) is None
+    f.pose(0, 10.0, 0.0, now=12.0)
+    assert f.tick(12.5) == [] and f.tick(13.0) == [(3, [3, 0, 1])] and f.visits[-1] == [3, 0, 1]
+
+
+def test_start_nodes_are_distinct_closest_pairs_first():
+    """Robots whose nearest patrol node is the same one get distinct start nodes, once every
+    robot has a pose: the closest (robot, node) pair first, ties in robot-id order."""
+    m = line_map()                   # patrol nodes at x = 0, 10, 20
+    # robot 1 stands 0.2 m from node 1; robots 0 and 2 are 1 m from it and 9 m from nodes 0, 2
+    assert distinct_nearest_nodes(m, [(9.0, 0.0), (10.2, 0.0), (11.0, 0.0)]) == [0, 1, 2]
+    # equally far from nodes 0 and 1: robot 0 first
+    assert distinct_nearest_nodes(m, [(5.0, 0.0), (5.0, 0.0)]) == [0, 1]
+    f = Fleet(m, 2, step_duration=0.1, pose_timeout=1.0)
+    f.pose(0, 0.4, 0.0, now=1.0)     # nearest node 0 ...
+    assert f.take_goals() == [] and f.missing_at_start() == ["robot 1: no pose yet"]
+    f.pose(1, 0.1, 0.0, now=1.2)     # ... but robot 1 is closer to it: robot 0 goes to node 1
+    assert [s.status for s in f.robots] == [APPROACH, ACTIVE] and [s.node for s in f.robots] == [1, 0]
+    (g,) = f.take_goals()
+    assert (g.robot, g.node, g.kind) == (0, 1, "approach")
+    # lost before the start, robot 0 comes back where it started: still sent to node 1, not 0
+    f.pose(1, 0.1, 0.0, now=2.1)
+    f.tick(2.3)
+    assert f.robots[0].status == LOST
+    f.pose(0, 0.4, 0.0, now=2.5)
+    f.pose(1, 0.1, 0.0, now=2.5)
+    assert f.robots[0].status == APPROACH and f.take_goals()[0].node == 1
+    # its approach not reached after a resend: it is sent to node 1 again
+    for now in (4.0, 6.5, 9.4):      # due at 2.5 + 3 x 0.96 s, then 6.5 + 2.88 s
+        f.pose(0, 0.4, 0.0, now=now)
+        f.pose(1, 0.1, 0.0, now=now)
+        f.tick(now)
+    assert f.counts.dropped_goals == 1 and [g.node for g in f.take_goals()] == [1, 1]
+    f.pose(0, 9.8, 0.0, now=9.5)
+    assert f.missing_at_start() == [] and f.start(now=10.0) == [1, 0]
+
+
+def test_nothing_is_counted_after_the_run():
+    """T = 1 step of 1 s: an arrival seen 20 ms after T, a robot that goes silent and a goal
+    overdue after T are none of the run's: no arrival, no loss, no resend."""
+    f = Fleet(line_map(), 1, step_duration=1.0, steps=1, pose_timeout=2.0, trace=True)
+    f.pose(0, 0.0, 0.0, now=0.0)
+    f.start(now=0.0)
+    assert f.assign(0, 1, now=0.0) is None   # due in 3 x 10 s
+    f.take_goals()
+    f.pose(0, 10.0, 0.0, now=1.02)           # in step 2, after T
+    f.tick(30.0)
+    assert f.done and f.t == 1
+    f.tick(100.0)                            # silent for 99 s, goal overdue since 30 s
+    f.pose(0, 10.0, 0.0, now=100.5)
+    f.drop_pose("wrong_frame")
+    assert f.take_goals() == [] and f.events == [] and f.visits == []
+    assert f.counts.as_dict() == {"goals_sent": 1, "arrivals": 0, "resends": 0, "dropped_goals": 0,
+                                  "lost": 0, "rejoined": 0, "dropped_poses": {"non_finite": 0,
+                                                                              "wrong_frame": 0,
+                                                                              "unknown_robot": 0}}
+    # an arrival just before T is the run's; a stopped (unbounded) run counts nothing after stop
+    f = Fleet(line_map(), 1, step_duration=1.0, steps=1, trace=True)
+    f.pose(0, 0.0, 0.0, now=0.0)
+    f.start(now=0.0)
+    f.assign(0, 1, now=0.0)
+    f.pose(0, 10.0, 0.0, now=0.98)
+    f.tick(1.0)
+    assert f.visits == [[1, 0, 1]] and f.counts.arrivals == 1
+    f = Fleet(line_map(), 1, step_duration=1.0, pose_timeout=2.0)
+    f.pose(0, 0.0, 0.0, now=0.0)
+    f.start(now=0.0)
+    f.tick(1.0)
+    f.stop()
+    assert f.done and f.tick(10.0) == [] and f.counts.lost == 0 and f.take_round() is None
 
 
 def test_fleet_rejects_decisions_it_cannot_apply():

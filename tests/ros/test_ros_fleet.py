@@ -470,3 +470,123 @@ def test_amcl_like_robot_whose_goals_are_aborted_is_recovered_by_the_goal_timeou
     after = [v for t, v in visits1 if t > drop["t"]]
     assert after and grid.is_neighbour(stood_at, after[0])  # it decided again from where it stood
     assert [v for v in fleet["visits"] if v[1] != 1 and v[0] > resent["t"]]  # the others went on
+
+
+class PeerRobots:
+    """Robots played by the test peer: a latched pose on /robot_<r>/amcl_pose (as AMCL publishes
+    it), and a goal reader on /robot_<r>/goal_pose that answers each goal with a latched pose at
+    the goal (the robot got there at once)."""
+
+    def __init__(self, peer, robots):
+        from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+
+        from patrol_msgs_py.ros import qos
+
+        self.goals: dict[int, list[tuple[float, float]]] = {r: [] for r in range(robots)}
+        self.pubs = [peer.node.create_publisher(PoseWithCovarianceStamped, f"/robot_{r}/amcl_pose",
+                                                qos.AMCL_POSE) for r in range(robots)]
+        self.subs = [peer.node.create_subscription(PoseStamped, f"/robot_{r}/goal_pose",
+                                                   lambda m, r=r: self._on_goal(r, m), qos.PROTOCOL)
+                     for r in range(robots)]
+
+    def publish(self, r, x, y):
+        from geometry_msgs.msg import PoseWithCovarianceStamped
+
+        m = PoseWithCovarianceStamped()
+        m.header.frame_id = "map"
+        m.pose.pose.position.x, m.pose.pose.position.y = float(x), float(y)
+        m.pose.pose.orientation.w = 1.0
+        self.pubs[r].publish(m)
+
+    def _on_goal(self, r, msg):
+        self.goals[r].append((msg.pose.position.x, msg.pose.position.y))
+        self.publish(r, msg.pose.position.x, msg.pose.position.y)
+
+    def matched(self) -> bool:
+        """Every pose topic has the fleet node's readers (two: volatile and latched)."""
+        return all(p.get_subscription_count() >= 2 for p in self.pubs)
+
+
+@pytest.mark.timeout(120)
+def test_latched_pose_heard_before_the_first_clock_is_placed_once_the_clock_starts(stack, peer):
+    """use_sim_time, robot 0 localised before anything else: AMCL's one latched pose reaches the
+    fleet node while /clock has not started. The fleet node keeps it: once /clock starts, the
+    robot is at its start node and the run description goes out."""
+    from builtin_interfaces.msg import Time
+    from rosgraph_msgs.msg import Clock
+
+    from patrol_msgs_py import names
+    from patrol_msgs_py.ros import qos
+
+    grid = load_map("grid")
+    robots = PeerRobots(peer, 1)
+    robots.publish(0, *grid.coords[3])  # once
+    fleet = stack.node("fleet", map="grid", robots=1, step_duration=STEP, use_sim_time=True,
+                       wait_for_metrics=False)
+    peer.spin_until(robots.matched, 30, "the fleet node's pose readers", stack)
+    peer.spin(1.5)                      # the latched pose is in; still no /clock
+    assert "every robot is at its start node" not in fleet.output()
+    pub_clock = peer.node.create_publisher(Clock, names.CLOCK, qos.LATEST)
+    sim, end = 1000.0, time.monotonic() + 15
+    while "every robot is at its start node" not in fleet.output():
+        assert time.monotonic() < end, fleet.output()
+        sim += 0.05
+        pub_clock.publish(Clock(clock=Time(sec=int(sim), nanosec=int(round(sim % 1 * 1e9)) % 10**9)))
+        peer.spin(0.05)
+    assert "every robot is at its start node [3]" in fleet.output()
+    assert robots.goals[0] == []        # it stood at node 3: no approach
+
+
+@pytest.mark.timeout(120)
+def test_robots_nearest_the_same_patrol_node_start_at_distinct_ones(stack, peer):
+    """Robots 0 and 1 localised 0.3 m either side of patrol node 0 (both within arrival_radius
+    of it): robot 0 (the tie goes to the lower id) starts there, robot 1 is sent to the nearest
+    other patrol node, and the run description names two distinct start nodes."""
+    grid = load_map("grid")
+    x, y = grid.coords[0]
+    robots = PeerRobots(peer, 2)
+    robots.publish(0, x - 0.3, y)
+    robots.publish(1, x + 0.3, y)
+    fleet = stack.node("fleet", map="grid", robots=2, step_duration=STEP, wait_for_metrics=False)
+    peer.spin_until(lambda: "every robot is at its start node" in fleet.output(), 60,
+                    "the robots at their start nodes", stack)
+    d = np.hypot(grid.coords[:, 0] - (x + 0.3), grid.coords[:, 1] - y)
+    d[0] = np.inf
+    other = int(np.argmin(d))
+    assert f"every robot is at its start node [0, {other}]" in fleet.output(), fleet.output()
+    assert robots.goals[0] == [] and robots.goals[1] == [pytest.approx(tuple(grid.coords[other]))]
+
+
+@pytest.mark.timeout(150)
+def test_a_fast_robot_visits_and_decides_once_per_step_at_its_boundary(stack, tmp_path, peer):
+    """A stand-in at 45 m/s reaches its next node well within a step of 0.5 s: it waits there for
+    the step's boundary, where its visit is applied, and decides in that step's round, which
+    sees the visit (DESIGN.md section 4). One round per step, one visit per step."""
+    from std_msgs.msg import String
+
+    from patrol_msgs_py import names
+    from patrol_msgs_py.protocol import parse
+    from patrol_msgs_py.ros import qos
+
+    rounds = []
+    peer.node.create_subscription(String, names.ROUND, lambda m: rounds.append(parse(m.data)[1]["obs"]),
+                                  qos.PROTOCOL)
+    steps = 10
+    out, _arrivals, metrics, _fleet = start_fleet(stack, tmp_path, 1, steps * 0.5, policy="cyclic",
+                                                  fleet={"step_duration": 0.5}, fake={"speed": 45.0})
+    peer.spin_until(out.exists, 90, "the results file", stack)
+    peer.spin(0.5)
+    res = read_results(out)
+    fleet = res["fleet"]
+    visits = fleet["visits"]
+    assert res["steps"] == steps and len(visits) >= steps - 2, visits
+    times = [t for t, _, _ in visits]
+    assert times == sorted(set(times)), visits          # at most one visit per step
+    assert fleet["decisions"] <= steps and fleet["arrivals"] == len(visits)
+    by_t = {o["t"]: o for o in rounds}
+    assert len(by_t) == len(rounds), [o["t"] for o in rounds]  # one round per step
+    for t, r, v in visits:
+        if t < steps:
+            o = by_t[t]                                # it decided in the round of its step ...
+            assert o["robot_node"][r] == v and o["robot_target"][r] == -1
+            assert o["last_visit"][v] == t             # ... seeing its visit

@@ -7,11 +7,16 @@ are; the stack's policies, coordinator and metrics count in integer steps. `Flee
 - **Time**: a `StepClock` cuts the ROS clock (seconds, wall or simulated) into steps of
   `step_duration` s from the run's start; step t covers ((t−1)·d, t·d].
 - **Arrival**: a robot whose pose comes within `arrival_radius` metres of its target has visited
-  it, in the step its pose arrived in (or, if that step was published already, the next one).
-  Visits go through `IdlenessTracker`, the one metrics implementation.
-- **Start**: each robot's first pose puts it at its nearest patrol node; a robot farther than
-  `arrival_radius` is sent there first, and the run starts (t = 0, every robot deciding) once
-  every robot is at its start node.
+  it, in the step t its pose arrived in (or, if step t was published already, the next one).
+  Until the boundary of that step the robot stays travelling in the observation (its goal no
+  longer times out); at the boundary (`tick`) its visit is recorded, through `IdlenessTracker`,
+  the one metrics implementation, and it decides in that step's round, seeing the visit
+  (DESIGN.md §4). `take_round` gives at most one round per step.
+- **Start**: once every robot has a first pose, each gets a distinct start node
+  (`distinct_nearest_nodes`); a robot farther than `arrival_radius` from it is sent there first,
+  and the run starts (t = 0, every robot deciding) once every robot is at its start node.
+- **End**: at T (or `stop`) the fleet stops counting: later poses move nothing and count no
+  arrival, and no fault is looked for or goal sent.
 - **Pose sources**: a *continuous* source (odometry, a simulator's ground truth, the stand-ins'
   default) publishes all the time, standing still included; an *on-motion* source publishes
   only when the robot moves, as AMCL does (`amcl_pose`: a first pose, then one per 0.25 m or
@@ -84,6 +89,24 @@ def nearest_node(patrol_map: PatrolMap, x: float, y: float) -> tuple[int, float]
     return k, float(d[k])
 
 
+def distinct_nearest_nodes(patrol_map: PatrolMap, xy: list[tuple[float, float]]) -> list[int]:
+    """A distinct patrol node for each robot r at xy[r]: the closest (robot, node) pair first,
+    then the closest pair among the robots and nodes left, and so on (ties: lower robot id, then
+    lower patrol index). A robot standing at a node keeps it; one whose nearest node a robot
+    closer to it took gets the nearest node left. Needs len(xy) <= the patrol nodes (check_team)."""
+    d = np.hypot(patrol_map.coords[None, :, 0] - np.array([p[0] for p in xy])[:, None],
+                 patrol_map.coords[None, :, 1] - np.array([p[1] for p in xy])[:, None])
+    out = [-1] * len(xy)
+    taken: set[int] = set()
+    # a stable sort of the row-major pairs keeps the (robot, node) order among equal distances
+    for flat in np.argsort(d, axis=None, kind="stable"):
+        r, k = divmod(int(flat), patrol_map.num_patrol)
+        if out[r] < 0 and k not in taken:
+            out[r] = k
+            taken.add(k)
+    return out
+
+
 def arrival_heading(patrol_map: PatrolMap, u: int, v: int) -> float:
     """Yaw on arrival at v along the action edge u -> v: the direction of its corridor's last
     segment (from the last waypoint, or from u, to v)."""
@@ -119,6 +142,7 @@ class RobotState:
     node: int = -1             # patrol index: the node it is at, left, or approaches
     target: int = -1           # ACTIVE: the node it travels to; -1 = deciding
     depart_step: int = 0
+    arrival_step: int = -1     # an arrival seen, applied at this step's boundary; -1 = none
     deadline: float = math.inf  # ROS seconds by which the current goal is due
     resent: bool = False
     last_pose: float = -math.inf
@@ -177,6 +201,8 @@ class Fleet:
         self.outbox: list[Goal] = []
         self.log: list[tuple[str, str]] = []
         self._arrived: list[tuple[int, int, int]] = []  # (step, robot, node) not published yet
+        self._round_t = -1                           # the last step that had its round (or none)
+        self.stopped = False
         # metres per second at the map's pace (edge length in steps = travel time): the
         # expected time of a goal that follows no action edge
         euclid = sum(math.dist(patrol_map.nodes[u].xy, patrol_map.nodes[v].xy) for u, v, _ in patrol_map.edges)
@@ -185,7 +211,12 @@ class Fleet:
     # -- state -----------------------------------------------------------------------------------
     @property
     def done(self) -> bool:
-        return self.started and self.steps > 0 and self.t >= self.steps
+        """The run is over (T reached, or `stop`): nothing more is counted."""
+        return self.stopped or (self.started and self.steps > 0 and self.t >= self.steps)
+
+    def stop(self) -> None:
+        """The run ends here (e.g. SIGINT): the counts and events stay as they are."""
+        self.stopped = True
 
     def deciding(self) -> list[int]:
         return [r for r, s in enumerate(self.robots) if s.status == ACTIVE and s.target < 0]
@@ -194,10 +225,11 @@ class Fleet:
         return [r for r, s in enumerate(self.robots) if s.status != ACTIVE]
 
     def missing_at_start(self) -> list[str]:
-        """What keeps the run from starting: robots without a pose, or not at their node yet."""
+        """What keeps the run from starting: robots without a pose (a robot with one waits for
+        them, to get its start node), or not at their node yet."""
         out = []
         for r, s in enumerate(self.robots):
-            if s.status == WAITING:
+            if s.status == WAITING and not math.isfinite(s.xy[0]):
                 out.append(f"robot {r}: no pose yet")
             elif s.status == APPROACH:
                 out.append(f"robot {r}: driving to its start node {s.node}")
@@ -218,6 +250,15 @@ class Fleet:
         return Snapshot(self.t, self.tracker.last_visit.tolist(), list(self.visit_counts), node,
                         target, remaining, self.absent())
 
+    def take_round(self) -> Snapshot | None:
+        """The decision round of the current step, at most one per step: its snapshot when robots
+        are deciding, else None. The first call in a step settles it: a robot free to decide later
+        in the step (a dropped goal, say) waits for the next step's round."""
+        if self.done or self._round_t == self.t:
+            return None
+        self._round_t = self.t
+        return self.snapshot() if self.deciding() else None
+
     # -- goals -----------------------------------------------------------------------------------
     def _event(self, robot: int, kind: str, **extra) -> None:
         if len(self.events) < MAX_EVENTS:
@@ -234,19 +275,30 @@ class Fleet:
             s.resent = False
             self.counts.goals_sent += 1
 
-    def _approach(self, r: int, now: float) -> None:
-        """Send robot r to its nearest patrol node (it is out of the team until it is there)."""
+    def _approach(self, r: int, now: float, node: int | None = None) -> None:
+        """Send robot r to patrol node `node` (default: its nearest); it is out of the team until
+        it is there."""
         s = self.robots[r]
         x, y = s.xy
-        node, dist = nearest_node(self.map, x, y)
+        if node is None:
+            node, _ = nearest_node(self.map, x, y)
         s.status, s.node, s.target = APPROACH, node, -1
         nx, ny = self.map.coords[node]
         yaw = math.atan2(ny - y, nx - x)
-        self._send(r, Goal(r, node, float(nx), float(ny), yaw, "approach"), dist / self.map_speed, now)
+        self._send(r, Goal(r, node, float(nx), float(ny), yaw, "approach"),
+                   math.dist(s.xy, (nx, ny)) / self.map_speed, now)
+
+    def _go_to(self, r: int, node: int, now: float) -> None:
+        """Robot r joins at patrol node `node`, sent there first when farther than arrival_radius."""
+        if math.dist(self.robots[r].xy, self.map.coords[node]) > self.radius:
+            self._approach(r, now, node)
+        else:
+            self._join(r, node)
 
     def _join(self, r: int, node: int) -> None:
         s = self.robots[r]
         s.status, s.node, s.target, s.goal, s.deadline = ACTIVE, node, -1, None, math.inf
+        s.arrival_step = -1
 
     def assign(self, r: int, target: int, now: float) -> str | None:
         """Robot r's decision of the round: send it to `target`. -> why it was not applied (the
@@ -266,7 +318,8 @@ class Fleet:
 
     # -- inputs ----------------------------------------------------------------------------------
     def drop_pose(self, reason: str) -> None:
-        self.counts.dropped_poses[reason] += 1
+        if not self.done:
+            self.counts.dropped_poses[reason] += 1
 
     def latched(self, r: int) -> None:
         """Robot r's poses come from a latched (reliable, transient-local) publisher, AMCL's kind:
@@ -283,32 +336,46 @@ class Fleet:
             self.latched(r)
         s = self.robots[r]
         s.last_pose, s.xy = now, (float(x), float(y))
-        if s.status in (WAITING, LOST):
-            node, dist = nearest_node(self.map, x, y)
-            if s.status == LOST:
-                self.counts.rejoined += 1
-                self._event(r, "rejoined", node=node)
-                self.log.append(("info", f"robot {r}: poses are back at t={self.t}; it rejoins at "
-                                         f"node {node} ({dist:.2f} m away)"))
-            if dist > self.radius:
-                self._approach(r, now)
-            else:
-                self._join(r, node)
+        if self.done or s.arrival_step >= 0:
+            return  # after the run, or arrived and waiting for its step's boundary: only the pose
+        if s.status == WAITING:
+            self._place_team(now)
+            return
+        if s.status == LOST:
+            # before the run a robot keeps its start node (start nodes stay distinct)
+            node = s.node if not self.started else nearest_node(self.map, x, y)[0]
+            self.counts.rejoined += 1
+            self._event(r, "rejoined", node=node)
+            self.log.append(("info", f"robot {r}: poses are back at t={self.t}; it rejoins at "
+                                     f"node {node} ({math.dist(s.xy, self.map.coords[node]):.2f} m away)"))
+            self._go_to(r, node, now)
             return
         if s.status == APPROACH:
             if math.dist(s.xy, self.map.coords[s.node]) <= self.radius:
-                self._join(r, s.node)
                 if self.started:  # a real arrival during the run: a visit
                     self._arrive(r, s.node, now)
+                else:
+                    self._join(r, s.node)
             return
         if s.target >= 0 and math.dist(s.xy, self.map.coords[s.target]) <= self.radius:
-            v = s.target
-            self._join(r, v)
-            self._arrive(r, v, now)
+            self._arrive(r, s.target, now)
+
+    def _place_team(self, now: float) -> None:
+        """Once every robot has a first pose: each goes to its distinct start node."""
+        if any(not math.isfinite(s.xy[0]) for s in self.robots):
+            return
+        for r, node in enumerate(distinct_nearest_nodes(self.map, [s.xy for s in self.robots])):
+            self._go_to(r, node, now)
 
     def _arrive(self, r: int, v: int, now: float) -> None:
-        self.counts.arrivals += 1
+        """Robot r reached node v: the visit of the step its pose came in, applied (and the robot
+        deciding) at that step's boundary; until then it keeps its standing and its goal no longer
+        times out. An arrival in a step after T is not one."""
         step = max(self.t + 1, math.ceil((now - self.clock.t0) / self.clock.step_duration - 1e-9))
+        if 0 < self.steps < step:
+            return
+        s = self.robots[r]
+        s.arrival_step, s.goal, s.deadline = step, None, math.inf
         self._arrived.append((step, r, v))
 
     def start(self, now: float) -> list[int]:
@@ -317,39 +384,51 @@ class Fleet:
         self.started = True
         self.start_nodes = [s.node for s in self.robots]
         self._arrived.clear()
+        self._round_t = -1
         return self.start_nodes
 
     # -- time ------------------------------------------------------------------------------------
     def tick(self, now: float) -> list[tuple[int, list[int]]]:
         """Advance to `now`: the steps passed since the last tick, each as (t, idleness per patrol
-        node) with its arrivals applied; then lost robots and overdue goals. Before the start only
-        the faults are handled."""
+        node) with its arrivals applied (their robots deciding from then on); then lost robots and
+        overdue goals. Before the start only the faults are handled; after the end, nothing."""
+        if self.done:
+            return []
         out = []
-        if self.started and not self.done:
+        if self.started:
             target = self.clock.step_at(now)
             if self.steps > 0:
                 target = min(target, self.steps)
             while self.t < target:
                 self.t += 1
-                now_due = [a for a in self._arrived if a[0] <= self.t]
-                self._arrived = [a for a in self._arrived if a[0] > self.t]
-                for _, r, v in sorted(now_due):
-                    if self.tracker.visit(v, self.t):
-                        self.visit_counts[v] += 1
-                    if self.visits is not None:
-                        self.visits.append([self.t, r, v])
+                self._apply_arrivals()
                 out.append((self.t, (self.t - self.tracker.last_visit).tolist()))
-        self._faults(now)
+        if not self.done:
+            self._faults(now)
         return out
+
+    def _apply_arrivals(self) -> None:
+        """Step self.t's boundary: its arrivals are visits, and their robots now decide."""
+        now_due = [a for a in self._arrived if a[0] <= self.t]
+        self._arrived = [a for a in self._arrived if a[0] > self.t]
+        for step, r, v in sorted(now_due):
+            self.counts.arrivals += 1
+            if self.tracker.visit(v, self.t):
+                self.visit_counts[v] += 1
+            if self.visits is not None:
+                self.visits.append([self.t, r, v])
+            if self.robots[r].arrival_step == step:  # (not lost since)
+                self._join(r, v)
 
     def lose(self, r: int, why: str) -> None:
         """Robot r leaves the team until its next pose (the adapter's word: e.g. its on-motion
         pose publisher left the ROS graph). Nothing happens to a robot without a pose yet or
         lost already."""
         s = self.robots[r]
-        if s.status in (WAITING, LOST):
+        if s.status in (WAITING, LOST) or self.done:
             return
         s.status, s.target, s.goal, s.deadline = LOST, -1, None, math.inf
+        s.arrival_step = -1  # an arrival it made stays a visit; it decides when it rejoins
         self.counts.lost += 1
         self._event(r, "lost")
         self.log.append(("warn", f"robot {r}: {why} at t={self.t}: it leaves the team until its "
@@ -374,9 +453,13 @@ class Fleet:
                 continue
             self.counts.dropped_goals += 1
             self._event(r, "dropped_goal", node=s.goal.node)
+            dropped = f"robot {r}: goal node {s.goal.node} not reached after a resend at t={self.t}: dropped"
+            if not self.started:  # its start node again: start nodes stay distinct
+                self.log.append(("warn", f"{dropped}; it is sent to its start node {s.node} again"))
+                self._approach(r, now, s.node)
+                continue
             node, dist = nearest_node(self.map, *s.xy)
-            self.log.append(("warn", f"robot {r}: goal node {s.goal.node} not reached after a resend "
-                                     f"at t={self.t}: dropped; it decides again from node {node}"))
+            self.log.append(("warn", f"{dropped}; it decides again from node {node}"))
             if s.status == APPROACH and dist > self.radius:
                 self._approach(r, now)  # still not at any node: try the nearest one again
             else:

@@ -24,9 +24,12 @@ logic is `patrol_sim.fleet.Fleet`; this node only moves messages:
 silent for `pose_timeout` is lost; an on-motion (AMCL-like) robot is lost only when no pose
 publisher of it is left in the ROS graph, and otherwise stays at its last pose.
 
-Run: it waits for every robot's first pose (each goes to its nearest patrol node first when it
-is farther than `arrival_radius`), then publishes the run description, waits for the other
-nodes, and starts t = 0. With `duration` > 0 the run ends at T = round(duration / step_duration)
+Run: it waits for every robot's first pose (with use_sim_time, poses heard before the first
+/clock are kept and placed when it starts), gives each robot a distinct start node (the nearest
+free one: `patrol_sim.fleet.distinct_nearest_nodes`; it drives there first when farther than
+`arrival_radius`), then publishes the run description, waits for the other nodes, and starts
+t = 0. Each step's decision round goes out at the step's boundary, with the robots whose
+arrivals that boundary applied. With `duration` > 0 the run ends at T = round(duration / step_duration)
 steps; the end status carries the fleet's counts, which the metrics node writes to the results
 file under "fleet".
 """
@@ -222,6 +225,9 @@ class FleetNode(Node):
                     event_callbacks=quiet))
             self.pose_subs.append(subs)
         self._recent = [(deque(maxlen=RECENT), deque(maxlen=RECENT)) for _ in range(self.n)]
+        # robot -> (x, y, latched) of its latest pose heard before the first /clock (use_sim_time):
+        # placed when the clock starts, since AMCL's latched pose comes only once
+        self._unplaced: dict[int, tuple[float, float, bool]] = {}
         mark = "QQrobotQQ"  # letters only: re.escape leaves it as it is
         self._pose_topic_re = re.compile(re.escape(
             topic_in(p["namespace_pattern"].format(i=mark), p["pose_topic"])).replace(mark, r"(\d+)"))
@@ -274,10 +280,18 @@ class FleetNode(Node):
             self.drop(topic_in(self.namespaces[r], self.p["pose_topic"]), f"robot {r}: {detail}")
             return
         now = self._now()
-        if now == 0.0:
-            return  # use_sim_time before the first /clock: no time to put it at
+        if now == 0.0:  # use_sim_time before the first /clock: no time to put it at yet
+            self._unplaced[r] = (x, y, reader == LATCHED)
+            return
+        self._unplaced.pop(r, None)  # a newer pose than one heard before the clock started
         self.fleet.pose(r, x, y, now, latched=reader == LATCHED)
         self._flush()
+
+    def _place_unplaced(self, now: float):
+        """The poses heard before the first /clock, at the clock's first time."""
+        for r, (x, y, latched) in sorted(self._unplaced.items()):
+            self.fleet.pose(r, x, y, now, latched=latched)
+        self._unplaced.clear()
 
     def _scan_graph(self):
         """Poses of robots outside the team (e.g. /robot_5/amcl_pose with 3 robots) are dropped
@@ -367,8 +381,12 @@ class FleetNode(Node):
         self._next_round()
 
     def _next_round(self):
-        if self.state == "running" and self.host.pending is None and self.fleet.deciding():
-            self.host.send_round(self.fleet.snapshot())
+        """The current step's round (one per step, at its boundary; one that a still unanswered
+        round held back goes out with that round's answer)."""
+        if self.state == "running" and self.host.pending is None:
+            snapshot = self.fleet.take_round()
+            if snapshot is not None:
+                self.host.send_round(snapshot)
 
     def _check_action(self, robot: int, target: int) -> str | None:
         node = self.host.pending.robot_node[robot]
@@ -389,6 +407,7 @@ class FleetNode(Node):
         now = self._now()
         if now == 0.0:
             return  # use_sim_time before the first /clock
+        self._place_unplaced(now)
         self._check_pose_publishers()
         steps = self.fleet.tick(now)
         for t, idle in steps:
@@ -427,6 +446,7 @@ class FleetNode(Node):
             return
         self.host.state = "ended"
         self.host.pending = None
+        self.fleet.stop()  # the counts of the end status are final (it is repeated every second)
         self.end_reason = reason
         self.wall_end = time.perf_counter()
         self.host.publish_status(self._end_status())
