@@ -168,6 +168,18 @@ def test_parallel_form_refuses_asynchronous_maps_and_random_order():
     assert patrol_env.is_synchronous(patrol_env.raw_env(map="strip").map)
 
 
+def test_is_synchronous_takes_the_env_s_map_argument(tmp_path):
+    """A bundled name, a file path or a PatrolMap, as the env's `map` (docs/env.md)."""
+    assert patrol_env.is_synchronous("grid") and not patrol_env.is_synchronous("irregular")
+    assert patrol_env.is_synchronous(ring(length=3))
+    uneven = tmp_path / "uneven.yaml"  # a path with two travel times: 0 -(2)- 1 -(3)- 2
+    uneven.write_text("name: uneven\nnodes: {0: [0, 0], 1: [2, 0], 2: [5, 0]}\n"
+                      "edges: [[0, 1, 2], [1, 2, 3]]\n")
+    assert not patrol_env.is_synchronous(str(uneven)) and not patrol_env.is_synchronous(uneven)
+    with pytest.raises(ValueError, match="unknown map 'nowhere'"):
+        patrol_env.is_synchronous("nowhere")
+
+
 def test_parallel_round_is_the_aec_round_in_id_order():
     """Same seed and actions: the parallel form gives the AEC form's run and rewards."""
     par = patrol_env.parallel_env(map="grid", robots=3, steps=300)
@@ -202,6 +214,12 @@ def test_parallel_round_is_the_aec_round_in_id_order():
     (dict(map="strip", start_nodes="01"), "start_nodes must be a list of patrol indices"),
     (dict(map="strip", attack_durations=5), "attack durations must be a list.*got 5"),
     (dict(map="strip", attack_durations="20"), "attack durations must be a list.*got '20'"),
+    # empty lists are refused as patrol eval refuses --attack-durations "" / --start-nodes ""
+    (dict(map="strip", attack_durations=[]), "^at least one attack duration is needed$"),
+    (dict(map="strip", robots=2, start_nodes=[]), "^start_nodes has 0 entries for 2 robots$"),
+    # a dict or a set is not a list of nodes (its keys, in an order of its own)
+    (dict(map="strip", start_nodes={0: 1, 5: 2}), "start_nodes must be a list of patrol indices"),
+    (dict(map="strip", start_nodes={0, 5}), "start_nodes must be a list of patrol indices"),
     (dict(map="strip", trace="no"), "trace must be True or False \\(got 'no'\\)"),
     (dict(map="strip", render_mode="rgb_array"), "render_mode must be None, 'human' or 'ansi'"),
 ])
@@ -209,6 +227,30 @@ def test_bad_arguments_are_one_line_errors(kwargs, message):
     with pytest.raises(ValueError, match=message) as err:
         patrol_env.env(**kwargs)
     assert "\n" not in str(err.value)
+
+
+def test_empty_lists_are_refused_as_patrol_eval_refuses_them():
+    """The env's messages are the ones of `patrol eval --attack-durations ""` and
+    `--start-nodes ""` (the flags' parsers and the start-node check behind them)."""
+    from patrol_sim.commands import attack_durations_arg, int_list
+    from patrol_sim.engine import check_start_nodes
+
+    strip = patrol_env.raw_env(map="strip", robots=2).map
+    for flag_check, kwargs in [(lambda: attack_durations_arg(""), dict(attack_durations=[])),
+                               (lambda: check_start_nodes(strip, 2, int_list("")),
+                                dict(start_nodes=[]))]:
+        with pytest.raises(Exception) as flag_err:
+            flag_check()
+        with pytest.raises(ValueError) as env_err:
+            patrol_env.env(map="strip", robots=2, **kwargs)
+        assert str(env_err.value) == str(flag_err.value)
+
+
+def test_start_nodes_take_any_sequence_of_indices():
+    for nodes in ([3, 7], (3, 7), range(3, 8, 4), np.array([3, 7])):
+        env = patrol_env.env(map="strip", robots=2, steps=20, start_nodes=nodes)
+        env.reset(seed=0)
+        assert env.unwrapped.engine.start_nodes == [3, 7]
 
 
 def test_a_step_after_the_episode_is_over_says_so():
@@ -245,12 +287,15 @@ def test_use_before_reset_says_call_reset():
     for what, call in [("policy_inputs()", env.policy_inputs),
                        ("action_of()", lambda: env.action_of("robot_0", 1)),
                        ("agent_iter()", env.agent_iter), ("using agents", lambda: env.agents),
+                       ("using agents", lambda: env.num_agents),  # AECEnv's len(agents)
                        ("observe()", lambda: env.observe("robot_0"))]:
         with pytest.raises(RuntimeError, match=f"call reset\\(\\) before {re.escape(what)}"):
             call()
     assert not hasattr(env, "agents")  # as wrappers test it: an AttributeError too
+    assert not hasattr(env, "num_agents")
     env.reset(seed=0)
     assert env.agents == ["robot_0", "robot_1"] and env.policy_inputs()[0].t == 0
+    assert env.num_agents == 2
 
 
 def test_unknown_agent_and_last_after_the_end_are_clear():
@@ -260,11 +305,30 @@ def test_unknown_agent_and_last_after_the_end_are_clear():
         env.observe("robot_9")
     with pytest.raises(ValueError, match="unknown agent 'robot_7'"):
         env.action_of("robot_7", 1)
+    # the spaces too, before and after reset (one-line ValueError, not a KeyError)
+    for fresh in (env, patrol_env.env(map="strip", robots=2)):
+        for space in (fresh.observation_space, fresh.action_space):
+            with pytest.raises(ValueError,
+                               match=r"^unknown agent 'robot_9' \(agents: robot_0 \.\. robot_1\)$"):
+                space("robot_9")
+            with pytest.raises(ValueError, match="unknown agent 0 "):
+                space(0)
     for _ in env.agent_iter():
         obs, _, term, trunc, _ = env.last()
         env.step(None if term or trunc else int(np.flatnonzero(obs["action_mask"])[0]))
     with pytest.raises(RuntimeError, match=r"the episode is over: call reset\(\) before last\(\)"):
         env.last()
+
+
+def test_action_of_takes_integer_targets_only():
+    """Node 0 of strip has the single neighbour 1: target 1 is slot 0. A float 1.0 equals 1
+    but is no patrol index (the engine refuses it as a target), so it is refused here too."""
+    env = patrol_env.env(map="strip", robots=2, steps=30, start_nodes=[0, 5])
+    env.reset(seed=0)
+    assert env.action_of("robot_0", 1) == 0 and env.action_of("robot_0", np.int64(1)) == 0
+    for target in (np.float64(1), 1.0, True):
+        with pytest.raises(ValueError, match="robot_0: target must be an integer patrol index"):
+            env.action_of("robot_0", target)
 
 
 def test_parallel_step_checks_the_whole_action_dict_first():

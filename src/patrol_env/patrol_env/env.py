@@ -18,14 +18,18 @@ by `gamma` from its own last decision, plus the optional H_G term for the visits
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import AECEnv
 
-from patrol_sim.engine import Engine, episode_result
+from patrol_sim import maps
+from patrol_sim.attacks import check_durations
+from patrol_sim.engine import Engine, check_start_nodes, episode_result
 from patrol_sim.evaluation import add_attacks, attack_durations_for
-from patrol_sim.maps import PatrolMap, check_team, is_synchronous, load_map
+from patrol_sim.integers import is_integer
+from patrol_sim.maps import PatrolMap, check_team, load_map
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, check_bin_width
 from patrol_sim.policy import Buffer, Observation
 from patrol_sim.rewards import discounted_igi_sum_of_totals, entropy_gains
@@ -92,14 +96,38 @@ def _finite(name: str, value, low: float, high: float = math.inf, low_open: bool
     return v
 
 
-def _start_nodes(value) -> list | None:
-    # list() of an int fails with a TypeError, and of a string makes characters of it
+def _patrol_map(map) -> PatrolMap:
+    """The env's `map` argument: a PatrolMap as it is, else a bundled name or a file path."""
+    return map if isinstance(map, PatrolMap) else load_map(map)
+
+
+def is_synchronous(map) -> bool:
+    """Whether the map's robots always decide together (one travel time on every action edge),
+    so that `parallel_env` takes it; `map` as the env's: a name, a path or a PatrolMap."""
+    return maps.is_synchronous(_patrol_map(map))
+
+
+def _start_nodes(patrol_map: PatrolMap, robots: int, value) -> list[int] | None:
+    """The given start nodes, checked as `patrol eval --start-nodes` checks them, or None (drawn
+    from the seed). The engine reads an empty list as None; here it is refused, as `--start-nodes
+    ""` is. Only a sequence (or a 1-d array) is a list of nodes: a string would give its
+    characters, and a dict or set its keys in an order of its own."""
     if value is None:
         return None
-    if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
+    if isinstance(value, (str, bytes)) or not (
+            isinstance(value, Sequence) or (isinstance(value, np.ndarray) and value.ndim == 1)):
         raise ValueError(f"start_nodes must be a list of patrol indices, one per robot "
                          f"(got {value!r})")
-    return list(value)
+    return check_start_nodes(patrol_map, robots, list(value))
+
+
+def _attack_durations(patrol_map: PatrolMap, robots: int, value) -> list[int]:
+    """patrol eval's: None gives the map's default durations (docs/attacks.md); anything else
+    is checked, so an empty list is refused as `--attack-durations ""` is (attack_durations_for
+    itself reads an empty list as the default: the metrics node's empty parameter means that)."""
+    if value is None:
+        return attack_durations_for(patrol_map, robots)
+    return check_durations(value)
 
 
 class PatrolEnv(AECEnv):
@@ -113,7 +141,7 @@ class PatrolEnv(AECEnv):
                  entropy_bin: int = DEFAULT_ENTROPY_BIN, trace: bool = False,
                  attack_durations=None, render_mode: str | None = None):
         super().__init__()
-        self.map = map if isinstance(map, PatrolMap) else load_map(map)
+        self.map = _patrol_map(map)
         if robots is None:
             if not self.map.paper_robots:
                 raise ValueError(f"map '{self.map.name}' has no default team size: give robots")
@@ -132,13 +160,13 @@ class PatrolEnv(AECEnv):
             raise ValueError(f"trace must be True or False (got {trace!r})")
         self.trace = bool(trace)
         self.order_name = order
-        self.start_nodes = _start_nodes(start_nodes)
-        # Check order and start nodes now, not at the first reset.
+        self.start_nodes = _start_nodes(self.map, self.num_robots, start_nodes)
+        # Check the order now, not at the first reset.
         Engine(self.map, self.num_robots, seed=0, steps=self.steps, start_nodes=self.start_nodes,
                order=order)
-        # the attack durations of the final record: patrol eval's default (docs/attacks.md)
-        self.attack_durations = attack_durations_for(self.map, self.num_robots, attack_durations)
-        self.synchronous = is_synchronous(self.map)
+        # the attack durations of the final record
+        self.attack_durations = _attack_durations(self.map, self.num_robots, attack_durations)
+        self.synchronous = maps.is_synchronous(self.map)
         self.metadata = dict(self.metadata,
                              is_parallelizable=self.synchronous and order == "id")
 
@@ -188,7 +216,8 @@ class PatrolEnv(AECEnv):
     def __getattr__(self, name):
         # reached only while `agents` is unset, i.e. before the first reset(); an
         # AttributeError too, so that hasattr(env, "agents") is False then, as wrappers expect
-        if name == "agents":
+        # (num_agents is AECEnv's len(self.agents): its AttributeError brings it here too)
+        if name in ("agents", "num_agents"):
             raise NotResetError("call reset() before using agents")
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
@@ -205,9 +234,11 @@ class PatrolEnv(AECEnv):
 
     # -- spaces -------------------------------------------------------------------------------
     def observation_space(self, agent):
+        self._robot(agent)  # an unknown name is a ValueError saying so, not a KeyError
         return self.observation_spaces[agent]
 
     def action_space(self, agent):
+        self._robot(agent)
         return self.action_spaces[agent]
 
     # -- episode ------------------------------------------------------------------------------
@@ -394,6 +425,8 @@ class PatrolEnv(AECEnv):
         self._require_reset("action_of()")
         node = self._obs.robot_node[self._robot(agent)]
         nbrs = self.map.neighbours[node]
+        if not is_integer(target):  # 3.0 == 3 would find a slot the engine then refuses
+            raise ValueError(f"{agent}: target must be an integer patrol index (got {target!r})")
         if target not in nbrs:
             raise ValueError(f"{agent}: node {target} is not a neighbour of node {node}")
         return nbrs.index(target)
