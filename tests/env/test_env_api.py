@@ -48,9 +48,22 @@ def test_parallel_api_test(kwargs):
 
 
 def test_pettingzoo_seed_tests():
+    """seed_test samples with the action mask, so any map passes; parallel_seed_test samples
+    `action_space(agent).sample()` without it, so it holds only where every slot exists at every
+    node (docs/env.md, "Seeding")."""
     seed_test(lambda: patrol_env.env(map="irregular", robots=4, steps=500, order="random"))
-    # parallel_seed_test samples unmasked actions: a map where every slot is legal everywhere
-    parallel_seed_test(lambda: patrol_env.parallel_env(map=ring(), robots=2, steps=500))
+    seed_test(lambda: patrol_env.env(map="strip", robots=6, steps=500))
+    regular = ring()
+    assert {len(nbrs) for nbrs in regular.neighbours} == {2}  # K = 2 slots at every node
+    parallel_seed_test(lambda: patrol_env.parallel_env(map=regular, robots=2, steps=500))
+    # strip's end nodes have one neighbour of K = 2, grid's border nodes 2 or 3 of K = 4: where
+    # seed 42 puts robots there, the unmasked sample can be a slot that does not exist
+    for map_name, robots in (("strip", 2), ("grid", 3)):
+        parallel_seed_test(lambda: patrol_env.parallel_env(map=map_name, robots=robots, steps=500))
+    for map_name, robots in (("strip", 6), ("grid", 2)):
+        with pytest.raises(ValueError, match="is masked out at node"):
+            parallel_seed_test(lambda: patrol_env.parallel_env(map=map_name, robots=robots,
+                                                               steps=500))
 
 
 def random_trajectory(env, seed, action_seed=0):
