@@ -235,6 +235,13 @@ BAD_INPUTS = {
     "start nodes count": with_flag("--start-nodes", "0,1"),
     "start nodes not ints": with_flag("--start-nodes", "a,b,c"),
     "start nodes with an empty item": with_flag("--start-nodes", "0,,5"),
+    # integers are ASCII decimal digits, as attack durations are (int() takes all of these)
+    "start nodes with a sign": with_flag("--start-nodes", "+0,1,2"),
+    "start nodes with spaces": with_flag("--start-nodes", "0, 1, 2"),
+    "start nodes in Arabic-Indic digits": with_flag("--start-nodes", "\u0660,1,2"),
+    "robots in Arabic-Indic digits": with_flag("--robots", "\u0663"),
+    "steps with an underscore": with_flag("--steps", "2_0"),
+    "seed with a sign": with_flag("--seed", "+5"),
     "team of another size": GOOD + ["--team", "greedy;cbls"],
     "team with an empty spec": GOOD + ["--team", "greedy;;cbls"],
     "team with an unknown policy": GOOD + ["--team", "greedy;tabu;cbls"],
@@ -253,6 +260,34 @@ def test_bad_input_exit_2_one_line_nothing_written(patrol, tmp_path, case):
     assert len(lines) == 1, r.stderr
     assert "Traceback" not in r.stderr and "error" in lines[0]
     assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("command, prog", [([], "patrol"), (["map"], "patrol map")])
+def test_a_missing_subcommand_is_one_line_on_stderr(patrol, tmp_path, command, prog):
+    r = patrol(*command, cwd=tmp_path)
+    assert r.returncode == 2 and r.stdout == "", r.stdout  # not the whole help
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{prog}: error: ") and "required" in lines[0]
+
+
+@pytest.mark.parametrize("command, prog", [
+    (["eval", *GOOD, "--map-bogus"], "patrol eval"),
+    (["map", "generate", "--family", "ring", "--nodes", "12", "--out", "m.yaml", "--map-bogus"],
+     "patrol map generate"),
+])
+def test_an_unrecognized_argument_is_reported_by_its_command(patrol, tmp_path, command, prog):
+    r = patrol(*command, cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"{prog}: error: unrecognized arguments: --map-bogus"
+    assert not any(tmp_path.iterdir())
+
+
+def test_integer_flags_still_take_leading_zeros_and_negative_seeds_are_refused(patrol, tmp_path):
+    """ASCII digits only, but written as any decimal: '007' is 7."""
+    r = patrol("eval", *with_flag("--start-nodes", "00,01,2"), "--seed", "007", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = patrol("bound", "--map", "grid", "--robots", "03", "--steps", "0100", cwd=tmp_path)
+    assert r.returncode == 0 and "3 robots, T = 100" in r.stdout, r.stderr
 
 
 def test_an_empty_out_is_refused_not_a_run_that_writes_nothing(patrol, tmp_path):

@@ -126,12 +126,13 @@ def _map_files(folder: str) -> list[str]:
 
 def parse_range(text: str, what: str) -> tuple[int, int]:
     """'A-B' or 'A' -> (A, B) of positive integers with A <= B."""
+    from patrol_msgs_py.protocol import decimal_int
+
     lo, sep, hi = text.partition("-")
-    try:
-        a = int(lo)
-        b = int(hi) if sep else a
-    except ValueError:
-        raise ValueError(f"{what}: expected N or A-B with integers, got '{text}'") from None
+    a = decimal_int(lo)
+    b = decimal_int(hi) if sep else a
+    if a is None or b is None:
+        raise ValueError(f"{what}: expected N or A-B with integers, got '{text}'")
     if a < 1 or b < a:
         raise ValueError(f"{what}: expected 1 <= A <= B, got '{text}'")
     return a, b

@@ -34,7 +34,9 @@ def build_parser(argv=None) -> argparse.ArgumentParser:
     """All commands; or, given the command line, only the command it runs, so that a plugin's
     heavy imports (torch) do not slow down every other command."""
     parser = _Parser(prog="patrol", description="Multi-robot patrolling on graphs.")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    # required: with no command, one line of error as for any other, not the whole help
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser,
+                                required=True)
     eps = sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name)
     first = next((a for a in argv or () if not a.startswith("-")), None)
     if first in {ep.name for ep in eps}:
@@ -95,14 +97,19 @@ class _StdoutOutlivingItsReader:
         return getattr(self._stream, name)
 
 
+def command_prog(args) -> str:
+    """The name of the command parsed into `args`, as its errors start: a nested command
+    (`patrol map generate`) sets its own prog."""
+    return getattr(args, "prog", None) or f"patrol {args.command}"
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # said by the command given, as its other errors are (argparse: by `patrol`)
+        parser.exit(2, f"{command_prog(args)}: error: unrecognized arguments: {' '.join(unknown)}\n")
     args.argv = argv  # the command as given, for the files that record it
-    if not getattr(args, "run", None):
-        parser.print_help()
-        return 2
     stdout = sys.stdout
     sys.stdout = _StdoutOutlivingItsReader(stdout)
     try:
@@ -113,8 +120,7 @@ def main(argv=None) -> int:
     except user_errors() as exc:
         msg = first_line(exc, limit=1000)  # the project's own messages are whole lines
         # a nested command (`patrol map generate`) sets its own prog, as argparse's errors say it
-        print(f"{getattr(args, 'prog', None) or 'patrol ' + args.command}: error: {msg}",
-              file=sys.stderr)
+        print(f"{command_prog(args)}: error: {msg}", file=sys.stderr)
         return 2
     finally:
         sys.stdout.flush()  # here, where a reader that left is caught, not at the exit

@@ -5,17 +5,40 @@ from __future__ import annotations
 import argparse
 import sys
 
+from patrol_msgs_py.protocol import decimal_int
+
 from patrol_sim.cli import CLIError
+
+
+def any_int(text: str) -> int:
+    """The one reading of an integer flag: ASCII decimal digits with an optional '-'
+    (protocol.decimal_int). int() alone would also take '+7', ' 7', '1_0' and non-ASCII digits
+    such as '٣'."""
+    v = decimal_int(text)
+    if v is None:
+        raise argparse.ArgumentTypeError(f"expected an integer (digits 0-9), got '{text}'")
+    return v
 
 
 def _int_at_least(text: str, low: int, kind: str) -> int:
     try:
-        v = int(text)
-    except ValueError:
+        v = any_int(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"expected a {kind} integer, got '{text}'") from None
     if v < low:
         raise argparse.ArgumentTypeError(f"must be at least {low}, got {v}")
     return v
+
+
+def int_in(low: int, high: int, kind: str, why: str = ""):
+    """An argparse type: a `kind` integer in low..high, where high is what the value's receiver
+    holds (a ROS node's int64 parameter, say), said in `why`."""
+    def parse(text: str) -> int:
+        v = _int_at_least(text, low, kind)
+        if v > high:
+            raise argparse.ArgumentTypeError(f"{v} is over the limit of {high}{why}")
+        return v
+    return parse
 
 
 def output_path(text: str) -> str:
@@ -33,13 +56,6 @@ def nonnegative_int(text: str) -> int:
     return _int_at_least(text, 0, "non-negative")
 
 
-def any_int(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
-
-
 def non_negative_int(text: str) -> int:
     v = any_int(text)
     if v < 0:  # numpy's seed sequences take non-negative integers only
@@ -47,7 +63,7 @@ def non_negative_int(text: str) -> int:
     return v
 
 
-def _comma_items(text: str) -> list[str]:
+def comma_items(text: str) -> list[str]:
     """The comma-separated items of a flag's value; an empty item ('0,,5') is refused, not
     skipped."""
     items = text.split(",") if text else []
@@ -58,26 +74,29 @@ def _comma_items(text: str) -> list[str]:
 
 
 def int_list(text: str) -> list[int]:
-    """Comma-separated integers."""
-    items = _comma_items(text)
+    """Comma-separated integers, each read as an integer flag is (`any_int`)."""
+    items = comma_items(text)
     try:
-        return [int(x) for x in items]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got '{text}'") from None
+        return [any_int(x) for x in items]
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers (digits 0-9), got '{text}'") from None
 
 
 def attack_durations_arg(text: str) -> list[int]:
-    """Plain decimal integers, comma-separated. int() alone would also take '+7', '007', ' 7'
-    and non-ASCII digits, and skipping blanks would make '20,,45' read as 20,45."""
+    """Plain decimal integers, comma-separated (`decimal_int`, without a sign or a leading zero), and
+    an empty item ('20,,45') refused, not skipped."""
     from patrol_sim.attacks import check_durations
 
-    items = _comma_items(text)
-    for item in items:
-        if not (item.isascii() and item.isdigit()) or (item[0] == "0" and len(item) > 1):
+    durations = []
+    for item in comma_items(text):
+        v = decimal_int(item)
+        if v is None or str(v) != item:  # '-7' and '007' are decimal_int's, not plain
             raise argparse.ArgumentTypeError(
                 f"'{item}' is not a plain positive integer (digits 0-9, no sign or leading zero)")
+        durations.append(v)
     try:
-        return check_durations([int(x) for x in items])
+        return check_durations(durations)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -141,7 +160,8 @@ def map_command(sub, name):
     from patrol_sim.generator import FAMILIES, MAX_NODES, MIN_NODES
 
     p = sub.add_parser(name, help="map tools (draw, generate)")
-    msub = p.add_subparsers(dest="map_command", metavar="ACTION", parser_class=type(p))
+    msub = p.add_subparsers(dest="map_command", metavar="ACTION", parser_class=type(p),
+                            required=True)
     d = msub.add_parser("draw", help="draw a map to a PNG file")
     d.add_argument("map", help="bundled map name or a .yaml/.graph path")
     d.add_argument("--out", required=True, type=output_path, help="PNG file to write")
@@ -153,7 +173,6 @@ def map_command(sub, name):
     g.add_argument("--seed", type=non_negative_int, default=0)
     g.add_argument("--out", required=True, type=output_path, help="map file to write (.yaml)")
     g.set_defaults(run=_run_map_generate, prog=g.prog)
-    p.set_defaults(run=lambda a: (p.print_help(), 2)[1])
 
 
 def node_count(text: str) -> int:
