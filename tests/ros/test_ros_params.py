@@ -234,12 +234,27 @@ def test_nodes_refuse_a_bad_domain_id_or_ros_args_in_one_line(ros_env, kind, dom
     (["--world", "fleet", "--goal-topic", "goal//pose"],
      "--goal-topic goal//pose: must be a relative ROS topic name (must not contain repeated '/')"),
     (["--rate", "1e-12"], "--rate: must be 0 (lockstep) or at least 1e-06"),
-    (["--world", "fleet", "--namespace-first", "-1"], "--namespace-first -1: must be >= 0"),
+    (["--world", "fleet", "--namespace-first", "-1"], "--namespace-first: must be at least 0, got -1"),
     (["--world", "fleet", "--fake-robots", "--pose-mode", "gps"], "--pose-mode: invalid choice: 'gps'"),
     # a fleet run lasts --duration: a horizon or a rate given with it would be ignored
     (["--world", "fleet", "--steps", "100"], "--steps: not with --world fleet"),
     (["--world", "fleet", "--rate", "5"], "--rate: not with --world fleet"),
     (["--out", "{tmp}"], "cannot write {tmp}/run.json: it is a directory"),
+    # what the nodes' parameters hold, an int64, checked before they start (they would crash)
+    (["--seed", "99999999999999999999"], "--seed: 99999999999999999999 is over the limit of 9223372036854775807"),
+    (["--entropy-bin", "9223372036854775808"], "over the limit of 9223372036854775807"),
+    (["--world", "fleet", "--namespace-first", "99999999999999999999"], "over the limit of 9223372036854775807"),
+    # and the 2^24 steps whose idleness a float32 carries exactly
+    (["--steps", "16777217"], "--steps: 16777217 is over the limit of 16777216"),
+    (["--world", "fleet", "--fake-robots", "--duration", "1e30"], "over the limit of 16777216"),
+    # the fleet's flags, which --world sim would ignore
+    (["--duration", "10"], "--duration needs --world fleet"),
+    (["--arrival-radius", "2"], "--arrival-radius needs --world fleet"),
+    (["--pose-topic", "odom"], "--pose-topic needs --world fleet"),
+    (["--speed", "3"], "--speed needs --world fleet"),
+    (["--use-sim-time"], "--use-sim-time needs --world fleet"),
+    # checked before a policy's note (gat_mat names its model on stderr)
+    (["--policy", "gat_mat", "--duration", "10"], "--duration needs --world fleet"),
 ])
 def test_launch_rejects_bad_arguments_with_one_line(args, expect, tmp_path):
     (tmp_path / "run.json").mkdir()  # what --out {tmp} would be written in

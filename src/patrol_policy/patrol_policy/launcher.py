@@ -25,9 +25,11 @@ import tempfile
 import time
 from pathlib import Path
 
+from patrol_msgs_py.protocol import FLOAT32_EXACT, SEED_MAX
+
 from patrol_sim.cli import CLIError
-from patrol_sim.commands import (add_attack_argument, add_run_arguments, int_list, load_team_map,
-                                 output_path, positive_int)
+from patrol_sim.commands import (add_attack_argument, add_run_arguments, int_in, int_list,
+                                 load_team_map, output_path)
 from patrol_sim.fleet import POSE_SOURCES
 from patrol_sim.kinematics import POSE_MODES
 
@@ -45,6 +47,17 @@ def _float_at_least(lo: float, strict: bool):
 
 
 SIM_STEPS = 5000  # --steps of the simulated world
+# what the nodes' parameters hold, checked here so that a bad value ends with one line before
+# any node starts: an int64, and the steps whose idleness a float32 carries exactly
+INT64 = " (2^63 - 1, a ROS integer parameter)"
+STEPS_LIMIT = " (2^24: idleness travels as float32)"
+# the flags of --world fleet and their defaults; None in the parsed arguments = not given, which
+# --world sim refuses (it would ignore them)
+FLEET_DEFAULTS = {"fake_robots": False, "duration": 120.0, "arrival_radius": 0.5, "pose_timeout": 2.0,
+                  "goal_timeout_factor": 3.0, "namespace_pattern": "/robot_{i}", "namespace_first": 0,
+                  "pose_topic": "amcl_pose", "pose_type": "PoseWithCovarianceStamped",
+                  "pose_source": "auto", "goal_topic": "goal_pose", "frame_id": "",
+                  "use_sim_time": False, "speed": 0.0, "noise": 0.0, "pose_mode": "continuous"}
 
 
 def launch_command(sub, name):
@@ -57,10 +70,13 @@ def launch_command(sub, name):
         if action.dest == "policy":
             action.help = "policy with plugin parameters: once for every robot, or once per robot (default greedy)"
         elif action.dest == "seed":
+            action.type = int_in(0, SEED_MAX, "non-negative", INT64)
             action.help = "run seed (start nodes, decision order, each robot's random stream)"
         elif action.dest == "steps":  # None: not given, which --world fleet needs to know
             action.default = None
-            action.help = f"horizon T (default {SIM_STEPS}; --world fleet: from --duration)"
+            action.type = int_in(1, FLOAT32_EXACT, "positive", STEPS_LIMIT)
+            action.help = (f"horizon T, at most {FLOAT32_EXACT} (default {SIM_STEPS}; --world "
+                           f"fleet: from --duration)")
     p.add_argument("--rate", type=_float_at_least(0.0, False), default=None,
                    help="steps per second; 0 = lockstep, deterministic (default 0; not with "
                         "--world fleet)")
@@ -68,7 +84,8 @@ def launch_command(sub, name):
                    help="directory for run.json (the metrics node's results file)")
     p.add_argument("--start-nodes", type=int_list, default=None,
                    help="fixed start nodes (patrol indices), e.g. 0,5,10; default: drawn from the seed")
-    p.add_argument("--entropy-bin", type=positive_int, default=10, help="H_G bin width (default 10)")
+    p.add_argument("--entropy-bin", type=int_in(1, SEED_MAX, "positive", INT64), default=10,
+                   help="H_G bin width (default 10)")
     add_attack_argument(p)
     p.add_argument("--step-duration", type=_float_at_least(0.0, True), default=None,
                    help="seconds per step (default 1.0; --world fleet: 0.25)")
@@ -82,38 +99,83 @@ def launch_command(sub, name):
     fleet = p.add_argument_group("--world fleet (robots that drive themselves; docs/fleet.md)")
     fleet.add_argument("--world", choices=("sim", "fleet"), default="sim",
                        help="sim: the simulator node; fleet: the fleet node drives real, Nav2 or stand-in robots")
-    fleet.add_argument("--fake-robots", action="store_true", help="also start kinematic stand-in robots")
-    fleet.add_argument("--duration", type=_float_at_least(0.0, True), default=120.0,
+    fleet.add_argument("--fake-robots", action="store_true", default=None, help="also start kinematic stand-in robots")
+    fleet.add_argument("--duration", type=_float_at_least(0.0, True), default=None,
                        help="run length in seconds of the ROS clock (default 120)")
-    fleet.add_argument("--arrival-radius", type=_float_at_least(0.0, True), default=0.5,
+    fleet.add_argument("--arrival-radius", type=_float_at_least(0.0, True), default=None,
                        help="metres: a robot this close to its target has visited it (default 0.5)")
-    fleet.add_argument("--pose-timeout", type=_float_at_least(0.0, True), default=2.0,
+    fleet.add_argument("--pose-timeout", type=_float_at_least(0.0, True), default=None,
                        help="seconds without a pose before a robot is left out (default 2)")
-    fleet.add_argument("--goal-timeout-factor", type=_float_at_least(1.0, False), default=3.0,
+    fleet.add_argument("--goal-timeout-factor", type=_float_at_least(1.0, False), default=None,
                        help="a goal is resent, then dropped, after this x its expected time (default 3)")
-    fleet.add_argument("--namespace-pattern", default="/robot_{i}",
+    fleet.add_argument("--namespace-pattern", default=None,
                        help="robot namespace, {i} = robot number (default /robot_{i})")
-    fleet.add_argument("--namespace-first", type=int, default=0,
+    fleet.add_argument("--namespace-first", type=int_in(0, SEED_MAX, "non-negative", INT64), default=None,
                        help="the number of robot 0 (1 for Nav2's robot1, robot2, ...; default 0)")
-    fleet.add_argument("--pose-topic", default="amcl_pose", help="pose topic per robot (default amcl_pose)")
-    fleet.add_argument("--pose-type", default="PoseWithCovarianceStamped",
+    fleet.add_argument("--pose-topic", default=None, help="pose topic per robot (default amcl_pose)")
+    fleet.add_argument("--pose-type", default=None,
                        choices=("PoseWithCovarianceStamped", "Odometry", "PoseStamped"),
                        help="pose message type (default PoseWithCovarianceStamped)")
-    fleet.add_argument("--pose-source", default="auto", choices=POSE_SOURCES,
+    fleet.add_argument("--pose-source", default=None, choices=POSE_SOURCES,
                        help="what a robot's silence means: continuous (lost after --pose-timeout), "
                             "on_motion (AMCL: lost only with no pose publisher left), auto (on_motion "
                             "for latched poses; default)")
-    fleet.add_argument("--goal-topic", default="goal_pose", help="goal topic per robot (default goal_pose)")
-    fleet.add_argument("--frame-id", default="", help="frame of goals and poses (default: the map's)")
-    fleet.add_argument("--use-sim-time", action="store_true", help="follow /clock (Gazebo)")
-    fleet.add_argument("--speed", type=_float_at_least(0.0, False), default=0.0,
+    fleet.add_argument("--goal-topic", default=None, help="goal topic per robot (default goal_pose)")
+    fleet.add_argument("--frame-id", default=None, help="frame of goals and poses (default: the map's)")
+    fleet.add_argument("--use-sim-time", action="store_true", default=None, help="follow /clock (Gazebo)")
+    fleet.add_argument("--speed", type=_float_at_least(0.0, False), default=None,
                        help="stand-ins: m/s (default 0 = the map's pace: an edge of w steps takes w steps)")
-    fleet.add_argument("--noise", type=_float_at_least(0.0, False), default=0.0,
+    fleet.add_argument("--noise", type=_float_at_least(0.0, False), default=None,
                        help="stand-ins: standard deviation (m) of their poses (default 0)")
-    fleet.add_argument("--pose-mode", default="continuous", choices=POSE_MODES,
+    fleet.add_argument("--pose-mode", default=None, choices=POSE_MODES,
                        help="stand-ins: continuous (20 Hz; default) or amcl (latched, on motion, as AMCL)")
     p.add_argument("--verbose", action="store_true", help="show every log line of every node")
     p.set_defaults(run=run_launch)
+
+
+def fleet_defaults(args) -> None:
+    """Refuse the --world fleet flags with --world sim, which would ignore them, then fill in
+    their defaults."""
+    for name, default in FLEET_DEFAULTS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
+        elif args.world != "fleet":
+            raise CLIError(f"--{name.replace('_', '-')} needs --world fleet")
+
+
+def check_world(args) -> None:
+    """The flags of the world chosen (--world), checked and completed with its defaults."""
+    if args.step_duration is None:
+        args.step_duration = 0.25 if args.world == "fleet" else 1.0
+    fleet_defaults(args)
+    if args.world == "fleet":
+        # the robots' own motion sets the pace, and --duration the length
+        given = [flag for flag, v in (("--steps", args.steps), ("--rate", args.rate)) if v is not None]
+        if given:
+            raise CLIError(f"{' and '.join(given)}: not with --world fleet, whose run lasts "
+                           f"--duration seconds of the robots' own motion")
+        args.rate = 0.0
+        from patrol_sim.fleet_node import ROBOT_TOPIC_PARAMS
+
+        for spec in ROBOT_TOPIC_PARAMS:  # the nodes' own checks, before any node starts
+            value = getattr(args, spec.name)
+            problem = spec.check(value) if spec.check is not None else None
+            if problem:
+                raise CLIError(f"--{spec.name.replace('_', '-')} {value}: {problem}")
+        args.steps = fleet_steps(args.duration, args.step_duration)
+        if args.steps < 1:
+            raise CLIError(f"--duration {args.duration:g} is less than one step of {args.step_duration:g} s")
+        if args.steps > FLOAT32_EXACT:
+            raise CLIError(f"--duration {args.duration:g} is {args.steps} steps of "
+                           f"{args.step_duration:g} s, over the limit of {FLOAT32_EXACT}{STEPS_LIMIT}")
+    else:
+        args.steps = SIM_STEPS if args.steps is None else args.steps
+        args.rate = 0.0 if args.rate is None else args.rate
+        from patrol_msgs_py.ros.runtime import rate_problem
+
+        problem = rate_problem(args.rate, "lockstep")  # the sim node's own check
+        if problem:
+            raise CLIError(f"--rate: {problem}, got {args.rate:g}")
 
 
 # -- arguments -> node command lines ---------------------------------------------------------------
@@ -234,40 +296,12 @@ def run_launch(args) -> int:
     problem = domain_id_problem()
     if problem is not None:
         raise CLIError(problem)
+    check_world(args)  # the flags alone first: a policy's note comes after them
+    check_policy(args.fallback, {})
     m = load_team_map(args)
     robots = robot_policies(args.policy, m, args.robots, args.seed)
     if args.start_nodes is not None:
         check_start_nodes(m, args.robots, args.start_nodes)
-    if args.step_duration is None:
-        args.step_duration = 0.25 if args.world == "fleet" else 1.0
-    if args.world == "fleet":
-        # the robots' own motion sets the pace, and --duration the length
-        given = [flag for flag, v in (("--steps", args.steps), ("--rate", args.rate)) if v is not None]
-        if given:
-            raise CLIError(f"{' and '.join(given)}: not with --world fleet, whose run lasts "
-                           f"--duration seconds of the robots' own motion")
-        args.rate = 0.0
-        from patrol_sim.fleet_node import ROBOT_TOPIC_PARAMS
-
-        for spec in ROBOT_TOPIC_PARAMS:  # the nodes' own checks, before any node starts
-            value = getattr(args, spec.name)
-            problem = spec.check(value) if spec.check is not None else None
-            if problem:
-                raise CLIError(f"--{spec.name.replace('_', '-')} {value}: {problem}")
-        args.steps = fleet_steps(args.duration, args.step_duration)
-        if args.steps < 1:
-            raise CLIError(f"--duration {args.duration:g} is less than one step of {args.step_duration:g} s")
-    elif args.fake_robots:
-        raise CLIError("--fake-robots needs --world fleet")
-    else:
-        args.steps = SIM_STEPS if args.steps is None else args.steps
-        args.rate = 0.0 if args.rate is None else args.rate
-        from patrol_msgs_py.ros.runtime import rate_problem
-
-        problem = rate_problem(args.rate, "lockstep")  # the sim node's own check
-        if problem:
-            raise CLIError(f"--rate: {problem}, got {args.rate:g}")
-    check_policy(args.fallback, {})
     tmp = None
     if args.out:
         out_dir = prepare_output_dir(args.out, ["run.json"])
