@@ -128,6 +128,11 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     (["--out", "x.pt", "--budget", "0"], "--budget"),
     (["--out", "x.pt", "--targets", "both"], "target rules"),
     (["--out", "x.pt", "--temperature", "0,1"], "temperatures must be positive"),
+    (["--out", "x.pt", "--temperature", "1,,2"], "item 2 of '1,,2' is empty"),
+    (["--out", "x.pt", "--temperature", "1,2,1"], "temperature 1 given twice"),
+    # checked before the model is loaded and its note printed
+    (["--out", "x.pt", "--baseline", "nosuch"], "unknown policy 'nosuch'"),
+    (["--out", "x.pt", "--seed", "-1"], "--seed: must be at least 0"),
     (["--out", "x.pt", "--model", "no_such_model"], "no bundled model named 'no_such_model'"),
     (["--out", "x.pt", "--jobs", "0"], "--jobs"),
     # before the runs (at the defaults, minutes of them), not after
@@ -139,7 +144,7 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, args, message):
                           capture_output=True, text=True, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2
     assert message in proc.stderr and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) <= 2  # usage line + the error
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr  # the error alone
     assert not (tmp_path / "x.pt").exists() and not (tmp_path / "x.yaml").exists()
 
 

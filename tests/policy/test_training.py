@@ -260,7 +260,14 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
     ["frontier", "--map", "grid", "--robots", "3", "--temperature", "1,-2", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--model", "missing.pt", "--out", "o"],
     ["frontier", "--map", "grid", "--robots", "3", "--softmax-temperature", "0.1,0", "--out", "o"],
+    # an empty item or a repeated temperature, which would be dropped without a word
+    *(["frontier", "--map", "grid", "--robots", "3", flag, value, "--runs", "1", "--steps", "10",
+       "--out", "o"] for flag in ("--temperature", "--softmax-temperature")
+      for value in ("1,,2", "1,1", "0.5,0.50")),
+    ["frontier", "--map", "grid", "--robots", "3", "--seed", "-1", "--runs", "1", "--steps", "10",
+     "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],
+    ["reproduce", "--seed", "-1", "--runs", "1", "--steps", "10", "--out", "o"],
 ])
 def test_bad_input_exits_2_with_one_line(tmp_path, args):
     proc = subprocess.run([PATROL, *args], capture_output=True,

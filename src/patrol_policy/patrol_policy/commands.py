@@ -12,8 +12,10 @@ from pathlib import Path
 
 from patrol_sim.cli import CLIError
 from patrol_sim.files import prepare_output_dir, prepare_output_file
-from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, nonnegative_int,
-                                 output_path, positive_int)
+from patrol_msgs_py.protocol import SEED_MAX
+
+from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, comma_items,
+                                 non_negative_int, nonnegative_int, output_path, positive_int)
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 # softmax: its default temperature; cbls:prior=current, the current-idleness variant of cbls, far
@@ -27,12 +29,17 @@ FIELD_STRATEGIES = ("cyclic", "cr", "hcr", "hpcc", "msp", "gbs", "sebs", "dtag",
 
 
 def _float_list(text: str) -> list[float]:
+    """Comma-separated positive temperatures; an empty item or one given twice is refused (each
+    would otherwise be dropped without a word)."""
     try:
-        vals = [float(x) for x in text.split(",") if x.strip()]
+        vals = [float(x) for x in comma_items(text)]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got '{text}'") from None
     if not vals or any(not v > 0 or v != v or v == float("inf") for v in vals):
         raise argparse.ArgumentTypeError(f"temperatures must be positive numbers, got '{text}'")
+    repeated = next((v for i, v in enumerate(vals) if v in vals[:i]), None)
+    if repeated is not None:
+        raise argparse.ArgumentTypeError(f"temperature {repeated:g} given twice in '{text}'")
     return vals
 
 
@@ -203,11 +210,8 @@ def train_command(sub, name):
 
 def _seed(text: str) -> int:
     """An argparse type: a seed torch and numpy both take, 0 <= seed < 2**63."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got '{text}'") from None
-    if not 0 <= v < 2 ** 63:
+    v = any_int(text)
+    if not 0 <= v <= SEED_MAX:
         raise argparse.ArgumentTypeError(f"must be a non-negative integer below 2**63, got {v}")
     return v
 
@@ -492,7 +496,7 @@ def reproduce_command(sub, name):
                        "and the field's strategies (cyclic, cr, hcr, hpcc, msp, gbs, sebs, dtag, markov)")
     p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
-    p.add_argument("--seed", type=any_int, default=0, help="base seed; run k uses seed + k")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed; run k uses seed + k")
     p.add_argument("--temperature", type=_positive_float, default=None,
                    help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
     add_attack_argument(p)
@@ -589,7 +593,8 @@ def frontier_command(sub, name):
                    help="classic strategies drawn for reference (default greedy,cbls,random)")
     p.add_argument("--runs", type=positive_int, default=50)
     p.add_argument("--steps", type=positive_int, default=5000)
-    p.add_argument("--seed", type=any_int, default=0)
+    p.add_argument("--seed", type=non_negative_int, default=0,
+                   help="base seed; run k uses seed + k (default 0)")
     add_attack_argument(p)
     add_jobs_argument(p)
     p.add_argument("--out", type=output_path, required=True,
@@ -787,7 +792,7 @@ def calibrate_command(sub, name):
                    help=f"runs per candidate (default {cal.RUNS})")
     p.add_argument("--steps", type=positive_int, default=cal.STEPS,
                    help=f"horizon T (default {cal.STEPS})")
-    p.add_argument("--seed", type=any_int, default=cal.SEED,
+    p.add_argument("--seed", type=non_negative_int, default=cal.SEED,
                    help=f"base seed; run k uses seed + k (default {cal.SEED})")
     add_jobs_argument(p)
     p.add_argument("--out", required=True, type=output_path,
@@ -801,6 +806,7 @@ def _run_calibrate(args):
     from tqdm import tqdm
 
     from patrol_sim.commands import load_team_map
+    from patrol_sim.evaluation import resolve_policies
 
     from patrol_policy.calibration import calibrate, calibration_markdown
     from patrol_policy.plugin import (load_cached, model_idleness_weight, model_targets,
@@ -810,6 +816,7 @@ def _run_calibrate(args):
     out = Path(args.out)
     if out.suffix not in (".pt", ".npz"):
         raise CLIError(f"--out must name a .pt or .npz file, got '{args.out}'")
+    resolve_policies([args.baseline])  # every argument checked before the model's note
     source, note = resolve_model(args.model, m, args.robots)
     if source.exists() and out.exists() and out.resolve() == source.resolve():
         raise CLIError(f"--out '{args.out}' is the model being calibrated; write a new file")
