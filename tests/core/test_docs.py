@@ -203,7 +203,8 @@ def test_a_misspelt_flag_or_bad_value_is_caught_and_a_good_line_is_not():
     assert "--robots" in parse_problem(["eval", "--map", "grid"])  # a required flag missing
     assert parse_problem(["eval", "--map", "grid", "--robots", "three"])
     assert parse_problem(["evaluate", "--map", "grid"])
-    assert parse_problem([]) == "no subcommand"
+    assert "required: COMMAND" in parse_problem([])  # argparse's own error, no command
+    assert "required: ACTION" in parse_problem(["map"])
 
 
 def test_github_anchors_and_broken_links(tmp_path):
@@ -219,3 +220,48 @@ def test_github_anchors_and_broken_links(tmp_path):
     found = relative_links(page)
     assert found == ["a.md#part-1", "a.md#not-a-heading", "c.md", "a.md"]
     assert [t for t in found if link_problem(page, t)] == ["a.md#not-a-heading", "c.md"]
+
+
+# docs/cli.md's command table holds every command and its flags (those of `patrol launch` and
+# `patrol train` may be in the pages their rows link), and its policy tables every policy and
+# parameter.
+
+def _commands(parser, prog="patrol"):
+    """(prog, parser) of every runnable command, nested ones (`patrol map generate`) included."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield prog, parser
+    for action in subs:
+        for name, sub in action.choices.items():
+            yield from _commands(sub, f"{prog} {name}")
+
+
+def test_the_cli_table_has_every_command_and_flag():
+    docs = {name: (ROOT / "docs" / name).read_text()
+            for name in ("cli.md", "ros.md", "fleet.md", "learned.md", "universal.md")}
+    linked = {"patrol launch": docs["ros.md"] + docs["fleet.md"],
+              "patrol train": docs["learned.md"] + docs["universal.md"]}
+    rows = [line for line in docs["cli.md"].split("## Policies")[0].splitlines()
+            if line.startswith("| `patrol ")]
+    missing = []
+    for prog, parser in _commands(build_parser()):
+        row = next((r for r in rows if r.startswith((f"| `{prog} ", f"| `{prog}`"))), None)
+        if row is None:
+            missing.append(f"{prog}: no row")
+            continue
+        text = row + linked.get(prog, "")
+        missing += [f"{prog} {flag}" for action in parser._actions for flag in action.option_strings
+                    if flag.startswith("--") and flag != "--help" and flag not in text]
+    assert not missing, missing
+
+
+def test_the_policy_tables_have_every_policy_and_parameter():
+    from importlib.metadata import entry_points
+
+    section = (ROOT / "docs" / "cli.md").read_text().split("## Policies")[1]
+    missing = []
+    for ep in entry_points(group="patrol.policies"):
+        if f"`{ep.name}`" not in section:
+            missing.append(ep.name)
+        missing += [f"{ep.name}:{k}" for k in ep.load().params if f"`{k}`" not in section]
+    assert not missing, missing
