@@ -74,14 +74,15 @@ def launch_number(name: str, text: str, kind: type):
 
 
 def launch_int_list(name: str, text: str) -> list[int]:
-    """A comma-separated list of integers ("0,5,10"), read as `patrol launch` reads its flag
-    (`commands.int_list`: an empty item is refused); empty = []."""
+    """A comma-separated list of integers ("0,5,10", or "0, 5, 10": a launch argument is often
+    written with spaces), each item read as `patrol launch` reads its flag (`commands.int_list`:
+    an empty item is refused); empty = []."""
     import argparse
 
     from patrol_sim.commands import int_list
 
     try:
-        return int_list(text.strip())
+        return int_list(",".join(item.strip() for item in text.split(",")) if text.strip() else "")
     except argparse.ArgumentTypeError as exc:
         raise ValueError(f"launch argument '{name}': {exc}") from None
 
