@@ -10,10 +10,10 @@ import sys
 import time
 from pathlib import Path
 
-from patrol_sim.cli import CLIError
-from patrol_sim.files import prepare_output_dir, prepare_output_file
 from patrol_msgs_py.protocol import SEED_MAX
 
+from patrol_sim.cli import CLIError
+from patrol_sim.files import prepare_output_dir, prepare_output_file
 from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, comma_items,
                                  non_negative_int, nonnegative_int, output_path, positive_int)
 
@@ -617,11 +617,11 @@ def _run_frontier(args):
     model = f",model={args.model}" if args.model else ""
     if "," in args.model or ":" in args.model:
         raise CLIError(f"--model path must not contain ',' or ':' ('{args.model}')")
-    temps = list(dict.fromkeys(args.temperature))
+    temps = args.temperature  # distinct: _float_list refuses a repeat
     if args.idleness_weight is not None:
         model += f",idleness_weight={args.idleness_weight:g}"
     gat_specs = [f"gat_mat:temperature={t:g}{model}" for t in temps]
-    soft_temps = list(dict.fromkeys(args.softmax_temperature))
+    soft_temps = args.softmax_temperature
     soft_specs = [f"softmax:temperature={t:g}" for t in soft_temps]
     base = [b.strip() for b in args.baselines.split(",") if b.strip()]
     specs = resolve_policies(gat_specs + soft_specs + base)
@@ -828,7 +828,7 @@ def _run_calibrate(args):
     if note:
         print(note, file=sys.stderr)
     rules = args.targets or [model_targets(meta, cfg, "")]
-    temps = list(dict.fromkeys(args.temperature))
+    temps = args.temperature  # distinct: _float_list refuses a repeat
     total = args.runs * (1 + len(temps) * len(rules))
     with tqdm(total=total, desc="calibrate", unit="run", disable=args.no_progress or None,
               file=sys.stderr, dynamic_ncols=True) as bar:
