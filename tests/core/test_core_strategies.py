@@ -107,7 +107,7 @@ def test_conscientious_agents_do_not_walk_straight_back_to_their_start():
     # dead end 0 for 1, sees own idleness 0.9 at 0 against 1 at 2 and 3, never visited
     m = map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [2, 1], 3: [2, -1]},
                        "edges": [[0, 1], [1, 2], [1, 3], [2, 3]]})
-    for name in ("cr", "hcr"):
+    for name in ("cr", "hcr", "hpcc"):  # hpcc: its first goal is 1, the nearest; then 2 or 3
         seconds = set()
         for seed in range(40):
             pol = make_policy(name, m, 0, 1, seed=seed)

@@ -120,6 +120,8 @@ def test_a_policy_node_that_refuses_its_parameters_ends_the_launch(monkeypatch):
     ("fleet.launch.py", {"pose_source": "sometimes"}, ["'pose_source'", "auto, continuous, on_motion"]),
     ("fleet.launch.py", {"pose_mode": "gps"}, ["'pose_mode'", "continuous, amcl", "gps"]),
     ("patrol.launch.py", {"order": "alphabetical"}, ["'order'", "id, random"]),
+    ("patrol.launch.py", {"robots": "1_0"}, ["'robots'", "integer"]),
+    ("patrol.launch.py", {"robots": "\u0663"}, ["'robots'", "integer"]),  # an Arabic-Indic 3
 ])
 def test_a_bad_launch_argument_is_an_error_naming_it(monkeypatch, name, overrides, words):
     with pytest.raises(ValueError) as info:
@@ -132,6 +134,9 @@ def test_launch_arguments_read_as_launch_reads_them(monkeypatch):
     _, nodes = run_launch_file(monkeypatch, "patrol.launch.py", robots="3.0", rviz="TRUE", rate="10")
     assert params(nodes["sim_node"][0])["robots"] == 3 and len(nodes["policy_node"]) == 3
     assert params(nodes["sim_node"][0])["rate"] == 10.0 and "rviz2" in nodes
+    # an integer keeps every digit (through a float, 2**53 + 1 would read as 2**53)
+    _, nodes = run_launch_file(monkeypatch, "patrol.launch.py", seed="9007199254740993")
+    assert params(nodes["sim_node"][0])["seed"] == 9007199254740993
     _, nodes = run_launch_file(monkeypatch, "fleet.launch.py", fake_robots="0", use_sim_time="1")
     assert "fake_robots" not in nodes and params(nodes["fleet_node"][0])["use_sim_time"] is True
 

@@ -35,6 +35,11 @@ class OwnVisits:
     def idleness(self, t: int) -> np.ndarray:
         return t - self.last_visit
 
+    def idleness_of(self, t: int, nodes: list[int]) -> list[float]:
+        """The own idleness of a few nodes (a decision's candidates), as Python floats."""
+        last = self.last_visit
+        return [t - float(last[v]) for v in nodes]
+
 
 def pick_best(cand: list[int], scores, rng) -> int:
     """The candidate of highest score; exact ties broken uniformly at random (as patrolling_sim's

@@ -46,8 +46,7 @@ class ConscientiousReactivePolicy(Policy):
         node = obs.robot_node[self.robot_id]
         self.own.arrive(node, obs.t)  # it is here now: its own visit
         cand = self.map.neighbours[node]
-        idle = self.own.idleness(obs.t)
-        return pick_best(cand, [float(idle[v]) for v in cand], self.rng)
+        return pick_best(cand, self.own.idleness_of(obs.t, cand), self.rng)
 
 
 def hcr_scores(idleness: list[float], lengths: list[int]) -> list[float]:
@@ -80,7 +79,6 @@ class HeuristicConscientiousReactivePolicy(Policy):
         node = obs.robot_node[self.robot_id]
         self.own.arrive(node, obs.t)
         cand = self.map.neighbours[node]
-        idle = self.own.idleness(obs.t)
-        scores = hcr_scores([float(idle[v]) for v in cand], self.map.travel[node])
+        scores = hcr_scores(self.own.idleness_of(obs.t, cand), self.map.travel[node])
         blocked = interfering_moves(obs, buffer, self.robot_id, node) if self.p.interference else set()
         return pick_best_avoiding(cand, scores, self.rng, blocked)

@@ -35,6 +35,7 @@ from patrol_sim.policy import Policy
 from patrol_sim.tour import closed_walk, walk_length
 
 from patrol_baselines._common import next_hop
+
 _MAX_BALANCE_MOVES = 200
 
 

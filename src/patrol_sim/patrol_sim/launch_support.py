@@ -60,9 +60,16 @@ def launch_bool(name: str, text: str) -> bool:
 
 
 def launch_number(name: str, text: str, kind: type):
-    """An int or float launch argument; an int may be written 3.0, as the nodes accept it."""
+    """An int or float launch argument; an int may be written 3.0, as the nodes accept it. ASCII
+    only: float() would also take '1_0' and non-ASCII digits, and an int read through a float
+    loses its digits past 2**53."""
+    from patrol_msgs_py.protocol import decimal_int
+
+    text = text.strip()
+    if kind is int and decimal_int(text) is not None:
+        return decimal_int(text)
     try:
-        value = float(text)
+        value = float(text) if text.isascii() and "_" not in text else math.nan
     except ValueError:
         value = math.nan
     if kind is int and value.is_integer():
