@@ -571,7 +571,7 @@ def test_a_fast_robot_visits_and_decides_once_per_step_at_its_boundary(stack, tm
     rounds = []
     peer.node.create_subscription(String, names.ROUND, lambda m: rounds.append(parse(m.data)[1]["obs"]),
                                   qos.PROTOCOL)
-    steps = 10
+    steps = 16
     out, _arrivals, metrics, _fleet = start_fleet(stack, tmp_path, 1, steps * 0.5, policy="cyclic",
                                                   fleet={"step_duration": 0.5}, fake={"speed": 45.0})
     peer.spin_until(out.exists, 90, "the results file", stack)
@@ -585,8 +585,13 @@ def test_a_fast_robot_visits_and_decides_once_per_step_at_its_boundary(stack, tm
     assert fleet["decisions"] <= steps and fleet["arrivals"] == len(visits)
     by_t = {o["t"]: o for o in rounds}
     assert len(by_t) == len(rounds), [o["t"] for o in rounds]  # one round per step
-    for t, r, v in visits:
-        if t < steps:
-            o = by_t[t]                                # it decided in the round of its step ...
-            assert o["robot_node"][r] == v and o["robot_target"][r] == -1
-            assert o["last_visit"][v] == t             # ... seeing its visit
+    # this test's subscriber misses the rounds sent before discovery matched it (they are
+    # volatile; a second or two on a loaded machine): from the first round it heard on, it hears
+    # every one, and each visit of those steps is checked
+    first = min(by_t)
+    heard = [(t, r, v) for t, r, v in visits if first <= t < steps]
+    assert len(heard) >= 6 and all(t in by_t for t, _, _ in heard), (visits, sorted(by_t))
+    for t, r, v in heard:
+        o = by_t[t]                                    # it decided in the round of its step ...
+        assert o["robot_node"][r] == v and o["robot_target"][r] == -1
+        assert o["last_visit"][v] == t                 # ... seeing its visit
