@@ -14,8 +14,8 @@ from patrol_msgs_py.protocol import SEED_MAX
 
 from patrol_sim.cli import CLIError
 from patrol_sim.files import prepare_output_dir, prepare_output_file
-from patrol_sim.commands import (add_attack_argument, add_jobs_argument, any_int, comma_items,
-                                 non_negative_int, nonnegative_int, output_path, positive_int)
+from patrol_sim.commands import (add_attack_argument, add_jobs_argument, comma_items, int_in,
+                                 nonnegative_int, output_path, positive_int)
 
 PAPER_MAPS = (("strip", 2), ("grid", 3), ("irregular", 4))
 # softmax: its default temperature; cbls:prior=current, the current-idleness variant of cbls, far
@@ -208,12 +208,8 @@ def train_command(sub, name):
     p.set_defaults(run=_run_train)
 
 
-def _seed(text: str) -> int:
-    """An argparse type: a seed torch and numpy both take, 0 <= seed < 2**63."""
-    v = any_int(text)
-    if not 0 <= v <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer below 2**63, got {v}")
-    return v
+# a seed torch and numpy both take, 0 <= seed < 2**63
+_seed = int_in(0, SEED_MAX, "non-negative", " (torch's seeds are below 2**63)")
 
 
 def _range(flag: str):
@@ -496,7 +492,7 @@ def reproduce_command(sub, name):
                        "and the field's strategies (cyclic, cr, hcr, hpcc, msp, gbs, sebs, dtag, markov)")
     p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
-    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed; run k uses seed + k")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="base seed; run k uses seed + k")
     p.add_argument("--temperature", type=_positive_float, default=None,
                    help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
     add_attack_argument(p)
@@ -593,7 +589,7 @@ def frontier_command(sub, name):
                    help="classic strategies drawn for reference (default greedy,cbls,random)")
     p.add_argument("--runs", type=positive_int, default=50)
     p.add_argument("--steps", type=positive_int, default=5000)
-    p.add_argument("--seed", type=non_negative_int, default=0,
+    p.add_argument("--seed", type=nonnegative_int, default=0,
                    help="base seed; run k uses seed + k (default 0)")
     add_attack_argument(p)
     add_jobs_argument(p)
@@ -792,7 +788,7 @@ def calibrate_command(sub, name):
                    help=f"runs per candidate (default {cal.RUNS})")
     p.add_argument("--steps", type=positive_int, default=cal.STEPS,
                    help=f"horizon T (default {cal.STEPS})")
-    p.add_argument("--seed", type=non_negative_int, default=cal.SEED,
+    p.add_argument("--seed", type=nonnegative_int, default=cal.SEED,
                    help=f"base seed; run k uses seed + k (default {cal.SEED})")
     add_jobs_argument(p)
     p.add_argument("--out", required=True, type=output_path,

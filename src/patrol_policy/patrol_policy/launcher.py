@@ -51,13 +51,14 @@ SIM_STEPS = 5000  # --steps of the simulated world
 # any node starts: an int64, and the steps whose idleness a float32 carries exactly
 INT64 = " (2^63 - 1, a ROS integer parameter)"
 STEPS_LIMIT = " (2^24: idleness travels as float32)"
-# the flags of --world fleet and their defaults; None in the parsed arguments = not given, which
-# --world sim refuses (it would ignore them)
-FLEET_DEFAULTS = {"fake_robots": False, "duration": 120.0, "arrival_radius": 0.5, "pose_timeout": 2.0,
-                  "goal_timeout_factor": 3.0, "namespace_pattern": "/robot_{i}", "namespace_first": 0,
-                  "pose_topic": "amcl_pose", "pose_type": "PoseWithCovarianceStamped",
-                  "pose_source": "auto", "goal_topic": "goal_pose", "frame_id": "",
-                  "use_sim_time": False, "speed": 0.0, "noise": 0.0, "pose_mode": "continuous"}
+# the flags of --world fleet; None in the parsed arguments = not given, which --world sim refuses
+# (it would ignore them). Their defaults are the nodes' own parameter defaults (fleet_node's and
+# fake_robots'), but for these three of patrol launch's own:
+LAUNCH_FLEET_DEFAULTS = {"fake_robots": False, "duration": 120.0, "use_sim_time": False}
+FLEET_NODE_FLAGS = ("arrival_radius", "pose_timeout", "goal_timeout_factor", "namespace_pattern",
+                    "namespace_first", "pose_topic", "pose_type", "pose_source", "goal_topic",
+                    "frame_id")
+FAKE_ROBOTS_FLAGS = ("speed", "noise", "pose_mode")
 
 
 def launch_command(sub, name):
@@ -136,11 +137,20 @@ def launch_command(sub, name):
 def fleet_defaults(args) -> None:
     """Refuse the --world fleet flags with --world sim, which would ignore them, then fill in
     their defaults."""
-    for name, default in FLEET_DEFAULTS.items():
+    names = (*LAUNCH_FLEET_DEFAULTS, *FLEET_NODE_FLAGS, *FAKE_ROBOTS_FLAGS)
+    if args.world != "fleet":
+        for name in names:
+            if getattr(args, name) is not None:
+                raise CLIError(f"--{name.replace('_', '-')} needs --world fleet")
+        return
+    from patrol_sim import fake_robots_node, fleet_node
+
+    defaults = {**{s.name: s.default for s in fleet_node.PARAMS if s.name in FLEET_NODE_FLAGS},
+                **{s.name: s.default for s in fake_robots_node.PARAMS if s.name in FAKE_ROBOTS_FLAGS},
+                **LAUNCH_FLEET_DEFAULTS}
+    for name in names:
         if getattr(args, name) is None:
-            setattr(args, name, default)
-        elif args.world != "fleet":
-            raise CLIError(f"--{name.replace('_', '-')} needs --world fleet")
+            setattr(args, name, defaults[name])
 
 
 def check_world(args) -> None:

@@ -53,14 +53,7 @@ def positive_int(text: str) -> int:
 
 
 def nonnegative_int(text: str) -> int:
-    return _int_at_least(text, 0, "non-negative")
-
-
-def non_negative_int(text: str) -> int:
-    v = any_int(text)
-    if v < 0:  # numpy's seed sequences take non-negative integers only
-        raise argparse.ArgumentTypeError(f"must be at least 0, got {v}")
-    return v
+    return _int_at_least(text, 0, "non-negative")  # seeds too: numpy's seed sequences need it
 
 
 def comma_items(text: str) -> list[str]:
@@ -118,7 +111,7 @@ def add_run_arguments(p: argparse.ArgumentParser, policy: bool = True) -> None:
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
     p.add_argument("--robots", type=positive_int, required=True, help="team size N")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
-    p.add_argument("--seed", type=non_negative_int, default=0, help="base seed; run k uses seed + k")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="base seed; run k uses seed + k")
     p.add_argument("--order", choices=("id", "random"), default="id",
                    help="order of deciding robots in a round (default id)")
     if policy:
@@ -170,7 +163,7 @@ def map_command(sub, name):
     g.add_argument("--family", required=True, choices=FAMILIES)
     g.add_argument("--nodes", type=node_count, required=True,
                    help=f"patrol nodes, {MIN_NODES}..{MAX_NODES} (waypoints come on top)")
-    g.add_argument("--seed", type=non_negative_int, default=0)
+    g.add_argument("--seed", type=nonnegative_int, default=0)
     g.add_argument("--out", required=True, type=output_path, help="map file to write (.yaml)")
     g.set_defaults(run=_run_map_generate, prog=g.prog)
 
