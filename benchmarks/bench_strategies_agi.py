@@ -30,8 +30,8 @@ CASES = ([("strip", 2), ("strip", 4), ("grid", 2), ("grid", 3), ("grid", 4), ("i
           ("irregular", 4)]
          + [(str(p), n) for p in sorted(GRAPH_DIR.glob("*.graph")) for n in (2, 4)])
 DEFAULT = ("hcr", "hcr:interference=false", "hpcc", "hpcc:interference=false", "gbs",
-           "gbs:interference=false", "cr", "sebs", "dtag", "msp", "markov:variant=laziness_free",
-           "markov")
+           "gbs:interference=false", "cr", "cr:interference=false", "sebs", "dtag",
+           "dtag:interference=false", "msp", "markov:variant=laziness_free", "markov")
 
 
 def mean_agi(m, robots, spec, runs, steps) -> tuple[float, float]:

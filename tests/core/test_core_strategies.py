@@ -13,10 +13,14 @@ import pytest
 from core_support import ring_map
 from patrol_sim.engine import Engine, run_episode
 from patrol_sim.maps import load_map, map_from_dict
-from patrol_sim.policy import Observation, PolicyError, check_policy, make_policy, policy_class
+from patrol_sim.policy import (Observation, PolicyError, check_policy, make_policy, policy_class,
+                               robot_stream)
 from patrol_sim.tour import closed_walk, patrol_walk
 
+from patrol_baselines._common import next_hop, pick_best
 from patrol_baselines.bayesian import gbs_posterior, sebs_state_factor
+from patrol_baselines.conscientious import ConscientiousReactivePolicy
+from patrol_baselines.dtag import DTAGreedyPolicy
 from patrol_baselines.markov import (laziness_free_matrix, lifted_plans, metropolis_hastings_matrix,
                                      resample_matrix, stationary_distribution, transition_matrix)
 from patrol_baselines.msp import greedy_auction, partition, region_walk
@@ -230,19 +234,19 @@ def test_sebs_state_factor_and_intentions_from_the_buffer():
     assert pol.decide(obs, [(0, 1)]) == 1
 
 
-# -- interference (hcr, gbs, hpcc): no two robots on one edge, one direction, at one time -------
-@pytest.mark.parametrize("name", ["hcr", "gbs"])
+# -- interference (cr, hcr, gbs, hpcc, dtag): no two robots on one edge, one direction, at one time
+@pytest.mark.parametrize("name", ["cr", "hcr", "gbs"])
 def test_interference_skips_an_edge_another_robot_takes_from_here(name):
     m = star_map()  # from 0: node 1 at length 1, node 2 at 4, node 3 at 2
     params = {"g2": "10"} if name == "gbs" else {}
-    # idleness 1:8, 2:1, 3:6. hcr by hand: 1: 1 + 0.75, 3: 0.75 + 0.5 = 1.25, 2: 0.125 + 0.
-    # gbs gains I/w: 1: 8, 3: 3, 2: 0.25. Both: 1 first, 3 next.
+    # idleness 1:8, 2:1, 3:6. cr: the idlest, 1, then 3. hcr by hand: 1: 1 + 0.75, 3: 0.75 +
+    # 0.5 = 1.25, 2: 0.125 + 0. gbs gains I/w: 1: 8, 3: 3, 2: 0.25. All three: 1 first, 3 next.
     idle = [0, 8, 1, 6]
     pol = make_policy(name, m, 0, 2, seed=0, params=params)
     pure = make_policy(name, m, 0, 2, seed=0, params={**params, "interference": "false"})
 
     def decide(policy, t, idleness, obs, buffer):
-        if name == "hcr":  # hcr reads its own visits: give it the same idleness
+        if name in ("cr", "hcr"):  # they read their own visits: give them the same idleness
             remember(policy, t, idleness)
         return policy.decide(obs, buffer)
 
@@ -254,7 +258,8 @@ def test_interference_skips_an_edge_another_robot_takes_from_here(name):
     assert decide(pure, 20, idle, together, [(1, 1)]) == 1
     # robot 1 left node 0 for node 1 earlier and is still on that edge (0 -> 1 has length 1, so
     # use 0 -> 3: robot 1 is one step along its two): 3 is skipped when it would be chosen
-    idle2 = [0, 1, 0, 8]  # hcr: 1: 0.125 + 0.75, 3: 1 + 0.5 -> 3; gbs: 1: 1, 3: 4 -> 3
+    # cr: 3, then 1; hcr: 1: 0.125 + 0.75, 3: 1 + 0.5 -> 3; gbs: 1: 1, 3: 4 -> 3
+    idle2 = [0, 1, 0, 8]
     on_edge = obs_for(m, 21, idle2, [0, 0], [-1, 3], [0, 1])
     assert decide(pure, 21, idle2, on_edge, [(1, 3)]) == 3
     assert decide(pol, 21, idle2, on_edge, [(1, 3)]) == 1
@@ -264,7 +269,7 @@ def test_interference_skips_an_edge_another_robot_takes_from_here(name):
 
 def test_interference_keeps_the_only_way_out():
     m = map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [2, 0]}, "edges": [[0, 1], [1, 2]]})
-    for name in ("hcr", "gbs", "hpcc"):
+    for name in ("cr", "hcr", "gbs", "hpcc", "dtag"):
         pol = make_policy(name, m, 0, 2, seed=0)
         assert pol.decide(obs_for(m, 5, [0, 3, 5], [0, 0]), [(1, 1)]) == 1  # a dead end
 
@@ -302,7 +307,7 @@ def clashes(m, res, robots):
                for dep, arr, r in occ for d2, _, r2 in occ if r2 != r and dep <= d2 < arr)
 
 
-@pytest.mark.parametrize("name", ["hcr", "gbs", "hpcc"])
+@pytest.mark.parametrize("name", ["cr", "hcr", "gbs", "hpcc", "dtag"])
 @pytest.mark.parametrize("map_name", ["grid", "irregular"])
 def test_interference_never_puts_two_robots_on_one_edge_in_one_direction(name, map_name):
     m = load_map(map_name)
@@ -378,6 +383,86 @@ def test_dtag_keeps_its_goal_and_replans_on_a_conflict():
     pol.decide(obs_for(m, 32, idle, [2, 9]), [(1, 5)])  # another robot heads to 5: choose again
     assert pol.goal != 5
 
+
+
+def test_dtag_interference_takes_another_shortest_way_to_its_goal():
+    m = ring_map([1] * 4)  # 0-1-2-3-0: node 2 is two edges away either way
+    no_origin = {"theta_origin": "0"}
+    idle = [0, 0, 20, 0]  # U = I - 0.5 d: 2: 20 - 1 = 19, the rest at most 0 -> the goal is 2
+    together = obs_for(m, 20, idle, [0, 0])
+    pure = make_policy("dtag", m, 0, 2, seed=0, params={**no_origin, "interference": "false"})
+    assert pure.decide(together, [(1, 1)]) == 1 and pure.goal == 2  # the lowest index of 1, 3
+    # robot 1, at 0 too, decided before it for 1: it goes round the other way, same goal
+    pol = make_policy("dtag", m, 0, 2, seed=0, params=no_origin)
+    assert pol.decide(together, [(1, 1)]) == 3 and pol.goal == 2
+    # robot 1 left 0 for 1 and is still on that edge (ring of length-10 edges, 4 steps left)
+    long = ring_map([10] * 4)
+    on_edge = obs_for(long, 20, idle, [0, 0], [-1, 1], [0, 4])
+    pol = make_policy("dtag", long, 0, 2, seed=0, params=no_origin)
+    assert pol.decide(on_edge, [(1, 1)]) == 3 and pol.goal == 2
+    # robot 1 on 0 -> 1 is no interference for a robot at another node
+    pol = make_policy("dtag", m, 0, 2, seed=0, params=no_origin)
+    assert pol.decide(obs_for(m, 20, idle, [0, 3]), [(1, 0)]) == 1 and pol.goal == 2
+
+
+def test_dtag_interference_chooses_the_best_goal_reached_by_a_free_edge():
+    m = line_map()  # 0-1-2-3-4, x = 10 i, edges 10 long; robot 0 at 2, its origin
+    idle = [40, 10, 0, 10, 60]
+    # U = I - 0.5 d - 2 |x - 20|: 0: 40 - 10 - 40 = -10, 1: 10 - 5 - 20 = -15, 3: -15 (claimed
+    # below: -25), 4: 60 - 10 - 40 = 10 -> the goal is 4, by 3 only
+    together = obs_for(m, 60, idle, [2, 2])
+    pure = make_policy("dtag", m, 0, 2, seed=0, params={"interference": "false"})
+    assert pure.decide(together, [(1, 3)]) == 3 and pure.goal == 4
+    # robot 1 at 2 leaves for 3: the goals reached by 1 are 0 (-10) and 1 (-15) -> 0, by 1
+    pol = make_policy("dtag", m, 0, 2, seed=0)
+    assert pol.decide(together, [(1, 3)]) == 1 and pol.goal == 0
+    # robot 2 announces 0 (on its way there from 1): 0 counts as just visited, U(0) = -50 -> 1
+    obs = obs_for(m, 60, idle, [2, 2, 1], [-1, -1, 0], [0, 0, 5])
+    pol = make_policy("dtag", m, 0, 3, seed=0)
+    assert pol.decide(obs, [(2, 0), (1, 3)]) == 1 and pol.goal == 1
+    # both ways out of 2 taken: it keeps its goal and its move
+    both = obs_for(m, 60, idle, [2, 2, 2])
+    pol = make_policy("dtag", m, 0, 3, seed=0)
+    assert pol.decide(both, [(1, 3), (2, 1)]) == 3 and pol.goal == 4
+
+
+class PureCR(ConscientiousReactivePolicy):
+    """cr's rule before its interference handling: the neighbour it visited longest ago."""
+
+    def decide(self, obs, buffer):
+        node = obs.robot_node[self.robot_id]
+        self.own.arrive(node, obs.t)
+        cand = self.map.neighbours[node]
+        return pick_best(cand, self.own.idleness_of(obs.t, cand), self.rng)
+
+
+class PureDTAG(DTAGreedyPolicy):
+    """dtag's rule before its interference handling: the best goal, by a shortest path."""
+
+    def decide(self, obs, buffer):
+        node = obs.robot_node[self.robot_id]
+        if self.origin is None:
+            self.origin = self.map.coords[node].astype(float)
+        claimed = {g for r, g in buffer if r != self.robot_id}
+        if self.goal is None or node == self.goal or self.goal in claimed:
+            u = self.utilities(obs, claimed)
+            u[node] = -np.inf
+            self.goal = int(np.argmax(u))
+        return next_hop(self.map, node, self.goal)
+
+
+@pytest.mark.parametrize("name,pure_cls", [("cr", PureCR), ("dtag", PureDTAG)])
+def test_interference_false_is_the_pure_rule_seed_by_seed(name, pure_cls):
+    differs = 0
+    for map_name, robots in (("strip", 2), ("grid", 3), ("irregular", 4), (str(GRAPH_MAPS[0]), 4)):
+        m = load_map(map_name)
+        for seed in range(3):
+            got, _ = visits_of(m, name, robots, seed, 1500, {"interference": "false"})
+            pols = [pure_cls(m, r, robots, robot_stream(seed, r)) for r in range(robots)]
+            ref = run_episode(Engine(m, robots, seed=seed, steps=1500, trace=True), pols)
+            assert got.visits == ref.visits, (name, map_name, seed)
+            differs += visits_of(m, name, robots, seed, 1500)[0].visits != ref.visits
+    assert differs > 0  # and the default is not the pure rule
 
 def test_greedy_auction_by_hand_and_distinct_tasks():
     u = np.array([[5.0, 9.0, 1.0], [4.0, 8.0, 7.0]])

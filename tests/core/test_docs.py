@@ -259,9 +259,15 @@ def test_the_policy_tables_have_every_policy_and_parameter():
     from importlib.metadata import entry_points
 
     section = (ROOT / "docs" / "cli.md").read_text().split("## Policies")[1]
+    rows = [line.split("|") for line in section.splitlines() if line.startswith("| `")]
     missing = []
     for ep in entry_points(group="patrol.policies"):
-        if f"`{ep.name}`" not in section:
+        # the rows that name the policy (or the one it is another name for, as cgg) in their
+        # first cell; its parameters in the same rows
+        cls = ep.load()
+        own = " ".join("|".join(r[2:]) for r in rows
+                       if f"`{ep.name}`" in r[1] or f"`{cls.name}`" in r[1])
+        if not own:
             missing.append(ep.name)
-        missing += [f"{ep.name}:{k}" for k in ep.load().params if f"`{k}`" not in section]
+        missing += [f"{ep.name}:{k}" for k in cls.params if f"`{k}`" not in own]
     assert not missing, missing

@@ -51,11 +51,19 @@ def pick_best(cand: list[int], scores, rng) -> int:
     return ties[int(rng.integers(len(ties)))]
 
 
+def first_moves(m, node: int, goal: int) -> list[int]:
+    """Every first move of a shortest action-graph path from `node` to `goal` (goal != node), in
+    neighbour index order."""
+    dist = m.distances
+    cost = {n: m.travel_time(node, n) + int(dist[n, goal]) for n in m.neighbours[node]}
+    best = min(cost.values())
+    return sorted(n for n, c in cost.items() if c == best)
+
+
 def next_hop(m, node: int, goal: int) -> int:
     """The first move of a shortest action-graph path from `node` to `goal` (goal != node); ties
     go to the lowest neighbour index, so every robot and every run agree."""
-    dist = m.distances
-    return min(m.neighbours[node], key=lambda n: (m.travel_time(node, n) + int(dist[n, goal]), n))
+    return first_moves(m, node, goal)[0]
 
 
 # patrolling_sim's interference: a robot that comes within INTERFERENCE_DISTANCE of another one

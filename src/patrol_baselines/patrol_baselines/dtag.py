@@ -12,7 +12,8 @@ A task is a patrol node; a robot's utility for node v is
 I(v) the shared idleness, with 0 at every node another robot is heading to, cost the shortest
 travel time from the robot's node to v, origin the node where the robot started.
 
-Reads the shared idleness, the map's travel times and coordinates, and the action buffer.
+Reads the shared idleness, the map's travel times and coordinates, and the action buffer; with
+`interference` (below) also where the other robots are and go.
 
 As patrolling_sim's `DTAGreedy_Agent::compute_next_vertex`: at its node the robot takes the node
 of highest utility but its own (the first of equal ones, in node order). The coordination is the
@@ -24,6 +25,14 @@ keeps its goal in the instance, moves one action edge per decision along a short
 chooses again when it reaches the goal or when another robot in the buffer is heading to it.
 Its origin is its node at this instance's first decision (the start node when the run starts
 with this policy).
+
+Interference (`interference`, default true): patrolling_sim's robots sense each other and back
+off when close (see `_common.interfering_moves`). With it, a robot whose next edge another robot
+is taking from the same node now takes another first move of a shortest path to the same goal
+if one is free (the lowest neighbour index among them); if none is, it chooses again, the goal
+of highest utility (the same rule: announced targets at idleness 0, its own node excluded)
+among those with a free shortest first move, and takes that move. Where no goal has one (every
+way out is taken) it keeps its choice. `interference=false` is the pure rule.
 """
 
 from __future__ import annotations
@@ -32,7 +41,7 @@ import numpy as np
 
 from patrol_sim.policy import Param, Policy
 
-from patrol_baselines._common import next_hop
+from patrol_baselines._common import INTERFERENCE_DOC, first_moves, interfering_moves, next_hop
 
 
 class DTAGreedyPolicy(Policy):
@@ -41,6 +50,7 @@ class DTAGreedyPolicy(Policy):
         "theta_idleness": Param(float, 1.0, "weight of the node's idleness"),
         "theta_navigation": Param(float, -0.5, "weight of the travel time to the node"),
         "theta_origin": Param(float, -2.0, "weight of the node's distance from the robot's start"),
+        "interference": Param(bool, True, INTERFERENCE_DOC),
     }
 
     def __init__(self, *args, **kwargs):
@@ -59,13 +69,37 @@ class DTAGreedyPolicy(Policy):
         return (p.theta_idleness * idle + p.theta_navigation * m.distances[node].astype(float)
                 + p.theta_origin * odist)
 
+    def goal_utilities(self, obs, claimed: set[int], node: int) -> np.ndarray:
+        """`utilities` with the robot's own node excluded (-inf): what it chooses its goal from."""
+        u = self.utilities(obs, claimed)
+        u[node] = -np.inf
+        return u
+
     def decide(self, obs, buffer):
         node = obs.robot_node[self.robot_id]
         if self.origin is None:
             self.origin = self.map.coords[node].astype(float)
         claimed = {g for r, g in buffer if r != self.robot_id}
         if self.goal is None or node == self.goal or self.goal in claimed:
-            u = self.utilities(obs, claimed)
-            u[node] = -np.inf
-            self.goal = int(np.argmax(u))  # the first maximum, as the reference's strict '>'
-        return next_hop(self.map, node, self.goal)
+            # the first maximum, as the reference's strict '>'
+            self.goal = int(np.argmax(self.goal_utilities(obs, claimed, node)))
+        if not self.p.interference:
+            return next_hop(self.map, node, self.goal)
+        blocked = interfering_moves(obs, buffer, self.robot_id, node)
+        free = [n for n in first_moves(self.map, node, self.goal) if n not in blocked]
+        if free:
+            return free[0]
+        return self._choose_avoiding(obs, claimed, node, blocked)
+
+    def _choose_avoiding(self, obs, claimed: set[int], node: int, blocked: set[int]) -> int:
+        """The goal of highest utility with a shortest first move not in `blocked` (the first in
+        node order among equal ones), and that move; the current goal's move if there is none."""
+        u = self.goal_utilities(obs, claimed, node)
+        for goal in np.argsort(-u, kind="stable"):  # decreasing utility, ties in node order
+            if u[goal] == -np.inf:
+                break
+            free = [n for n in first_moves(self.map, node, int(goal)) if n not in blocked]
+            if free:
+                self.goal = int(goal)
+                return free[0]
+        return next_hop(self.map, node, self.goal)  # every way out is taken: it keeps its choice
