@@ -1,7 +1,7 @@
 """The field's strategies (issue 22) through the real stack: `patrol launch` in lockstep starts a
 policy_node with `policy:=NAME` per robot, over DDS; each of the eight strategies drives one robot
-of one of two teams (and a third team of hcr, gbs and hpcc, whose interference handling reads the
-other robots' moves), and the run equals the offline one."""
+of one of two teams (and a third team of cr, hcr, gbs, hpcc and dtag, whose interference handling
+reads the other robots' moves), and the run equals the offline one."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ TEAMS = [
     ("irregular", ["cr", "hcr", "hpcc", "msp"]),
     ("grid", ["gbs", "sebs", "dtag", "markov"]),
     # the strategies with interference handling, together: it reads the other robots' moves
-    ("irregular", ["hcr", "hcr", "gbs", "hpcc"]),
+    ("irregular", ["cr", "hcr", "gbs", "hpcc", "dtag"]),
 ]
 
 
