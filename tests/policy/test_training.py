@@ -266,6 +266,9 @@ def test_train_command_writes_model_log_and_curve(tmp_path):
       for value in ("1,,2", "1,1", "0.5,0.50")),
     ["frontier", "--map", "grid", "--robots", "3", "--seed", "-1", "--runs", "1", "--steps", "10",
      "--out", "o"],
+    # a baseline list with an empty item, whose item was dropped without a word
+    ["frontier", "--map", "grid", "--robots", "3", "--baselines", "greedy,,cbls", "--runs", "1",
+     "--steps", "10", "--out", "o"],
     ["reproduce", "--runs", "0", "--out", "o"],
     ["reproduce", "--seed", "-1", "--runs", "1", "--steps", "10", "--out", "o"],
 ])
@@ -593,3 +596,34 @@ def test_train_help_says_episodes_round_up_to_whole_batches(tmp_path):
     proc = _patrol("train", "--help")
     assert proc.returncode == 0
     assert "rounded up to a multiple of --envs" in " ".join(proc.stdout.split())
+
+
+
+def test_a_resume_finds_its_maps_folder_by_content(tmp_path):
+    """A maps folder is the checkpoint's when it holds the same files with the same graphs,
+    whatever its path; one with a file overwritten by another graph, or renamed (a file's name
+    is its family in the log, and episodes draw the files in name order), is refused (the
+    folder's path alone used to decide)."""
+    strip = Path(load_map("strip").source).read_text()
+    other = strip.replace("[0, 1, 5]", "[0, 1, 6]", 1)  # another graph
+    folders = {"first": {"a": strip, "b": other}, "moved": {"a": strip, "b": other},
+               "overwritten": {"a": strip, "b": strip}, "renamed": {"a": strip, "c": other}}
+    for folder, files in folders.items():
+        (tmp_path / folder).mkdir()
+        for name, text in files.items():
+            (tmp_path / folder / f"{name}.yaml").write_text(text)
+    flags = ["--robots", "2", *TINY[4:], "--out", "c.pt"]
+    resume = [*flags, "--resume", "c.pt", "--episodes", "4"]
+    seen, stderr = _mains_in_one_process(tmp_path, [["train", "--maps-dir", "first", *flags],
+                                                    ["train", "--maps-dir", "moved", *resume]])
+    assert [code for code, _ in seen] == [0, 0], stderr
+    assert read_checkpoint(tmp_path / "c.pt")["train"]["episodes"] == 4
+    kept = (tmp_path / "c.pt").read_bytes()
+    seen, stderr = _mains_in_one_process(tmp_path, [
+        ["train", "--maps-dir", folder, *resume, "--episodes", "6"]
+        for folder in ("overwritten", "renamed")])
+    assert [code for code, _ in seen] == [2, 2], stderr
+    said = stderr.strip().splitlines()
+    assert len(said) == 2 and all("does not hold the maps the checkpoint was trained on" in line
+                                  for line in said), stderr
+    assert (tmp_path / "c.pt").read_bytes() == kept

@@ -253,6 +253,10 @@ def test_nodes_refuse_a_bad_domain_id_or_ros_args_in_one_line(ros_env, kind, dom
     (["--pose-topic", "odom"], "--pose-topic needs --world fleet"),
     (["--speed", "3"], "--speed needs --world fleet"),
     (["--use-sim-time"], "--use-sim-time needs --world fleet"),
+    # the stand-ins' flags, which a fleet of real robots would ignore
+    (["--world", "fleet", "--speed", "3"], "--speed needs --fake-robots"),
+    (["--world", "fleet", "--noise", "0.1"], "--noise needs --fake-robots"),
+    (["--world", "fleet", "--pose-mode", "amcl"], "--pose-mode needs --fake-robots"),
     # checked before a policy's note (gat_mat names its model on stderr)
     (["--policy", "gat_mat", "--duration", "10"], "--duration needs --world fleet"),
 ])

@@ -585,8 +585,9 @@ def frontier_command(sub, name):
     p.add_argument("--idleness-weight", type=_nonnegative_float, default=None, metavar="KAPPA",
                    help="gat_mat's idleness prior at every temperature (default: the model's; "
                         "0 = the network alone)")
-    p.add_argument("--baselines", default="greedy,cbls,random",
-                   help="classic strategies drawn for reference (default greedy,cbls,random)")
+    p.add_argument("--baselines", type=comma_items, default="greedy,cbls,random",
+                   help="classic strategies drawn for reference, comma-separated; '' for none "
+                        "(default greedy,cbls,random)")
     p.add_argument("--runs", type=positive_int, default=50)
     p.add_argument("--steps", type=positive_int, default=5000)
     p.add_argument("--seed", type=nonnegative_int, default=0,
@@ -619,7 +620,7 @@ def _run_frontier(args):
     gat_specs = [f"gat_mat:temperature={t:g}{model}" for t in temps]
     soft_temps = args.softmax_temperature
     soft_specs = [f"softmax:temperature={t:g}" for t in soft_temps]
-    base = [b.strip() for b in args.baselines.split(",") if b.strip()]
+    base = [b.strip() for b in args.baselines]
     specs = resolve_policies(gat_specs + soft_specs + base)
     for s in specs[:len(temps)]:
         s.build(m, args.robots, 0)  # the model must load before any run

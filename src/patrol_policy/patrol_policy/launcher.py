@@ -135,13 +135,15 @@ def launch_command(sub, name):
 
 
 def fleet_defaults(args) -> None:
-    """Refuse the --world fleet flags with --world sim, which would ignore them, then fill in
-    their defaults."""
+    """Refuse the --world fleet flags with --world sim, and the stand-ins' flags without
+    --fake-robots, which would ignore them; then fill in their defaults."""
     names = (*LAUNCH_FLEET_DEFAULTS, *FLEET_NODE_FLAGS, *FAKE_ROBOTS_FLAGS)
+    needs = ({name: "--world fleet" for name in names} if args.world != "fleet" else
+             {} if args.fake_robots else {name: "--fake-robots" for name in FAKE_ROBOTS_FLAGS})
+    for name, what in needs.items():
+        if getattr(args, name) is not None:
+            raise CLIError(f"--{name.replace('_', '-')} needs {what}")
     if args.world != "fleet":
-        for name in names:
-            if getattr(args, name) is not None:
-                raise CLIError(f"--{name.replace('_', '-')} needs --world fleet")
         return
     from patrol_sim import fake_robots_node, fleet_node
 

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import hashlib
 import math
 import os
 import sys
@@ -204,12 +205,16 @@ class Trainer:
         old = PPOConfig.from_dict(st["config"])
         digest = st.get("map_digest")  # absent from checkpoints older than it: the path decides
         same_map = bool(digest) and digest == self._map_digest()
+        # a path names the maps, their graphs are what the weights learnt: the same files by
+        # another path are the maps, a file overwritten with another graph is not
         if digest and self.cfg.map and old.map and not same_map:
-            # a path names the map, the graph is what the weights learnt: the same file by
-            # another path is the map, a file overwritten with another graph is not
             raise CheckpointError(f"--resume {path}: --map {self.cfg.map} is not the map the "
                                   f"checkpoint was trained on ({old.map}, another graph); "
                                   f"resume with the flags of the first sitting")
+        if digest and self.cfg.maps_dir and old.maps_dir and not same_map:
+            raise CheckpointError(f"--resume {path}: --maps-dir {self.cfg.maps_dir} does not hold "
+                                  f"the maps the checkpoint was trained on ({old.maps_dir}: other "
+                                  f"files or graphs); resume with the flags of the first sitting")
         conflict = self.cfg.resume_conflict(old, same_map)
         if conflict:
             raise CheckpointError(f"--resume {path}: {conflict}; resume with the flags of the "
@@ -228,9 +233,15 @@ class Trainer:
         self.history = list(st.get("history", []))
 
     def _map_digest(self) -> str:
-        """The graph digest of the one map the training names ("" for generated maps or a
-        folder of them)."""
-        if not self.cfg.map or self.cfg.families or self.cfg.maps_dir:
+        """The graph digest of the one map the training names, or of a maps folder's files
+        (their names, in the order episodes draw them, with their graphs); "" for generated
+        maps."""
+        if self.cfg.families:
+            return ""
+        if self.cfg.maps_dir:
+            files = [f"{label}:{m.graph_digest}" for label, m in zip(self.dist.labels, self.dist.maps)]
+            return "maps-dir:" + hashlib.sha256("\n".join(files).encode()).hexdigest()
+        if not self.cfg.map:
             return ""
         return (self.map if self.map is not None else load_map(self.cfg.map)).graph_digest
 

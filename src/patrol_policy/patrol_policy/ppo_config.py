@@ -140,11 +140,12 @@ class PPOConfig:
         """The first setting in which this config, resuming a training, differs from the
         checkpoint's `old`, as "FLAG VALUE differs from the checkpoint's VALUE", else None.
         Everything that shaped the earlier updates must stay; only the budget and the threads
-        (RESUMABLE) may change between sittings. `same_map`: the map given is the checkpoint's
-        graph (compared by content by the trainer), so its path may differ."""
+        (RESUMABLE) may change between sittings. `same_map`: the map (or maps folder) given
+        holds the checkpoint's graphs (compared by content by the trainer), so its path may
+        differ."""
         for f in fields(self):
             key = f.name
-            if key in RESUMABLE or (key == "map" and same_map):
+            if key in RESUMABLE or (key in ("map", "maps_dir") and same_map):
                 continue
             if getattr(self, key) != getattr(old, key):
                 flag = FLAG_OF.get(key, f"config field {key}")
