@@ -17,7 +17,7 @@ from patrol_sim.policy import (Observation, PolicyError, check_policy, make_poli
                                robot_stream)
 from patrol_sim.tour import closed_walk, patrol_walk
 
-from patrol_baselines._common import next_hop, pick_best
+from patrol_baselines._common import first_moves, next_hop, pick_best
 from patrol_baselines.bayesian import gbs_posterior, sebs_state_factor
 from patrol_baselines.conscientious import ConscientiousReactivePolicy
 from patrol_baselines.dtag import DTAGreedyPolicy
@@ -355,20 +355,51 @@ def test_dtag_an_announced_target_counts_as_just_visited_not_as_forbidden():
 
 
 def test_dtag_moves_along_a_shortest_path_to_its_goal():
+    """On the paper's maps, with idleness that sends goals several edges away, every move is the
+    first edge of a shortest path to the robot's goal."""
+    far = 0
     for name, robots in (("grid", 3), ("strip", 2), ("irregular", 4)):
         m = load_map(name)
-        for seed in range(3):
+        rng = np.random.default_rng(5)
+        for seed in range(6):
             e = Engine(m, robots, seed=seed, steps=1)
-            pols = [make_policy("dtag", m, r, robots, seed) for r in range(robots)]
             obs = e.observation()
+            obs = obs_for(m, 500, rng.integers(0, 500, m.num_patrol).tolist(),
+                          list(obs.robot_node))
+            pols = [make_policy("dtag", m, r, robots, seed) for r in range(robots)]
             buffer = []
             for r in range(robots):
                 buffer.append((r, pols[r].decide(obs, buffer)))
-            for r, (robot, nxt) in enumerate(buffer):
+            for r, (_, nxt) in enumerate(buffer):
                 node, goal = obs.robot_node[r], pols[r].goal
-                assert goal != node
-                assert nxt == min(m.neighbours[node], key=lambda n: (
-                    m.travel_time(node, n) + m.distances[n, goal], n))
+                assert goal != node and nxt in m.neighbours[node]
+                assert m.travel_time(node, nxt) + m.distances[nxt, goal] == m.distances[node, goal]
+                far += goal not in m.neighbours[node]
+    assert far >= 10  # the goals were not only neighbours
+
+
+def detour_map():
+    """0 joined to 1 (length 2) and 3 (length 1); 2 joined to 1 (length 1) and 3 (length 5):
+    from 0 the shortest way to 2 leaves by 1 (3 steps), not by the nearer 3 (6 steps)."""
+    return map_from_dict({"nodes": {0: [0, 0], 1: [1, 1], 2: [2, 0], 3: [1, -1]},
+                          "edges": [[0, 3, 1], [3, 2, 5], [0, 1, 2], [1, 2, 1]]})
+
+
+def test_dtag_takes_the_shortest_way_to_a_far_goal_and_ties_go_to_the_lowest_neighbour():
+    no_origin = {"theta_origin": "0"}
+    # robot 0 at 0, idleness 100 at 2: U = I - 0.5 d: 1: -1, 2: 100 - 1.5, 3: -0.5 -> goal 2
+    m = detour_map()
+    pol = make_policy("dtag", m, 0, 1, seed=0, params=no_origin)
+    assert pol.decide(obs_for(m, 100, [0, 0, 100, 0], [0]), []) == 1 and pol.goal == 2
+    assert pol.decide(obs_for(m, 102, [2, 0, 102, 2], [1]), []) == 2  # on towards its goal
+    # a square, every edge 1 (edges listed 3 first): both ways to 2 are shortest; the lower
+    # neighbour, 1, is taken, and the same from the other side
+    square = map_from_dict({"nodes": {0: [0, 0], 1: [1, 0], 2: [1, 1], 3: [0, 1]},
+                            "edges": [[0, 3, 1], [3, 2, 1], [0, 1, 1], [1, 2, 1]]})
+    assert first_moves(square, 0, 2) == [1, 3] and first_moves(square, 1, 3) == [0, 2]
+    assert next_hop(square, 0, 2) == 1 and next_hop(square, 2, 0) == 1
+    pol = make_policy("dtag", square, 0, 1, seed=0, params=no_origin)
+    assert pol.decide(obs_for(square, 100, [0, 0, 100, 0], [0]), []) == 1 and pol.goal == 2
 
 
 def test_dtag_keeps_its_goal_and_replans_on_a_conflict():

@@ -76,11 +76,14 @@ def test_an_empty_gat_frontier_is_refused():
 @given(st.lists(st.tuples(st.floats(1, 100), st.floats(0, 100)), min_size=2, max_size=8,
                 unique_by=lambda p: p[0]),
        st.floats(0, 1))
-def test_interpolation_stays_between_its_neighbouring_points(points, frac):
+def test_interpolation_is_the_straight_line_between_its_neighbouring_points(points, frac):
+    """At a fraction f of the way from one AGI point to the next, H_G is f of the way from that
+    point's H_G to the next one's (a piecewise-linear curve), whatever the points' order."""
     xs = sorted(x for x, _ in points)
     y_of = dict(points)
-    x0, x1 = xs[0], xs[1]
+    k = int(frac * (len(xs) - 1)) if len(xs) > 2 else 0
+    x0, x1 = xs[k], xs[k + 1]
     agi = x0 + frac * (x1 - x0)
     y = interpolate_entropy(points, agi)
-    lo, hi = sorted((y_of[x0], y_of[x1]))
-    assert lo - 1e-9 <= y <= hi + 1e-9
+    assert y == pytest.approx(y_of[x0] + frac * (y_of[x1] - y_of[x0]), abs=1e-6)
+    assert interpolate_entropy(points, x1) == pytest.approx(y_of[x1], abs=1e-9)

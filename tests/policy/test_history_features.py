@@ -54,15 +54,15 @@ def test_gains_are_the_change_of_h_as_the_metrics_module_computes_it(visits, pro
         assert mem.entropy()[v] == pytest.approx(node_entropy(intervals[v]), abs=1e-9)
 
 
-def _decision_at_60(grid, visits):
-    """Robot 0 of 3 (at node 0) deciding at t = 60 after the (t, node) visits, its memory
+def _decision_at_60(grid, visits, t=60):
+    """Robot 0 of 3 (at node 0) deciding at t (60) after the (t, node) visits, its memory
     updated after each of them."""
     mem = VisitMemory(grid.num_patrol)
     last = np.zeros(grid.num_patrol, dtype=np.int64)
-    for t, v in visits:
-        last[v] = t
+    for when, v in visits:
+        last[v] = when
         mem.update(last)
-    return (60 - last, [0, 5, 10], [-1, -1, -1], [0, 0, 0], 0, [], mem)
+    return (t - last, [0, 5, 10], [-1, -1, -1], [0, 0, 0], 0, [], mem)
 
 
 def test_spread_feature_is_the_robots_view_of_each_nodes_entropy(grid):
@@ -84,35 +84,41 @@ def test_spread_feature_is_the_robots_view_of_each_nodes_entropy(grid):
 
 def test_lookahead_features_are_the_gains_of_later_arrivals(grid):
     """Columns 8-10 of `lookahead` are the history gain for an arrival 10, 20 and 30 steps after
-    the soonest one (worked by hand for node 1); the first eight columns are `history`'s."""
-    from patrol_policy.features import HISTORY_SCALE, decision_inputs, map_context
+    the soonest one (docs/learned.md; worked by hand for node 1, whose bins hold 1, 2, 3 and 4
+    intervals, so each of the four arrivals gives another gain); the first eight columns are
+    `history`'s."""
+    from patrol_policy.features import decision_inputs, map_context
 
     ctx = map_context(grid, 3)
-    decision = _decision_at_60(grid, [(9, 1), (27, 1), (36, 1), (54, 1)])
+    # node 1: intervals 15 | 25 25 | 35 35 35 | 45 45 45 45 (bins 1, 2, 3, 4), the last at 350
+    intervals = [15, 25, 25, 35, 35, 35, 45, 45, 45, 45]
+    visits = [(int(t), 1) for t in np.cumsum(intervals)]
+    decision = _decision_at_60(grid, visits, t=356)
     look = decision_inputs(ctx, "lookahead", 3, [decision]).x[0]
     history = decision_inputs(ctx, "history", 3, [decision]).x[0]
     np.testing.assert_array_equal(look[:, :8], history)
 
     def entropy(counts):
         n = sum(counts)
-        return -sum(c / n * math.log(c / n) for c in counts)
+        return -sum(c / n * math.log(c / n) for c in counts if c)
 
-    # node 1: intervals 9, 18, 9, 18 -> bins {0: 2, 1: 2}, H = ln 2, n = 4
-    arrival = 6 + int(grid.distances[0][1])  # idleness 60 - 54, then the robot's travel from 0
+    base = [0, 1, 2, 3, 4, 0, 0]  # intervals per bin 0..6
+    assert int(grid.distances[0][1]) == 9
+    arrival = 6 + 9  # idleness 356 - 350, then the robot's travel from 0: bin 1
     for k, offset in enumerate((0, 10, 20, 30)):
-        b = (arrival + offset) // 10
-        counts = [2, 3] if b == 1 else [3, 2] if b == 0 else [2, 2, 1]
-        expected = 5 * (entropy(counts) - math.log(2)) / HISTORY_SCALE
-        assert look[1, 7 + k] == pytest.approx(expected), offset
+        counts = list(base)
+        counts[(arrival + offset) // 10] += 1
+        expected = 11 * (entropy(counts) - entropy(base)) / 4  # (n + 1)(H' - H) / 4
+        assert look[1, 7 + k] == pytest.approx(expected, rel=1e-5), offset
+    assert len({round(float(v), 6) for v in look[1, 7:11]}) == 4
     # a node never visited has n = 0: one interval is no entropy yet, whatever its bin
     assert np.all(look[2:, 8:] == 0.0)
 
 
 def test_visits_feature_is_how_far_each_node_lags_behind_the_mean(grid):
-    """Column 8 of `visits` is (mean n − n(v)) / VISIT_DEFICIT_SCALE, clipped at the cap; the
-    first eight columns are `history`'s."""
-    from patrol_policy.features import (VISIT_DEFICIT_CAP, VISIT_DEFICIT_SCALE, decision_inputs,
-                                        map_context)
+    """Column 8 of `visits` is (mean n − n(v)) / 2, clipped to ±3 (docs/learned.md); the first
+    eight columns are `history`'s."""
+    from patrol_policy.features import decision_inputs, map_context
 
     ctx = map_context(grid, 3)
     # node 0: 3 intervals, node 1: 4, the other 23 nodes none: mean n = 7 / 25
@@ -121,11 +127,39 @@ def test_visits_feature_is_how_far_each_node_lags_behind_the_mean(grid):
     history = decision_inputs(ctx, "history", 3, [decision]).x[0]
     np.testing.assert_array_equal(visits[:, :8], history)
     mean = 7 / 25
-    assert visits[0, 8] == pytest.approx((mean - 3) / VISIT_DEFICIT_SCALE)
-    assert visits[1, 8] == pytest.approx((mean - 4) / VISIT_DEFICIT_SCALE)
-    assert np.all(visits[2:, 8] == pytest.approx(mean / VISIT_DEFICIT_SCALE))
-    # a node far behind is capped
+    assert visits[0, 8] == pytest.approx((mean - 3) / 2)
+    assert visits[1, 8] == pytest.approx((mean - 4) / 2)
+    assert np.all(visits[2:, 8] == pytest.approx(mean / 2))
+    # a node far behind is capped: 59 intervals at node 1, mean 59 / 25
     decision = _decision_at_60(grid, [(t, 1) for t in range(1, 60)])
     visits = decision_inputs(ctx, "visits", 3, [decision]).x[0]
-    assert visits[1, 8] == pytest.approx(-VISIT_DEFICIT_CAP)
-    assert visits[0, 8] == pytest.approx((59 / 25) / VISIT_DEFICIT_SCALE)
+    assert visits[1, 8] == pytest.approx(-3.0)
+    assert visits[0, 8] == pytest.approx((59 / 25) / 2)
+    # and from above: 59 intervals at each of nodes 1, 2, 3, mean 177 / 25 = 7.08, so a node
+    # never visited is 3.54 behind, capped at 3; node 1 is 51.92 ahead, capped at -3
+    decision = _decision_at_60(grid, [(t, v) for t in range(1, 60) for v in (1, 2, 3)], t=60)
+    visits = decision_inputs(ctx, "visits", 3, [decision]).x[0]
+    assert visits[0, 8] == pytest.approx(3.0) and visits[1, 8] == pytest.approx(-3.0)
+
+def test_the_eta_column_is_capped_at_three_intervals():
+    """Column 6 of `extended` is the soonest arrival of another robot in ideal revisit
+    intervals, capped at 3 (docs/learned.md), and 3 everywhere for a robot alone. A ring of 16
+    nodes, every edge 5 steps: lap 80, with 8 robots R = 10; robot 0 at 0, the other seven still
+    deciding at 0 too, so the arrival at node m is min(m, 16 - m) · 5 / 10."""
+    from patrol_sim.maps import map_from_dict
+
+    from patrol_policy.features import decision_inputs, map_context
+
+    ring = map_from_dict({"nodes": {i: [math.cos(i * math.pi / 8), math.sin(i * math.pi / 8)]
+                                    for i in range(16)},
+                          "edges": [[i, (i + 1) % 16, 5] for i in range(16)]})
+    ctx = map_context(ring, 8)
+    assert ctx.time_scale == pytest.approx(10.0)
+    decision = (np.zeros(16), [0] * 8, [-1] * 8, [0] * 8, 0, [], VisitMemory(16))
+    eta = decision_inputs(ctx, "extended", 8, [decision]).x[0][:, 6]
+    expected = [min(min(m, 16 - m) * 0.5, 3.0) for m in range(16)]
+    np.testing.assert_allclose(eta, expected, rtol=1e-6)
+    assert eta[8] == pytest.approx(3.0) and eta[4] == pytest.approx(2.0)  # capped, not capped
+    alone = decision_inputs(map_context(ring, 1), "extended", 1,
+                            [(np.zeros(16), [0], [-1], [0], 0, [], VisitMemory(16))]).x[0][:, 6]
+    assert np.all(alone == 3.0)
