@@ -495,6 +495,7 @@ def test_interference_false_is_the_pure_rule_seed_by_seed(name, pure_cls):
             differs += visits_of(m, name, robots, seed, 1500)[0].visits != ref.visits
     assert differs > 0  # and the default is not the pure rule
 
+
 def test_greedy_auction_by_hand_and_distinct_tasks():
     u = np.array([[5.0, 9.0, 1.0], [4.0, 8.0, 7.0]])
     # best pair (0, 1) = 9; then robot 1's best free task is 2 (7)
