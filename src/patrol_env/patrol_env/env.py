@@ -213,13 +213,20 @@ class PatrolEnv(AECEnv):
         self.engine: Engine | None = None
         self.result = None  # the finished episode's RunResult
 
-    def __getattr__(self, name):
-        # reached only while `agents` is unset, i.e. before the first reset(); an
-        # AttributeError too, so that hasattr(env, "agents") is False then, as wrappers expect
-        # (num_agents is AECEnv's len(self.agents): its AttributeError brings it here too)
-        if name in ("agents", "num_agents"):
-            raise NotResetError("call reset() before using agents")
-        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+    # `agents` exists only once reset() has set it. Before, reading it (or AECEnv's num_agents,
+    # len(self.agents)) raises an error that is also an AttributeError, so that hasattr(env,
+    # "agents") is False, as wrappers expect. A property, not __getattr__: a class with
+    # __getattr__ pays for it at every attribute read, ~20 % of a decision's cost.
+    @property
+    def agents(self) -> list[str]:
+        try:
+            return self._agents
+        except AttributeError:
+            raise NotResetError("call reset() before using agents") from None
+
+    @agents.setter
+    def agents(self, value: list[str]) -> None:
+        self._agents = value
 
     def _require_reset(self, what: str) -> None:
         if self.engine is None:
@@ -320,7 +327,7 @@ class PatrolEnv(AECEnv):
 
     def step(self, action) -> None:
         self._require_reset("step()")
-        if not self.agents:  # every agent is done and was removed
+        if not self._agents:  # every agent is done and was removed (reset() has set _agents)
             raise RuntimeError("the episode is over: call reset() before step()")
         agent = self.agent_selection
         if self.terminations[agent] or self.truncations[agent]:
@@ -392,7 +399,7 @@ class PatrolEnv(AECEnv):
     # -- observing ----------------------------------------------------------------------------
     def last(self, observe: bool = True):
         self._require_reset("last()")  # AECEnv.last would fail on an attribute reset() sets
-        if not self.agents:  # the selected agent's entries were removed with it
+        if not self._agents:  # the selected agent's entries were removed with it
             raise RuntimeError("the episode is over: call reset() before last()")
         return super().last(observe)
 
