@@ -28,7 +28,7 @@ SOFTMAX_SWEEP = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 FIELD_STRATEGIES = ("cyclic", "cr", "hcr", "hpcc", "msp", "gbs", "sebs", "dtag", "markov")
 
 
-def _float_list(text: str) -> list[float]:
+def temperature_list(text: str) -> list[float]:
     """Comma-separated positive temperatures; an empty item or one given twice is refused (each
     would otherwise be dropped without a word)."""
     try:
@@ -58,8 +58,8 @@ def _checked_float(ok, expected: str):
 
 _unit_float = _checked_float(lambda v: 0.0 <= v <= 1.0, "in [0, 1]")
 _discount = _checked_float(lambda v: 0.0 < v <= 1.0, "in (0, 1]")
-_positive_float = _checked_float(lambda v: v > 0 and v != float("inf"), "a positive number")
-_nonnegative_float = _checked_float(lambda v: v >= 0 and v != float("inf"),
+positive_float = _checked_float(lambda v: v > 0 and v != float("inf"), "a positive number")
+nonnegative_float = _checked_float(lambda v: v >= 0 and v != float("inf"),
                                     "a non-negative number")
 
 
@@ -69,7 +69,7 @@ def _revisit_temperature(text: str) -> tuple[float, float]:
     bound, sep, temperature = text.partition(":")
     if not sep:
         raise argparse.ArgumentTypeError(f"expected R:T (e.g. 40:4), got '{text}'")
-    return _positive_float(bound), _positive_float(temperature)
+    return positive_float(bound), positive_float(temperature)
 
 
 # -- patrol train ---------------------------------------------------------------------------
@@ -138,34 +138,34 @@ def train_command(sub, name):
     p.add_argument("--d-model", type=positive_int, default=None,
                    help=f"width d_h of the network, a multiple of its {d.heads} heads "
                         f"(default {d.d_model}; with --init, the model's)")
-    p.add_argument("--lr", type=_positive_float, default=d.lr)
+    p.add_argument("--lr", type=positive_float, default=d.lr)
     p.add_argument("--gamma", type=_discount, default=d.gamma,
                    help=f"discount per step (default {d.gamma})")
     p.add_argument("--gae-lambda", type=_unit_float, default=d.gae_lambda,
                    help=f"GAE λ per decision; 0 = TD(0) (default {d.gae_lambda})")
-    p.add_argument("--ent-coef", type=_nonnegative_float, default=d.ent_coef,
+    p.add_argument("--ent-coef", type=nonnegative_float, default=d.ent_coef,
                    help=f"entropy bonus; the initial one with --target-entropy (default {d.ent_coef})")
-    p.add_argument("--target-entropy", type=_nonnegative_float, default=d.target_entropy,
+    p.add_argument("--target-entropy", type=nonnegative_float, default=d.target_entropy,
                    help="adapt the entropy bonus to keep this many nats per decision "
                         "(default 0 = fixed --ent-coef)")
-    p.add_argument("--ent-lr", type=_nonnegative_float, default=d.ent_lr,
+    p.add_argument("--ent-lr", type=nonnegative_float, default=d.ent_lr,
                    help=f"step of log(ent-coef) per update and nat of error (default {d.ent_lr})")
-    p.add_argument("--hg-bonus", type=_nonnegative_float, default=d.hg_bonus,
+    p.add_argument("--hg-bonus", type=nonnegative_float, default=d.hg_bonus,
                    help="reward visits whose revisit interval is rare for that node "
                         "(default 0 = the paper's -IGI reward only)")
-    p.add_argument("--hg-weight", type=_nonnegative_float, default=d.hg_weight,
+    p.add_argument("--hg-weight", type=nonnegative_float, default=d.hg_weight,
                    help="reward each visit's change of H_G, λ AGI per nat, so an episode's "
                         "return is λ·H_G − AGI (default 0 = the paper's -IGI reward only)")
     p.add_argument("--hg-credit", choices=HG_CREDITS, default=d.hg_credit,
                    help="weigh each visit's change of H_G by the horizon T (telescoped: the "
                         "rewards add up to λ·H_G) or by the visit's time t (steady: one scale "
                         "for early and late visits) (default %(default)s)")
-    p.add_argument("--hg-weight-max", type=_nonnegative_float, default=d.hg_weight_max,
+    p.add_argument("--hg-weight-max", type=nonnegative_float, default=d.hg_weight_max,
                    metavar="LAMBDA",
                    help="train one weight-conditioned model for every λ in [--hg-weight, "
                         "LAMBDA]: each episode draws its λ and the network reads it, and "
                         "gat_mat's hg_weight picks it at run time (default 0 = one λ)")
-    p.add_argument("--idleness-weight", type=_nonnegative_float, default=None,
+    p.add_argument("--idleness-weight", type=nonnegative_float, default=None,
                    metavar="KAPPA",
                    help="train gat_mat with its idleness prior: the policy is softmax of the "
                         "network's logits + KAPPA · idleness / (lap / N), in the rollouts and "
@@ -174,7 +174,7 @@ def train_command(sub, name):
                         "alone)")
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
-    p.add_argument("--max-minutes", type=_nonnegative_float, default=0.0,
+    p.add_argument("--max-minutes", type=nonnegative_float, default=0.0,
                    help="stop and save once the training's time, counted over all its "
                         "sittings (a resume adds to it), reaches this many minutes "
                         "(default 0 = no limit)")
@@ -182,7 +182,7 @@ def train_command(sub, name):
                    help="stop and save after this many episodes while the learning-rate "
                         "schedule still runs to --episodes: reruns exactly a training that "
                         "--max-minutes stopped (default 0 = no stop)")
-    p.add_argument("--default-temperature", type=_positive_float, default=None,
+    p.add_argument("--default-temperature", type=positive_float, default=None,
                    help="temperature stored in the model; gat_mat uses it when no temperature "
                         "is given (calibrate it on held-out seeds, not the reproduce ones)")
     p.add_argument("--default-temperature-below", type=_revisit_temperature, action="append",
@@ -190,10 +190,10 @@ def train_command(sub, name):
                    help="for dense teams: gat_mat's default temperature is T where the map and "
                         "team's ideal revisit interval lap / N is below R steps (repeat for "
                         "several; the smallest R that applies wins); stored in the model")
-    p.add_argument("--default-hg-weight", type=_positive_float, default=None, metavar="LAMBDA",
+    p.add_argument("--default-hg-weight", type=positive_float, default=None, metavar="LAMBDA",
                    help="λ stored in a weight-conditioned model; gat_mat uses it when no "
                         "hg_weight is given (default: the middle of the training range)")
-    p.add_argument("--default-idleness-weight", type=_nonnegative_float, default=None,
+    p.add_argument("--default-idleness-weight", type=nonnegative_float, default=None,
                    metavar="KAPPA",
                    help="idleness weight stored in the model; gat_mat uses it when no "
                         "idleness_weight is given (default: none, 0)")
@@ -493,7 +493,7 @@ def reproduce_command(sub, name):
     p.add_argument("--runs", type=positive_int, default=50, help="runs per policy and map (default 50)")
     p.add_argument("--steps", type=positive_int, default=5000, help="horizon T (default 5000)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="base seed; run k uses seed + k")
-    p.add_argument("--temperature", type=_positive_float, default=None,
+    p.add_argument("--temperature", type=positive_float, default=None,
                    help="gat_mat temperature (default: each model's calibrated one, 1 if it has none)")
     add_attack_argument(p)
     add_jobs_argument(p)
@@ -576,13 +576,13 @@ def frontier_command(sub, name):
                        "next to softmax's")
     p.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
     p.add_argument("--robots", type=positive_int, required=True, help="team size N")
-    p.add_argument("--temperature", type=_float_list, default=[0.25, 0.5, 1.0, 2.0, 4.0],
+    p.add_argument("--temperature", type=temperature_list, default=[0.25, 0.5, 1.0, 2.0, 4.0],
                    help="comma-separated temperatures (default 0.25,0.5,1,2,4)")
-    p.add_argument("--softmax-temperature", type=_float_list, default=list(SOFTMAX_SWEEP),
+    p.add_argument("--softmax-temperature", type=temperature_list, default=list(SOFTMAX_SWEEP),
                    help="comma-separated softmax temperatures, in units of the ideal revisit "
                    "interval (default " + ",".join(f"{t:g}" for t in SOFTMAX_SWEEP) + ")")
     p.add_argument("--model", default="", help="model file (default: the bundled one)")
-    p.add_argument("--idleness-weight", type=_nonnegative_float, default=None, metavar="KAPPA",
+    p.add_argument("--idleness-weight", type=nonnegative_float, default=None, metavar="KAPPA",
                    help="gat_mat's idleness prior at every temperature (default: the model's; "
                         "0 = the network alone)")
     p.add_argument("--baselines", type=comma_items, default="greedy,cbls,random",
@@ -614,7 +614,7 @@ def _run_frontier(args):
     model = f",model={args.model}" if args.model else ""
     if "," in args.model or ":" in args.model:
         raise CLIError(f"--model path must not contain ',' or ':' ('{args.model}')")
-    temps = args.temperature  # distinct: _float_list refuses a repeat
+    temps = args.temperature  # distinct: temperature_list refuses a repeat
     if args.idleness_weight is not None:
         model += f",idleness_weight={args.idleness_weight:g}"
     gat_specs = [f"gat_mat:temperature={t:g}{model}" for t in temps]
@@ -753,7 +753,7 @@ def _frontier_attack_plot(summary, labels, sweeps, ideal, title, path):
 
 
 # -- patrol calibrate -----------------------------------------------------------------------
-def _rule_list(text: str) -> list[str]:
+def rule_list(text: str) -> list[str]:
     from patrol_policy.plugin import TARGET_RULES
 
     rules = [r.strip() for r in text.split(",") if r.strip()]
@@ -775,12 +775,12 @@ def calibrate_command(sub, name):
     p.add_argument("--model", default="",
                    help="model file (.pt or .npz) or bundled model name (default: the one "
                    "gat_mat takes for this map and team)")
-    p.add_argument("--temperature", type=_float_list, default=list(cal.TEMPERATURES),
+    p.add_argument("--temperature", type=temperature_list, default=list(cal.TEMPERATURES),
                    help="comma-separated candidate temperatures (default "
                    + ",".join(f"{t:g}" for t in cal.TEMPERATURES) + ")")
-    p.add_argument("--targets", type=_rule_list, default=None,
+    p.add_argument("--targets", type=rule_list, default=None,
                    help="comma-separated target rules to try (default: the model's own)")
-    p.add_argument("--budget", type=_positive_float, default=cal.BUDGET,
+    p.add_argument("--budget", type=positive_float, default=cal.BUDGET,
                    help=f"the most AGI allowed, as a multiple of the baseline's (default "
                    f"{cal.BUDGET:g})")
     p.add_argument("--baseline", default="greedy",
@@ -825,7 +825,7 @@ def _run_calibrate(args):
     if note:
         print(note, file=sys.stderr)
     rules = args.targets or [model_targets(meta, cfg, "")]
-    temps = args.temperature  # distinct: _float_list refuses a repeat
+    temps = args.temperature  # distinct: temperature_list refuses a repeat
     total = args.runs * (1 + len(temps) * len(rules))
     with tqdm(total=total, desc="calibrate", unit="run", disable=args.no_progress or None,
               file=sys.stderr, dynamic_ncols=True) as bar:

@@ -25,7 +25,9 @@ def first_line(exc: BaseException, limit: int = 120) -> str:
     return text[:limit].rsplit(" ", 1)[0].rstrip(" ,.;:") + "…"
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage), exit status 2."""
+
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
@@ -33,9 +35,9 @@ class _Parser(argparse.ArgumentParser):
 def build_parser(argv=None) -> argparse.ArgumentParser:
     """All commands; or, given the command line, only the command it runs, so that a plugin's
     heavy imports (torch) do not slow down every other command."""
-    parser = _Parser(prog="patrol", description="Multi-robot patrolling on graphs.")
+    parser = Parser(prog="patrol", description="Multi-robot patrolling on graphs.")
     # required: with no command, one line of error as for any other, not the whole help
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser,
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser,
                                 required=True)
     eps = sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name)
     first = next((a for a in argv or () if not a.startswith("-")), None)
@@ -103,6 +105,22 @@ def command_prog(args) -> str:
     return getattr(args, "prog", None) or f"patrol {args.command}"
 
 
+def run_reporting(call, prog: str, interrupted_by: str | None = None) -> int:
+    """Run a command's `call()` -> its exit status (None counts as 0): an expected failure
+    (`user_errors`) becomes one line `PROG: error: ...` and status 2, Ctrl-C one line
+    `PROG: interrupted` (`interrupted_by` instead of PROG when given) and status 130, never a
+    traceback. `patrol` and the experiments/ scripts end this way."""
+    try:
+        return int(call() or 0)
+    except KeyboardInterrupt:
+        print(f"{interrupted_by or prog}: interrupted", file=sys.stderr)
+        return 130
+    except user_errors() as exc:
+        msg = first_line(exc, limit=1000)  # the project's own messages are whole lines
+        print(f"{prog}: error: {msg}", file=sys.stderr)
+        return 2
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv)
@@ -113,15 +131,8 @@ def main(argv=None) -> int:
     stdout = sys.stdout
     sys.stdout = _StdoutOutlivingItsReader(stdout)
     try:
-        return int(args.run(args) or 0)
-    except KeyboardInterrupt:
-        print("patrol: interrupted", file=sys.stderr)
-        return 130
-    except user_errors() as exc:
-        msg = first_line(exc, limit=1000)  # the project's own messages are whole lines
         # a nested command (`patrol map generate`) sets its own prog, as argparse's errors say it
-        print(f"{command_prog(args)}: error: {msg}", file=sys.stderr)
-        return 2
+        return run_reporting(lambda: args.run(args), command_prog(args), interrupted_by="patrol")
     finally:
         sys.stdout.flush()  # here, where a reader that left is caught, not at the exit
         sys.stdout = stdout
