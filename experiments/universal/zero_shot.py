@@ -48,8 +48,13 @@ AGI ratio (if none meets, the smallest worst-case ratio of all).
 `patrol calibrate` does with its defaults (its own seeds, never the run's; its runs and horizon
 with `--calibration-runs` / `--calibration-steps`) and records them in every line of that case.
 
-`--shard I/K` runs every K-th case from the I-th (0-based), to split a set over processes;
-`--jobs J` spreads each case's runs over J worker processes instead (the same runs).
+`--shard I/K` runs every K-th case from the I-th (0-based, 0 <= I < K), to split a set over
+processes (each shard its own --out; `cat` joins them); `--jobs J` spreads each case's runs over
+J worker processes instead (the same runs). `run` adds its lines to --out once every case is
+done, so a run stopped midway (Ctrl-C: one line, status 130) leaves no part of itself to be
+taken for a whole one. `calibrate` keeps one run file per setting in --out-dir and takes a file
+already there as that setting's runs, refused unless it has every case of the set at exactly
+the calibration's seeds.
 The table gives each policy's mean AGI and H_G per case, the AGI ratio to the baseline (the
 second file; its standard error from the paired per-seed differences) and whether the case
 meets the target (AGI at most 1.03 x the baseline's and H_G above it); its last line counts
@@ -65,14 +70,20 @@ import statistics
 import sys
 from pathlib import Path
 
+from patrol_sim.cli import CLIError, Parser, run_reporting
 from patrol_sim.commands import nonnegative_int, positive_int
 from patrol_sim.evaluation import evaluate, resolve_policies
+from patrol_sim.files import prepare_output_file, write_atomically
 from patrol_sim.generator import FAMILIES, generate_map
 from patrol_sim.maps import load_map, map_from_dict
 
 from patrol_policy import calibration
+from patrol_policy.commands import nonnegative_float, positive_float, rule_list, temperature_list
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "experiments"))  # the scripts' shared module
+from script_support import number_list, read_run_lines  # noqa: E402
+
 REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
                         ROOT.parent / "shared/reference/patrolling_sim_maps")
 TEAMS = (2, 4, 8)
@@ -94,8 +105,8 @@ def reference_dir(given: str | None) -> Path:
     for path in ([Path(given)] if given else REFERENCE_CANDIDATES):
         if path.is_dir():
             return path
-    raise SystemExit(f"zero_shot: no patrolling_sim reference folder (tried "
-                     f"{', '.join(map(str, REFERENCE_CANDIDATES))}); give --reference DIR")
+    raise CLIError(f"no patrolling_sim reference folder (tried "
+                   f"{', '.join(map(str, REFERENCE_CANDIDATES))}); give --reference DIR")
 
 
 def generated(families, sizes, seed: int) -> list[tuple[str, object, int]]:
@@ -104,14 +115,14 @@ def generated(families, sizes, seed: int) -> list[tuple[str, object, int]]:
              robots) for nodes, robots in sizes for family in families]
 
 
-def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
+def cases(which: str, reference: Path | str | None) -> list[tuple[str, object, int]]:
     """(label, map, robots) of every case of the set (or of several, comma-separated, one after
-    the other), in a fixed order."""
+    the other), in a fixed order; `reference` (`reference_dir`) is read for the test set only."""
     if "," in which:
         return [case for part in which.split(",") for case in cases(part, reference)]
     out = []
     if which == "test":
-        for path in sorted(reference.glob("*.graph")):
+        for path in sorted(reference_dir(reference).glob("*.graph")):
             patrol_map = load_map(path)
             out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
                     if patrol_map.num_patrol >= 2 * n]
@@ -132,7 +143,7 @@ def cases(which: str, reference: Path) -> list[tuple[str, object, int]]:
         out += generated(("wing",), ((12, 2), (12, 4), (27, 4), (27, 8), (40, 2), (40, 4)),
                          SMALL_MAP_SEED)
     else:
-        raise SystemExit(f"zero_shot: unknown set '{which}' ({', '.join(SETS)})")
+        raise CLIError(f"unknown set '{which}' ({', '.join(SETS)})")
     return out
 
 
@@ -154,47 +165,69 @@ def structure(args) -> int:
     return 0
 
 
+def shard(text: str) -> tuple[int, int]:
+    """An argparse type: I/K, integers with 0 <= I < K (shard I of K)."""
+    index, sep, count = text.partition("/")
+    try:
+        parts = (nonnegative_int(index), positive_int(count)) if sep else None
+    except argparse.ArgumentTypeError:
+        parts = None
+    if parts is None or parts[0] >= parts[1]:
+        raise argparse.ArgumentTypeError(f"expected I/K with integers 0 <= I < K (e.g. 1/2), "
+                                         f"got '{text}'")
+    return parts
+
+
 def run(args) -> int:
+    """Run the policy over the set's cases (of its shard); their lines are added to --out once
+    every case is done (a run stopped midway adds none, so no file holds part of a run)."""
     spec = resolve_policies([args.policy])[0]
     if getattr(args, "calibrate", False) and spec.name != "gat_mat":
-        raise SystemExit("zero_shot: --calibrate is for gat_mat policies")
-    todo = cases(args.set, reference_dir(args.reference))
-    index, _, count = args.shard.partition("/")
-    todo = todo[int(index)::int(count or 1)]
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("a") as f:
-        for label, patrol_map, robots in todo:
-            case_spec, chosen = spec, {}
-            if getattr(args, "calibrate", False):  # `patrol calibrate`'s rule and defaults
-                c = calibration.calibrate(patrol_map, robots, spec.params["model"],
-                                          runs=args.calibration_runs,
-                                          steps=args.calibration_steps, jobs=args.jobs)
-                chosen = {"temperature": c.chosen.temperature, "targets": c.chosen.targets}
-                case_spec = calibration.gat_spec(spec.params["model"], **chosen)
-            results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed,
-                               jobs=args.jobs)
-            for k, r in enumerate(results[case_spec.label]):
-                f.write(json.dumps({"case": label, "policy": args.policy, "seed": args.seed + k,
-                                    "steps": args.steps, "agi": r.metrics.agi,
-                                    "entropy": r.metrics.entropy, **chosen}) + "\n")
-            f.flush()
-            batch = results[case_spec.label]
-            print(f"{label}: AGI {statistics.fmean(r.metrics.agi for r in batch):.2f} "
-                  f"H_G {statistics.fmean(r.metrics.entropy for r in batch):.2f}"
-                  + (f" (calibrated: T = {chosen['temperature']:g}, {chosen['targets']})"
-                     if chosen else ""), flush=True)
+        raise CLIError("--calibrate is for gat_mat policies")
+    every = cases(args.set, args.reference)
+    index, count = args.shard
+    todo = every[index::count]
+    if not todo:
+        raise CLIError(f"shard {index}/{count} of set '{args.set}' has no cases (the set has "
+                       f"{len(every)})")
+    out = prepare_output_file(args.out, create=False)  # fail before the runs, not after them
+    lines = []
+    for label, patrol_map, robots in todo:
+        case_spec, chosen = spec, {}
+        if getattr(args, "calibrate", False):  # `patrol calibrate`'s rule and defaults
+            c = calibration.calibrate(patrol_map, robots, spec.params["model"],
+                                      runs=args.calibration_runs,
+                                      steps=args.calibration_steps, jobs=args.jobs)
+            chosen = {"temperature": c.chosen.temperature, "targets": c.chosen.targets}
+            case_spec = calibration.gat_spec(spec.params["model"], **chosen)
+        results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed,
+                           jobs=args.jobs)
+        for k, r in enumerate(results[case_spec.label]):
+            lines.append(json.dumps({"case": label, "policy": args.policy, "seed": args.seed + k,
+                                     "steps": args.steps, "agi": r.metrics.agi,
+                                     "entropy": r.metrics.entropy, **chosen}) + "\n")
+        batch = results[case_spec.label]
+        print(f"{label}: AGI {statistics.fmean(r.metrics.agi for r in batch):.2f} "
+              f"H_G {statistics.fmean(r.metrics.entropy for r in batch):.2f}"
+              + (f" (calibrated: T = {chosen['temperature']:g}, {chosen['targets']})"
+                 if chosen else ""), flush=True)
+    before = out.read_text() if out.is_file() else ""
+    write_atomically(out, lambda tmp: Path(tmp).write_text(before + "".join(lines)))
     return 0
 
 
 def read_runs(path: str) -> tuple[str, dict[str, dict[int, tuple[float, float]]]]:
     by_case: dict[str, dict[int, tuple[float, float]]] = {}
     policy = None
-    for line in Path(path).read_text().splitlines():
-        row = json.loads(line)
+    for row in read_run_lines(path, ("case", "policy", "seed", "agi", "entropy")):
         policy = row["policy"]
         by_case.setdefault(row["case"], {})[row["seed"]] = (row["agi"], row["entropy"])
     return policy or path, by_case
+
+
+def lacking(by_case: dict, labels: list[str], seeds: set[int]) -> str | None:
+    """The first of the cases `labels` that lacks a run of `seeds` in `by_case`, or None."""
+    return next((label for label in labels if not seeds <= set(by_case.get(label, ()))), None)
 
 
 def table(args) -> int:
@@ -281,15 +314,17 @@ def choose_with_idleness_weight(candidates: dict[tuple[str, float, float], dict]
 
 def calibrate(args) -> int:
     baseline = read_runs(args.baseline)[1]
+    labels = [label for label, _, _ in cases(args.set, None)]
+    seeds = set(range(args.seed, args.seed + args.runs))
+    missing = lacking(baseline, labels, seeds)
+    if missing is not None:
+        raise CLIError(f"--baseline {args.baseline} lacks runs of case {missing} with seeds "
+                       f"{args.seed}-{args.seed + args.runs - 1}")
     candidates = {}
-    rules = args.targets.split(",")
-    if not set(rules) <= {"shared", "exclusive"}:
-        raise SystemExit(f"zero_shot: --targets takes shared and exclusive, got '{args.targets}'")
     # None: the model's own idleness weight (the calibration as it was before weights were swept)
-    weights = ([float(v) for v in args.idleness_weights.split(",")] if args.idleness_weights
-               else [None])
-    for rule in rules:
-        for t in (float(v) for v in args.temperatures.split(",")):
+    weights = args.idleness_weights or [None]
+    for rule in args.targets:
+        for t in args.temperatures:
             for w in weights:
                 # the shared rule's files keep the names they had before the rule was a choice
                 name = f"T{t:g}" if rule == "shared" else f"{rule}_T{t:g}"
@@ -297,12 +332,13 @@ def calibrate(args) -> int:
                 out = Path(args.out_dir) / f"{name}.jsonl"
                 spec = f"gat_mat:model={args.model},temperature={t:g},targets={rule}"
                 spec += "" if w is None else f",idleness_weight={w:g}"
-                if not out.exists():
+                if not out.exists():  # a file there is a whole run: run() writes no part
                     run(argparse.Namespace(policy=spec, set=args.set, runs=args.runs,
-                                           steps=args.steps, seed=args.seed, shard="0/1",
+                                           steps=args.steps, seed=args.seed, shard=(0, 1),
                                            reference=None, out=str(out), jobs=args.jobs))
                 key = (rule, t) if w is None else (rule, t, w)
                 candidates[key] = read_runs(str(out))[1]
+                check_complete(out, candidates[key], labels, seeds)
                 print(f"targets {rule}, T = {t:g}" + ("" if w is None else f", idleness weight "
                       f"{w:g}") + f": worst-case AGI ratio to the baseline "
                       f"{worst_case(candidates[key], baseline)[0]:.3f}")
@@ -313,6 +349,21 @@ def calibrate(args) -> int:
         (rule, t, w), why = choose_with_idleness_weight(candidates, baseline)
         print(f"default: targets {rule}, temperature {t:g}, idleness weight {w:g}: {why}")
     return 0
+
+
+def check_complete(path: Path, by_case: dict, labels: list[str], seeds: set[int]) -> None:
+    """Refuse a run file kept from before that is not this calibration's runs: every case of the
+    set with exactly these seeds, and no other case (a file cut short by an interruption, or
+    one of another set, --runs or --seed)."""
+    missing = lacking(by_case, labels, seeds)
+    if missing is not None:
+        raise CLIError(f"{path} lacks runs of case {missing} with seeds {min(seeds)}-"
+                       f"{max(seeds)}: not a whole run of the set; remove it to run it again")
+    other = next((case for case, runs in by_case.items()
+                  if case not in labels or set(runs) != seeds), None)
+    if other is not None:
+        raise CLIError(f"{path} has runs of case {other} that are not of the set at seeds "
+                       f"{min(seeds)}-{max(seeds)}; remove it to run it again")
 
 
 def meets(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple[float, float]]) -> bool:
@@ -350,16 +401,12 @@ def dense_rule(args) -> int:
 
     baseline = read_runs(args.baseline)[1]
     revisit = {label: ideal_revisit_interval(m, robots)
-               for label, m, robots in cases(args.set, reference_dir(args.reference))}
-    runs_at = {}
-    for item in args.runs_at:
-        t, _, path = item.partition("=")
-        runs_at[float(t)] = read_runs(path)[1]
+               for label, m, robots in cases(args.set, args.reference)}
+    runs_at = {t: read_runs(path)[1] for t, path in args.runs_at}
     if args.default not in runs_at:
-        raise SystemExit(f"zero_shot: no runs at the default temperature {args.default:g}")
+        raise CLIError(f"no runs at the default temperature {args.default:g}")
     if not any(t > args.default for t in runs_at):
-        raise SystemExit(f"zero_shot: no runs at a temperature above the default "
-                         f"{args.default:g}")
+        raise CLIError(f"no runs at a temperature above the default {args.default:g}")
     met = {t: {case for case in revisit if meets(by_case[case], baseline[case])}
            for t, by_case in runs_at.items()}
     temps = sorted(runs_at)
@@ -382,9 +429,17 @@ def dense_rule(args) -> int:
     return 0
 
 
+def runs_at_temperature(text: str) -> tuple[float, str]:
+    """An argparse type: T=FILE, a positive temperature and a run file."""
+    t, sep, path = text.partition("=")
+    if not sep or not path:
+        raise argparse.ArgumentTypeError(f"expected T=FILE (e.g. 0.5=runs.jsonl), got '{text}'")
+    return positive_float(t), path
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = Parser(prog="zero_shot.py", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     p = sub.add_parser("run", help="run one policy over a set of cases")
     p.add_argument("--policy", required=True, help="policy spec, e.g. gat_mat:model=universal")
     p.add_argument("--set", default="test",
@@ -400,20 +455,23 @@ def main(argv=None) -> int:
                    help=f"with --calibrate: runs per candidate (default {calibration.RUNS})")
     p.add_argument("--calibration-steps", type=positive_int, default=calibration.STEPS,
                    help=f"with --calibrate: their horizon T (default {calibration.STEPS})")
-    p.add_argument("--shard", default="0/1", help="I/K: every K-th case from the I-th")
+    p.add_argument("--shard", type=shard, default=(0, 1),
+                   help="I/K: every K-th case from the I-th (0 <= I < K)")
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")
-    p.add_argument("--out", required=True, help="JSON lines file, appended to")
+    p.add_argument("--out", required=True,
+                   help="JSON lines file, appended to once every case is done (a run stopped "
+                        "midway adds nothing; give shards run at once files of their own)")
     p.add_argument("--jobs", type=positive_int, default=1,
                    help="worker processes for each case's runs")
     p.set_defaults(func=run)
     p = sub.add_parser("calibrate", help="choose a model's default temperature and target "
                        "rule on the validation set against a baseline's runs there")
     p.add_argument("--model", required=True)
-    p.add_argument("--temperatures", default="0.2,0.3,0.5,0.7,1")
-    p.add_argument("--targets", default="shared,exclusive",
+    p.add_argument("--temperatures", type=temperature_list, default="0.2,0.3,0.5,0.7,1")
+    p.add_argument("--targets", type=rule_list, default="shared,exclusive",
                    help="target rules to try (comma-separated: shared, exclusive)")
-    p.add_argument("--idleness-weights",
+    p.add_argument("--idleness-weights", type=number_list(nonnegative_float),
                    help="comma-separated idleness weights to sweep too (default: the model's "
                         "own, and the temperature rule above)")
     p.add_argument("--baseline", required=True, help="the baseline's validation run file")
@@ -423,7 +481,9 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=positive_int, default=10)
     p.add_argument("--steps", type=positive_int, default=3000)
     p.add_argument("--seed", type=nonnegative_int, default=60000)
-    p.add_argument("--out-dir", required=True, help="one run file per temperature (kept)")
+    p.add_argument("--out-dir", required=True,
+                   help="one run file per setting, kept: a later calibration takes a file "
+                        "there as that setting's runs (refused unless it has them all)")
     p.add_argument("--jobs", type=positive_int, default=1,
                    help="worker processes for each case's runs")
     p.set_defaults(func=calibrate)
@@ -431,9 +491,10 @@ def main(argv=None) -> int:
                        "temperature below a revisit interval) from runs at several temperatures")
     p.add_argument("--baseline", required=True, help="the baseline's run file on the set")
     p.add_argument("--runs-at", nargs="+", required=True, metavar="T=FILE",
-                   help="the model's run file at each temperature")
-    p.add_argument("--default", type=float, default=0.5, help="the shipped default temperature")
-    p.add_argument("--max-bound", type=float, default=92.0,
+                   type=runs_at_temperature, help="the model's run file at each temperature")
+    p.add_argument("--default", type=positive_float, default=0.5,
+                   help="the shipped default temperature")
+    p.add_argument("--max-bound", type=positive_float, default=92.0,
                    help="the largest R0 allowed (below the old validation set's R)")
     p.add_argument("--set", default="validation-dense")
     p.add_argument("--reference",
@@ -454,4 +515,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_reporting(main, "zero_shot.py"))

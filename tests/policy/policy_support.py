@@ -104,3 +104,11 @@ def patrol_here(*args, cwd=None) -> subprocess.CompletedProcess:
     finally:
         torch.set_num_threads(threads)
     return subprocess.CompletedProcess(["patrol", *argv], rc, out.getvalue(), err.getvalue())
+
+
+def assert_refused(proc: subprocess.CompletedProcess) -> None:
+    """A command's refusal of bad input, as the project's CLIs refuse it: exit status 2 and one
+    line on stderr, no traceback."""
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr

@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "universal" / "zero_shot.py"
 DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps"
 
@@ -198,3 +200,114 @@ def test_meets_needs_both_the_agi_budget_and_more_entropy():
     assert zs.meets({0: (10.3, 5.1), 1: (10.3, 5.1)}, base)
     assert not zs.meets({0: (10.4, 6.0), 1: (10.4, 6.0)}, base)  # 1.04 x the AGI
     assert not zs.meets({0: (9.0, 5.0), 1: (9.0, 5.0)}, base)  # equal H_G is not above
+
+
+def _script(*args, **kw):
+    return subprocess.run([sys.executable, str(SCRIPT), *map(str, args)], capture_output=True,
+                          text=True, timeout=300, **kw)
+
+
+def _run_file(path, policy, cases, seeds, agi, entropy):
+    """A run file by hand: every case of `cases` at every seed of `seeds`, all with these
+    metrics."""
+    path.write_text("".join(json.dumps({"case": c, "policy": policy, "seed": s, "steps": 10,
+                                        "agi": agi, "entropy": entropy}) + "\n"
+                            for c in cases for s in seeds))
+    return path
+
+
+README = Path(__file__).resolve().parents[2] / "README.md"
+# a short run on the validation set, so that a shard the old code took runs in a second
+QUICK = ["--policy", "greedy", "--set", "validation", "--runs", "1", "--steps", "10"]
+
+
+@pytest.mark.parametrize("args", [
+    ["table", "{missing}", "{missing}"],
+    ["table", README, README],  # not a run file
+    ["run", "--policy", "nosuch", "--out", "{out}"],
+    ["run", "--set", "nosuch", "--policy", "greedy", "--out", "{out}"],
+    ["run", *QUICK, "--shard", "3/2", "--out", "{out}"],  # would overlap shard 1/2
+    ["run", *QUICK, "--shard", "5/2", "--out", "{out}"],
+    ["run", *QUICK, "--shard", "0/0", "--out", "{out}"],
+    ["run", *QUICK, "--shard", "x", "--out", "{out}"],
+    ["run", *QUICK, "--shard", "1", "--out", "{out}"],
+    ["run", *QUICK, "--shard", "7/8", "--out", "{out}"],  # the set has 5 cases: none for it
+    ["calibrate", "--model", "universal", "--temperatures", "a", "--baseline", "{baseline}",
+     "--out-dir", "{out_dir}"],
+    ["calibrate", "--model", "universal", "--targets", "both", "--baseline", "{baseline}",
+     "--out-dir", "{out_dir}"],
+    ["calibrate", "--model", "universal", "--baseline", "{missing}", "--out-dir", "{out_dir}"],
+    ["dense-rule", "--baseline", "{baseline}", "--runs-at", "0.5"],
+])
+def test_bad_input_is_refused_in_one_line_and_writes_nothing(tmp_path, args):
+    from policy_support import assert_refused
+
+    places = {"missing": tmp_path / "missing.jsonl", "out": tmp_path / "out.jsonl",
+              "out_dir": tmp_path / "val", "baseline": _run_file(
+                  tmp_path / "greedy.jsonl", "greedy", ["office-50/4"], [60000], 10.0, 1.0)}
+    proc = _script(*(str(a).format(**places) for a in args))
+    assert_refused(proc)
+    assert [p.name for p in tmp_path.iterdir()] == ["greedy.jsonl"]  # nothing written
+
+
+def test_a_run_stopped_midway_adds_nothing_to_its_file(tmp_path):
+    """A run's lines go into --out once all its cases are done: Ctrl-C after the first case
+    leaves the file as it was (no part of a run to be taken for a whole one later) and ends in
+    one line with status 130."""
+    import signal
+
+    out = tmp_path / "runs.jsonl"
+    out.write_text('{"case": "earlier"}\n')
+    proc = subprocess.Popen([sys.executable, str(SCRIPT), "run", "--policy", "greedy", "--set",
+                             "validation", "--runs", "1", "--steps", "20000", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = proc.stdout.readline()  # the first case is done
+        proc.send_signal(signal.SIGINT)
+        rest, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert first.startswith("office-50/4: AGI")
+    assert proc.returncode == 130 and err.strip() == "zero_shot.py: interrupted", err
+    assert out.read_text() == '{"case": "earlier"}\n'
+    # a run that completes adds its lines after what was there
+    done = _script("run", "--policy", "greedy", "--set", "validation", "--shard", "4/5",
+                   "--runs", "2", "--steps", "50", "--out", out)
+    assert done.returncode == 0, done.stderr
+    lines = out.read_text().splitlines()
+    assert lines[0] == '{"case": "earlier"}'
+    assert [(json.loads(x)["case"], json.loads(x)["seed"]) for x in lines[1:]] == \
+        [("geometric-50/4", 50000), ("geometric-50/4", 50001)]
+
+
+def test_calibrate_refuses_a_kept_run_file_that_lacks_cases_of_its_set(tmp_path):
+    """`calibrate` takes a run file already in --out-dir as that setting's runs; one with two
+    of the five validation cases (a run cut short) is refused, not scored over the two."""
+    from policy_support import assert_refused
+
+    labels = [label for label, _, _ in _module().cases("validation", DATA)]
+    seeds = [60000, 60001]
+    baseline = _run_file(tmp_path / "greedy.jsonl", "greedy", labels, seeds, 10.0, 1.0)
+    out_dir = tmp_path / "val"
+    out_dir.mkdir()
+    kept = _run_file(out_dir / "exclusive_T0.2.jsonl", "gat_mat", labels[:2], seeds, 11.0, 2.0)
+    args = ["calibrate", "--model", "universal", "--targets", "exclusive", "--temperatures",
+            "0.2", "--runs", "2", "--steps", "10", "--baseline", baseline, "--out-dir", out_dir]
+    proc = _script(*args)
+    assert_refused(proc)
+    assert str(kept) in proc.stderr and labels[2] in proc.stderr and "worst-case" not in proc.stdout
+    # other seeds than the calibration's (another --runs) are not its runs either
+    _run_file(kept, "gat_mat", labels, [60000, 60001, 60002], 11.0, 2.0)
+    assert_refused(_script(*args))
+    # the whole set at its seeds is taken as it is, without running anything: AGI 11 against
+    # greedy's 10 on every case, ratio 1.1
+    _run_file(kept, "gat_mat", labels, seeds, 11.0, 2.0)
+    proc = _script(*args)
+    assert proc.returncode == 0, proc.stderr
+    assert "targets exclusive, T = 0.2: worst-case AGI ratio to the baseline 1.100" in proc.stdout
+    # a baseline without the set's cases is refused before any run
+    _run_file(baseline, "greedy", labels[1:], seeds, 10.0, 1.0)
+    proc = _script(*args)
+    assert_refused(proc)
+    assert "--baseline" in proc.stderr and labels[0] in proc.stderr
