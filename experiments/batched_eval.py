@@ -21,67 +21,68 @@ and H_G per setting (temperature, target rule, λ).
 
 from __future__ import annotations
 
-import argparse
 import json
-import os
 import statistics
+import sys
+from pathlib import Path
 
 import numpy as np
 import torch
 from threadpoolctl import threadpool_limits
 
-from patrol_sim.maps import load_map
-from patrol_sim.policy import PolicyError
+from patrol_sim.cli import CLIError, Parser, run_reporting
+from patrol_sim.commands import load_team_map, nonnegative_int, output_path, positive_int
+from patrol_sim.files import prepare_output_file, write_atomically
 
 from patrol_policy.checkpoint import load_model
+from patrol_policy.commands import rule_list, temperature_list
 from patrol_policy.features import map_context
 from patrol_policy.fast_forward import NumpyGatMat
-from patrol_policy.plugin import (TARGET_RULES, model_hg_weight, model_idleness_weight,
-                                  model_targets, model_trained_idleness_weight)
+from patrol_policy.plugin import (model_hg_weight, model_idleness_weight, model_targets,
+                                  model_trained_idleness_weight, resolve_model)
 from patrol_policy.vec_env import VecPatrolEnv
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--map", required=True)
-    ap.add_argument("--robots", type=int, required=True)
-    ap.add_argument("--model", required=True)
-    ap.add_argument("--temperature", default="0.1", help="comma-separated, e.g. 0.1,0.5")
+    ap = Parser(description=__doc__.splitlines()[0])
+    ap.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    ap.add_argument("--robots", type=positive_int, required=True)
+    ap.add_argument("--model", required=True,
+                    help="model file (.pt) or bundled model name, e.g. universal or grid_n3")
+    ap.add_argument("--temperature", type=temperature_list, default="0.1",
+                    help="comma-separated, e.g. 0.1,0.5")
     ap.add_argument("--hg-weight", default="",
                     help="weight-conditioned models: comma-separated λ values (default: the "
                          "model's own, as gat_mat picks it)")
-    ap.add_argument("--targets", default="",
+    ap.add_argument("--targets", type=rule_list, default=None,
                     help="comma-separated target rules, shared and/or exclusive (default: the "
                          "model's own, as gat_mat picks it)")
-    ap.add_argument("--seed", type=int, default=1000, help="run k uses seed + k")
-    ap.add_argument("--runs", type=int, default=40)
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--out", required=True, help="runs.jsonl to write")
+    ap.add_argument("--seed", type=nonnegative_int, default=1000, help="run k uses seed + k")
+    ap.add_argument("--runs", type=positive_int, default=40)
+    ap.add_argument("--steps", type=positive_int, default=5000)
+    ap.add_argument("--out", type=output_path, required=True,
+                    help="runs.jsonl to write (once every run is done)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    m = load_map(args.map)
-    net, meta = load_model(args.model)
+    m = load_team_map(args)
+    prepare_output_file(args.out, create=False)  # fail before the runs, not after them
+    # a bundled model's name or a model file, as gat_mat takes them
+    net, meta = load_model(resolve_model(args.model, m, args.robots)[0])
     ctx = map_context(m, args.robots)
     seeds = list(range(args.seed, args.seed + args.runs))
     try:
         weights = [model_hg_weight(meta, net.cfg, float(w))
                    for w in args.hg_weight.split(",") if w] or [model_hg_weight(meta, net.cfg, 0.0)]
-    except (PolicyError, ValueError) as exc:
-        raise SystemExit(f"error: --hg-weight: {exc}") from None
-    rules = [r for r in args.targets.split(",") if r]
-    if any(r not in TARGET_RULES for r in rules):
-        raise SystemExit(f"error: --targets must be {' and/or '.join(TARGET_RULES)}")
-    try:
-        rules = rules or [model_targets(meta, net.cfg, "")]
-        prior = max(model_idleness_weight(meta, -1.0), model_trained_idleness_weight(meta))
-    except PolicyError as exc:
-        raise SystemExit(f"error: {exc}") from None
+    except ValueError as exc:  # PolicyError too
+        raise CLIError(f"--hg-weight: {exc}") from None
+    rules = args.targets or [model_targets(meta, net.cfg, "")]
+    prior = max(model_idleness_weight(meta, -1.0), model_trained_idleness_weight(meta))
     if prior > 0:  # its decisions would not be gat_mat's
-        raise SystemExit(f"error: {args.model} runs an idleness prior, which this script does "
-                         "not; use `patrol eval`")
+        raise CLIError(f"{args.model} runs an idleness prior, which this script does not; use "
+                       "`patrol eval`")
     fast = NumpyGatMat.from_net(net)  # the plugin's numpy mirror of the network, batched
     lines = []
-    for temperature, weight, rule in ((float(t), w, r) for t in args.temperature.split(",")
+    for temperature, weight, rule in ((t, w, r) for t in args.temperature
                                       for w in weights for r in rules):
         gen = torch.Generator().manual_seed(args.seed)
 
@@ -110,11 +111,9 @@ def main() -> None:
         setting = f"T {temperature}, {rule}" + ("" if weight is None else f", λ {weight}")
         print(f"{setting}: {len(episodes)} runs, AGI {statistics.fmean(e.agi for e in episodes):.2f}"
               f", H_G {statistics.fmean(e.entropy for e in episodes):.2f}", flush=True)
-    tmp = f"{args.out}.tmp"
-    with open(tmp, "w") as f:
-        f.write("\n".join(lines) + "\n")
-    os.replace(tmp, args.out)  # complete or not at all
+    text = "\n".join(lines) + "\n"
+    write_atomically(args.out, lambda tmp: Path(tmp).write_text(text))  # complete or not at all
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "batched_eval.py"))

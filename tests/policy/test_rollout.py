@@ -1,5 +1,7 @@
 """Rewards, the vectorised rollout and its agreement with `patrol eval`'s path."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -219,3 +221,45 @@ def test_batched_eval_script_refuses_a_model_with_an_idleness_prior(tmp_path):
                                str(tmp_path / "runs.jsonl")], capture_output=True, text=True)
         assert proc.returncode != 0 and "idleness prior" in proc.stderr
         assert "Traceback" not in proc.stderr and not (tmp_path / "runs.jsonl").exists()
+
+
+BATCHED_EVAL = Path(__file__).resolve().parents[2] / "experiments" / "batched_eval.py"
+
+
+def _batched_eval(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, str(BATCHED_EVAL), *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("args", [
+    ["--temperature", "abc"], ["--temperature", "0"], ["--temperature", "0.1,,0.5"],
+    ["--robots", "0"], ["--robots", "26"], ["--runs", "0"], ["--steps", "-1"],
+    ["--seed", "-1"], ["--targets", "both"], ["--map", "nosuch"], ["--model", "nosuch"],
+    ["--out", "{blocked}/runs.jsonl"],  # its folder would be a file
+])
+def test_batched_eval_refuses_bad_input_in_one_line_and_writes_nothing(tmp_path, args):
+    from policy_support import assert_refused
+
+    blocked = tmp_path / "blocked"
+    blocked.write_text("a file, not a folder\n")
+    out = tmp_path / "runs.jsonl"
+    given = {"--map": "grid", "--robots": "3", "--model": "grid_n3", "--runs": "1",
+             "--steps": "20", "--out": str(out)}
+    given.update(zip(args[::2], (a.format(blocked=blocked) for a in args[1::2])))
+    assert_refused(_batched_eval(*(x for pair in given.items() for x in pair)))
+    assert [p.name for p in tmp_path.iterdir()] == ["blocked"]  # no run file, no temporary one
+
+
+def test_batched_eval_takes_a_bundled_models_name_as_gat_mat_does(tmp_path):
+    import json
+
+    out = tmp_path / "runs.jsonl"
+    proc = _batched_eval("--map", "grid", "--robots", "3", "--model", "grid_n3", "--runs", "2",
+                         "--steps", "30", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    runs = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["seed"], r["params"]["model"]) for r in runs] == [(1000, "grid_n3"),
+                                                                 (1001, "grid_n3")]
