@@ -17,7 +17,7 @@ mean re-weighted to the expected share of one-colour starts (uniform distinct st
 from __future__ import annotations
 
 import argparse
-import json
+import sys
 from collections import defaultdict
 from math import comb
 from pathlib import Path
@@ -25,7 +25,15 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 
+from patrol_sim.cli import CLIError, Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.maps import load_map
+
+from script_support import read_run_lines
+
+
+class NotBipartite(CLIError):
+    pass
 
 
 def colour_sides(m) -> list[set[int]]:
@@ -33,7 +41,7 @@ def colour_sides(m) -> list[set[int]]:
     g.add_nodes_from(range(m.num_patrol))
     g.add_edges_from((u, v) for u, nbrs in enumerate(m.neighbours) for v in nbrs)
     if not nx.is_bipartite(g):
-        raise SystemExit(f"map {m.name}: the action graph is not bipartite, nothing to split")
+        raise NotBipartite(f"map {m.name}: the action graph is not bipartite, nothing to split")
     colour = nx.bipartite.color(g)
     return [{v for v, c in colour.items() if c == side} for side in (0, 1)]
 
@@ -64,42 +72,43 @@ def map_loader(map_files):
     return lambda name: files[name] if name in files else load_map(name)
 
 
-def runs_by_start(paths, need_intervals: bool = False, load=load_map):
+def runs_by_start(paths, need_intervals: bool = False, load=load_map, fields=("policy",)):
     """Every run of the runs.jsonl files with its start group: "one colour" when all robots
     start on one colour of a bipartite map, "mixed" when not, "all" on other maps. `load`
-    finds a map by the name a run records (`map_loader` for maps given as files)."""
+    finds a map by the name a run records (`map_loader` for maps given as files); a run that
+    lacks one of `fields` (the caller's) is refused."""
     sides_of: dict[str, list | None] = {}
+    fields = (("intervals",) if need_intervals else ()) + ("map", "start_nodes", *fields)
     for path in paths:
-        with open(path) as f:
-            for line in f:
-                run = json.loads(line)
-                if need_intervals and "intervals" not in run:
-                    raise SystemExit(f"error: {path}: a run has no 'intervals' field")
-                name = run["map"]
-                if name not in sides_of:
-                    try:
-                        sides_of[name] = colour_sides(load(name))
-                    except SystemExit:  # not bipartite: no colour split
-                        sides_of[name] = None
-                sides = sides_of[name]
-                start = set(run["start_nodes"])
-                yield run, ("one colour" if sides and any(start <= s for s in sides) else
-                            "mixed" if sides else "all")
+        for run in read_run_lines(path, fields):
+            name = run["map"]
+            if name not in sides_of:
+                try:
+                    sides_of[name] = colour_sides(load(name))
+                except NotBipartite:  # no colour split
+                    sides_of[name] = None
+            sides = sides_of[name]
+            start = set(run["start_nodes"])
+            yield run, ("one colour" if sides and any(start <= s for s in sides) else
+                        "mixed" if sides else "all")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--map", required=True)
-    ap.add_argument("--robots", type=int, required=True)
+    ap = Parser(description=__doc__.splitlines()[0])
+    ap.add_argument("--map", required=True, help="bundled map name or a .yaml/.graph path")
+    ap.add_argument("--robots", type=positive_int, required=True)
     ap.add_argument("runs", nargs="+", help="runs.jsonl files (patrol eval / reproduce / frontier)")
     args = ap.parse_args()
     m = load_map(args.map)
     sides = colour_sides(m)
     share = one_colour_share(sides, args.robots)
     groups: dict[str, dict[bool, list]] = defaultdict(lambda: {True: [], False: []})
-    for run, group in runs_by_start(args.runs):
+    for run, group in runs_by_start(args.runs, fields=("robots", "policy", "agi", "entropy")):
         if run["map"] == m.name and run["robots"] == args.robots:
             groups[label(run)][group == "one colour"].append((run["agi"], run["entropy"]))
+    if not groups:  # an empty table would read as a result
+        raise CLIError(f"no run in {', '.join(args.runs)} is on map {m.name} with "
+                       f"{args.robots} robots")
     print(f"map {m.name}, {args.robots} robots: expected share of one-colour starts {share:.3f}")
     print(f"{'policy':45s} {'one-colour AGI / H_G':>26s} {'mixed AGI / H_G':>24s} "
           f"{'re-weighted AGI / H_G':>24s}")
@@ -118,4 +127,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "colour_split.py"))

@@ -28,13 +28,14 @@ policy stays below it.
 
 from __future__ import annotations
 
-import argparse
-
 import networkx as nx
 import numpy as np
 
+from patrol_sim.cli import CLIError, Parser, run_reporting
+from patrol_sim.commands import load_team_map, positive_int
 from patrol_sim.engine import Engine
-from patrol_sim.maps import load_map
+
+from patrol_policy.commands import positive_float
 
 
 def max_entropy(mean: float, second: float, support: np.ndarray) -> float:
@@ -90,20 +91,22 @@ def node_entropy_limit(agi: float, interval_mean: float, visits: float, steps: i
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--agi", type=float, nargs="+", default=[43.49])
-    ap.add_argument("--seeds", type=int, default=50, help="reproduce seeds 0..seeds-1")
+    ap = Parser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--map", default="grid", help="bundled map name or a .yaml/.graph path")
+    ap.add_argument("--robots", type=positive_int, default=3)
+    ap.add_argument("--steps", type=positive_int, default=5000)
+    ap.add_argument("--agi", type=positive_float, nargs="+", default=[43.49])
+    ap.add_argument("--seeds", type=positive_int, default=50, help="reproduce seeds 0..seeds-1")
     args = ap.parse_args()
 
-    m = load_map(args.map)
+    m = load_team_map(args)
     lengths = {e.length for e in m.action_edges.values()}
     if len(lengths) != 1:
-        raise SystemExit(f"error: map '{args.map}' has action edges of {len(lengths)} lengths")
+        raise CLIError(f"map '{args.map}' has action edges of {len(lengths)} lengths")
     (L,) = lengths
     M, N, T = m.num_patrol, args.robots, args.steps
+    if T < L:  # no robot arrives anywhere: no intervals to bound
+        raise CLIError(f"--steps {T} is shorter than the map's edges ({L} steps)")
     visits = N * (T // L) / M
     interval_mean = T / visits
     graph = nx.Graph([(u, v) for (u, v) in m.action_edges])
@@ -131,6 +134,9 @@ def main() -> int:
             h += (1 - share) * node_entropy_limit(b, interval_mean, visits, T, all_k)
             if h > best[0]:
                 best = (h, (a, b))
+        if best[1] is None:  # every split leaves a part below the least AGI of these visits
+            print(f"  mean AGI {agi:.2f}: below the least these visits allow ({lowest:.2f})")
+            continue
         h, (a, b) = best
         print(f"  mean AGI {agi:.2f}: H_G at most {M * h:.1f} "
               f"(one-colour runs at AGI {a:.2f}, the others at {b:.2f})")
@@ -138,4 +144,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_reporting(main, "entropy_limit.py"))

@@ -25,12 +25,14 @@ t = 0) is left out: it is not on the lattice of the later ones.
 
 from __future__ import annotations
 
-import argparse
 import math
+import sys
 from collections import defaultdict
 
 import numpy as np
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN, node_entropy
 
 from colour_split import add_map_files, label, map_loader, runs_by_start
@@ -59,9 +61,10 @@ def node_numbers(intervals: list[int], bin_width: int) -> tuple[float, float, fl
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="runs.jsonl files with per-run intervals")
-    ap.add_argument("--bin", type=int, default=DEFAULT_ENTROPY_BIN, help="entropy bin width")
+    ap.add_argument("--bin", type=positive_int, default=DEFAULT_ENTROPY_BIN,
+                    help="entropy bin width")
     add_map_files(ap)
     args = ap.parse_args()
     rows: dict[tuple[str, str], list] = defaultdict(list)
@@ -78,4 +81,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "interval_shape.py"))

@@ -37,16 +37,19 @@ stays below it.
 
 from __future__ import annotations
 
-import argparse
-import json
 from collections import defaultdict
 
 import numpy as np
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN
+
+from patrol_policy.commands import positive_float
 
 from colour_split import add_map_files, label, map_loader
 from entropy_limit import max_entropy_distribution
+from script_support import number_list, read_run_lines
 
 SPREADS = np.concatenate([[0.0], np.geomspace(0.02, 0.95, 48)])  # σ / mean; above 1 no maximum on 1, 2, …
 
@@ -141,22 +144,20 @@ def interval_agi(intervals: list[list[int]], steps: int) -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = Parser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="runs.jsonl files with per-run intervals")
-    ap.add_argument("--agi", type=lambda text: [float(x) for x in text.split(",")], default=[],
+    ap.add_argument("--agi", type=number_list(positive_float), default=[],
                     help="also print the ceiling at these mean AGI values, e.g. 42.12,45")
-    ap.add_argument("--bin", type=int, default=DEFAULT_ENTROPY_BIN, help="entropy bin width")
+    ap.add_argument("--bin", type=positive_int, default=DEFAULT_ENTROPY_BIN,
+                    help="entropy bin width")
     add_map_files(ap)
     args = ap.parse_args()
     load = map_loader(args.map_file)
     groups: dict[tuple[str, int, int], list[dict]] = defaultdict(list)
     for path in args.runs:
-        with open(path) as f:
-            for line in f:
-                run = json.loads(line)
-                if "intervals" not in run:
-                    raise SystemExit(f"error: {path}: a run has no 'intervals' field")
-                groups[(run["map"], run["robots"], run["steps"], label(run))].append(run)
+        for run in read_run_lines(path, ("intervals", "map", "robots", "steps", "policy", "agi",
+                                         "entropy")):
+            groups[(run["map"], run["robots"], run["steps"], label(run))].append(run)
     print("| map / N | policy | runs | AGI | H_G | AGI left out (open intervals) | forced share "
           "| ceiling at its AGI (less the shortfall) | "
           + " | ".join(f"ceiling at AGI {a:g}" for a in args.agi) + " |")
@@ -181,4 +182,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(run_reporting(main, "trade_off_ceiling.py"))

@@ -25,10 +25,12 @@ left out; nodes with fewer than two intervals are skipped.
 
 from __future__ import annotations
 
-import argparse
+import sys
 from collections import defaultdict
 
 import numpy as np
+
+from patrol_sim.cli import Parser, run_reporting
 
 from colour_split import add_map_files, label, map_loader, runs_by_start
 
@@ -50,7 +52,7 @@ def run_terms(intervals: list[list[int]], degrees: list[int]) -> tuple[float, fl
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = Parser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="runs.jsonl files with per-run intervals")
     add_map_files(ap)
     args = ap.parse_args()
@@ -58,7 +60,8 @@ def main() -> None:
     degrees_of: dict[str, list[int]] = {}
     terms: dict[tuple[str, str], list] = defaultdict(list)
     per_degree: dict[tuple[str, str], dict] = defaultdict(lambda: defaultdict(list))
-    for run, group in runs_by_start(args.runs, need_intervals=True, load=load_map):
+    for run, group in runs_by_start(args.runs, need_intervals=True, load=load_map,
+                                    fields=("policy", "agi")):
         if run["map"] not in degrees_of:
             degrees_of[run["map"]] = [len(n) for n in load_map(run["map"]).neighbours]
         rate, spread, equal, by_degree = run_terms(run["intervals"], degrees_of[run["map"]])
@@ -77,4 +80,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "visit_rates.py"))

@@ -1,5 +1,7 @@
 """experiments/colour_split.py: runs split by start colour and re-weighted, worked by hand."""
 
+from pathlib import Path
+
 import pytest
 
 
@@ -39,3 +41,39 @@ def test_labels_leave_out_unset_parameters():
     assert label({"policy": "gat_mat", "params": given}) == \
         "gat_mat:model=p4b.pt,targets=exclusive,temperature=1.0"
     assert label({"policy": "greedy", "params": {}}) == "greedy"
+
+
+GRID_RUN = {"map": "grid", "robots": 3, "policy": "p", "params": {}, "seed": 0,
+            "start_nodes": [0, 1, 2], "agi": 44.0, "entropy": 60.0}
+
+
+@pytest.mark.parametrize("args", [
+    ["--map", "nosuch", "--robots", "3", "{runs}"],
+    ["--map", "grid", "--robots", "0", "{runs}"],
+    ["--map", "grid", "--robots", "x", "{runs}"],
+    ["--map", "strip", "--robots", "3", "{runs}"],  # no run on strip: an empty table
+    ["--map", "grid", "--robots", "2", "{runs}"],  # no run with 2 robots
+    ["--map", "grid", "--robots", "3", "{missing}"],
+    ["--map", "grid", "--robots", "3", "{not_json}"],
+    ["--map", "grid", "--robots", "3", "{no_start}"],
+    ["--map", "irregular", "--robots", "3", "{runs}"],  # not bipartite: nothing to split
+])
+def test_bad_input_is_refused_in_one_line(tmp_path, args):
+    import json
+    import subprocess
+    import sys
+
+    from policy_support import assert_refused
+
+    experiments = Path(__file__).resolve().parents[2] / "experiments"
+
+    places = {"runs": tmp_path / "runs.jsonl", "missing": tmp_path / "missing.jsonl",
+              "not_json": tmp_path / "notes.txt", "no_start": tmp_path / "no_start.jsonl"}
+    places["runs"].write_text(json.dumps(GRID_RUN) + "\n")
+    places["not_json"].write_text("runs of 2026-12-24\n")
+    places["no_start"].write_text(json.dumps({k: v for k, v in GRID_RUN.items()
+                                              if k != "start_nodes"}) + "\n")
+    proc = subprocess.run([sys.executable, str(experiments / "colour_split.py"),
+                           *(a.format(**{k: str(v) for k, v in places.items()}) for a in args)],
+                          capture_output=True, text=True)
+    assert_refused(proc)

@@ -51,3 +51,15 @@ def test_a_run_without_intervals_is_refused(run_experiment_script):
     proc = run_experiment_script("interval_shape.py", [{"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0,
                             "start_nodes": [0, 1]}])
     assert proc.returncode != 0 and "no 'intervals'" in proc.stderr
+
+
+@pytest.mark.parametrize("args", [["--bin", "0"], ["--bin", "-3"], ["--bin", "x"],
+                                  ["{missing}"], ["--map-file", "{missing}"]])
+def test_bad_input_is_refused_in_one_line(run_experiment_script, tmp_path, args):
+    from policy_support import assert_refused
+
+    run = {"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0,
+           "start_nodes": [0, 1], "intervals": [[3, 9, 9, 18, 18], [4, 10, 10, 10], [7]]}
+    missing = str(tmp_path / "missing.jsonl")
+    assert_refused(run_experiment_script("interval_shape.py", [run],
+                                         *(a.format(missing=missing) for a in args)))

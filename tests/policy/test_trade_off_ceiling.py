@@ -90,3 +90,15 @@ def test_runs_without_intervals_are_refused(run_experiment_script):
     proc = run_experiment_script("trade_off_ceiling.py", [{"map": "grid", "robots": 2, "policy": "p",
                                                           "params": {}, "seed": 0, "steps": 10}])
     assert proc.returncode != 0 and "no 'intervals'" in proc.stderr
+
+
+@pytest.mark.parametrize("args", [["--bin", "-1"], ["--bin", "0"], ["--agi", "40,x"],
+                                  ["--agi", "40,,45"], ["--agi", "-5"], ["{missing}"]])
+def test_bad_input_is_refused_in_one_line(run_experiment_script, tmp_path, args):
+    from policy_support import assert_refused
+
+    run = {"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0, "steps": 100,
+           "agi": 20.0, "entropy": 1.0, "start_nodes": [0, 1], "intervals": [[5, 9]] * 25}
+    missing = str(tmp_path / "missing.jsonl")
+    assert_refused(run_experiment_script("trade_off_ceiling.py", [run],
+                                         *(a.format(missing=missing) for a in args)))

@@ -1,5 +1,7 @@
 """experiments/visit_rates.py: AGI's rate and spread terms per policy, worked by hand."""
 
+from pathlib import Path
+
 import pytest
 
 from patrol_sim.maps import load_map
@@ -29,3 +31,21 @@ def test_a_run_without_intervals_is_refused(run_experiment_script):
     proc = run_experiment_script("visit_rates.py", [{"map": "grid", "robots": 2, "policy": "p", "params": {}, "seed": 0,
                             "agi": 1.0, "entropy": 1.0, "start_nodes": [0, 1]}])
     assert proc.returncode != 0 and "no 'intervals'" in proc.stderr
+
+
+@pytest.mark.parametrize("content", [None, "not a run\n", "[1, 2]\n", ""])
+def test_a_missing_or_unreadable_run_file_is_refused_in_one_line(tmp_path, content):
+    import subprocess
+    import sys
+
+    from policy_support import assert_refused
+
+    experiments = Path(__file__).resolve().parents[2] / "experiments"
+
+    path = tmp_path / "runs.jsonl"
+    if content is not None:
+        path.write_text(content)
+    proc = subprocess.run([sys.executable, str(experiments / "visit_rates.py"), str(path)],
+                          capture_output=True, text=True)
+    assert_refused(proc)
+    assert str(path) in proc.stderr
