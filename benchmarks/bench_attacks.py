@@ -11,9 +11,12 @@ The ratio attack time / run time is the figure (target: well under 1).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from patrol_sim.attacks import attacks_record, map_default_durations
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.engine import Engine, run_episode
 from patrol_sim.evaluation import resolve_policies
 from patrol_sim.maps import load_map
@@ -23,11 +26,11 @@ POLICIES = ("greedy", "cbls", "random", "cyclic")
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--repeat", type=int, default=3, help="attack timing: best of this many")
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=positive_int, default=10)
+    ap.add_argument("--steps", type=positive_int, default=5000)
+    ap.add_argument("--repeat", type=positive_int, default=3,
+                    help="attack timing: best of this many")
     args = ap.parse_args()
     print(f"{args.runs} runs of T = {args.steps} per row; attack time best of {args.repeat}")
     print(f"{'map':<10} {'policy':<7} {'durations':<10} {'run ms':>8} {'attack ms':>10} {'ratio':>7}")
@@ -59,4 +62,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_attacks.py"))

@@ -13,10 +13,14 @@ critic time, 2 epochs x 4 minibatches, 16 episodes of 1000 steps per update).
 
 import argparse
 import functools
+import sys
 import time
 
 import torch
 import torch.nn.functional as F
+
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 
 from patrol_policy import network
 from patrol_policy.ppo import PPOConfig, Trainer
@@ -44,13 +48,13 @@ def dense_attention(self, h, graph):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--gat-blocks", type=int, default=3)
-    ap.add_argument("--envs", type=int, default=16)
-    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--robots", type=positive_int, default=3)
+    ap.add_argument("--repeats", type=positive_int, default=3)
+    ap.add_argument("--gat-blocks", type=positive_int, default=3)
+    ap.add_argument("--envs", type=positive_int, default=16)
+    ap.add_argument("--steps", type=positive_int, default=1000)
     args = ap.parse_args()
     cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=args.envs, steps=args.steps,
                     feature_set="history", critic_time=True, gat_blocks=args.gat_blocks,
@@ -77,4 +81,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_attention.py"))

@@ -13,11 +13,13 @@ does that once per pool map).
 
 import argparse
 import statistics
-import time
-
+import sys
 import tempfile
+import time
 from pathlib import Path
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import int_list, positive_int
 from patrol_sim.generator import generate_map
 from patrol_sim.maps import map_yaml
 from patrol_sim.tour import patrol_walk
@@ -39,15 +41,18 @@ def one_update(tr) -> tuple[float, float, int]:
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--groups", default="1,4,16")
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=positive_int, default=2)
+    ap.add_argument("--groups", type=int_list, default=[1, 4, 16],
+                    help="envs_per_map values, each dividing the 16 episodes of an update")
     args = ap.parse_args()
+    if len(set(args.groups)) < len(args.groups):  # one row per value: a repeat would be dropped
+        ap.error(f"argument --groups: a value is given twice in {','.join(map(str, args.groups))}")
     # the five families its figures in docs/universal.md were measured over (before `wing`)
     dist = dict(map="", families="office,grid,ring,tree,geometric", nodes_min=10, nodes_max=60,
                 robots=2, robots_max=6, map_pool=12)
     trainers = {f"distribution, envs_per_map {g}": Trainer(PPOConfig(**NET, **dist, envs_per_map=g))
-                for g in map(int, args.groups.split(","))}
+                for g in args.groups}
     for tr in trainers.values():  # search every pool map's walk before timing
         d = tr.dist
         for fam in d.families:
@@ -74,4 +79,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_distribution.py"))

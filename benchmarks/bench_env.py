@@ -17,9 +17,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import patrol_env
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.maps import load_map
 
@@ -54,14 +57,14 @@ def env_loop(env, spec, seeds):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--robots", type=positive_int, default=3)
     ap.add_argument("--policy", default="greedy")
-    ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--repeat", type=int, default=9, help="alternating passes; medians reported")
+    ap.add_argument("--runs", type=positive_int, default=10)
+    ap.add_argument("--steps", type=positive_int, default=5000)
+    ap.add_argument("--repeat", type=positive_int, default=9,
+                    help="alternating passes; medians reported")
     args = ap.parse_args()
     m = load_map(args.map)
     spec = resolve_policies([args.policy])[0]
@@ -91,4 +94,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_env.py"))

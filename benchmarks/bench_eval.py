@@ -15,8 +15,11 @@ run jumping from event to event (`Engine.advance`), both without attack figures.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.engine import Engine, decide_round
 from patrol_sim.evaluation import evaluate, resolve_policies, run_one
 from patrol_sim.maps import load_map
@@ -47,9 +50,8 @@ def stepwise_run(m, robots, spec, seed, steps):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=positive_int, default=3)
     args = ap.parse_args()
     print(f"wall seconds, best of {args.repeat}")
     print(f"{'case':<34} {'seconds':>8} {'per run':>8} {'target':>7} {'vs ref':>7} {'event run':>9} "
@@ -76,4 +78,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_eval.py"))

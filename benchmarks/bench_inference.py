@@ -13,11 +13,14 @@ figure), and for a model with an idleness prior the same decisions without it.
 """
 
 import argparse
+import sys
 import time
 
 import numpy as np
 import torch
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.engine import Engine
 from patrol_sim.maps import load_map
 from patrol_sim.policy import make_policy
@@ -50,19 +53,20 @@ def time_it(fn, states):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--decisions", type=int, default=2000)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--decisions", type=positive_int, default=2000)
     ap.add_argument("--model", default="")
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--robots", type=positive_int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(1)
     m = load_map(args.map)
     n = args.robots
-    states = collect_states(m, n, args.decisions)
     params = {"model": args.model} if args.model else {}
+    # before the states are collected: a model that is not there is refused at once
     gat = [make_policy("gat_mat", m, r, n, 0, params) for r in range(n)]
     greedy = [make_policy("greedy", m, r, n, 0) for r in range(n)]
+    states = collect_states(m, n, args.decisions)
 
     from patrol_policy.checkpoint import load_model
     from patrol_policy.features import decision_inputs, observation_decision
@@ -100,4 +104,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_inference.py"))

@@ -11,22 +11,24 @@ loading the model): what `patrol eval --jobs J` pays.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.evaluation import evaluate, resolve_policies
 from patrol_sim.maps import load_map
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--robots", type=positive_int, default=3)
     ap.add_argument("--policy", default="gat_mat:model=universal")
-    ap.add_argument("--runs", type=int, default=8)
-    ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--runs", type=positive_int, default=8)
+    ap.add_argument("--steps", type=positive_int, default=3000)
+    ap.add_argument("--jobs", type=positive_int, default=2)
+    ap.add_argument("--repeat", type=positive_int, default=2)
     args = ap.parse_args()
     m = load_map(args.map)
     specs = resolve_policies([args.policy])
@@ -48,4 +50,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_jobs.py"))

@@ -23,6 +23,9 @@ import tempfile
 import textwrap
 from pathlib import Path
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
+
 CHILD = textwrap.dedent("""
     import time
     start = time.perf_counter()
@@ -78,11 +81,10 @@ def ros_peaks(spec: str, map_name: str, robots: int) -> list[int]:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=positive_int, default=5)
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--robots", type=positive_int, default=3)
     ap.add_argument("--ros", action="store_true",
                     help="peak memory of the policy nodes of one patrol launch per policy")
     args = ap.parse_args()
@@ -119,4 +121,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_reporting(main, "bench_policy_start.py"))

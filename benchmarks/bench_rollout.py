@@ -15,10 +15,14 @@ critic time). Prints seconds per rollout and the ratios against the first varian
 """
 
 import argparse
+import sys
 import time
 
 import numpy as np
 import torch
+
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 
 from patrol_policy import features
 from patrol_policy.network import InputTensors
@@ -68,13 +72,13 @@ def old_update(self, last_visit):
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--envs", type=int, default=16)
-    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--robots", type=positive_int, default=3)
+    ap.add_argument("--repeats", type=positive_int, default=3)
+    ap.add_argument("--threads", type=positive_int, default=2)
+    ap.add_argument("--envs", type=positive_int, default=16)
+    ap.add_argument("--steps", type=positive_int, default=1000)
     args = ap.parse_args()
     cfg = PPOConfig(map=args.map, robots=args.robots, seed=1, num_envs=args.envs, steps=args.steps,
                     feature_set="history", critic_time=True, gat_blocks=3, update_epochs=2,
@@ -107,4 +111,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_rollout.py"))

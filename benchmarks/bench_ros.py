@@ -26,6 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import nonnegative_int, positive_int
+
 BIN = Path(sys.executable).parent
 LINE = re.compile(r"simulator: (\d+) steps in ([\d.]+) s \((\d+) steps/s\); "
                   r"decision round p50 ([\d.]+) ms, p99 ([\d.]+) ms")
@@ -80,11 +83,10 @@ def gat_mat_spec(tmp: Path, map_name: str, robots: int) -> str | None:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=5000)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--repeats", type=int, default=1)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=positive_int, default=5000)
+    ap.add_argument("--seed", type=nonnegative_int, default=0)
+    ap.add_argument("--repeats", type=positive_int, default=1)
     ap.add_argument("--skip-gat-mat", action="store_true")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-ros-"))
@@ -118,4 +120,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_reporting(main, "bench_ros.py"))

@@ -14,10 +14,13 @@ node, the PettingZoo environment) and of gat_mat's features, set beside that map
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 from _maps import random_geometric_map
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.tour import patrol_walk
 
@@ -32,9 +35,8 @@ def timed_run(m, robots, steps, repeat, spec):
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=positive_int, default=3)
     ap.add_argument("--policy", default="greedy")
     args = ap.parse_args()
     spec = resolve_policies([args.policy])[0]
@@ -67,4 +69,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_scale.py"))

@@ -5,8 +5,9 @@ paper maps with their paper teams (grid N = 3).
     .venv/bin/python benchmarks/bench_strategies_agi.py [--runs 10] [--steps 5000]
         [--policy hcr --policy hcr:interference=false ...] [--packs]
 
-Each row: the map, N, random's mean AGI ± standard error over seeds 0..runs-1, and for each
-policy its mean ± standard error and the ratio to random's (the strategy tests ask <= 0.85).
+Each row: the map, N, random's mean AGI ± standard error over seeds 0..runs-1 (at least 2 runs),
+and for each policy its mean ± standard error and the ratio to random's (the strategy tests ask
+<= 0.85).
 
 With `--packs` it measures instead how often robots move as a pack, on grid and irregular at
 N = 4: the share of moves, out of nodes of degree 4 or more (where each of the four robots has
@@ -17,10 +18,13 @@ same way, having left at the same step or earlier (docs/strategies.md, "Interfer
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 from patrol_sim.engine import Engine, run_episode
 from patrol_sim.evaluation import resolve_policies
 from patrol_sim.maps import load_map
@@ -80,14 +84,15 @@ def packs(specs, runs, steps) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--runs", type=int, default=10)
-    ap.add_argument("--steps", type=int, default=5000)
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=positive_int, default=10)
+    ap.add_argument("--steps", type=positive_int, default=5000)
     ap.add_argument("--policy", action="append", help="NAME[:k=v,...] (repeatable)")
     ap.add_argument("--packs", action="store_true",
                     help="measure moves made as a pack instead of AGI (grid and irregular, N = 4)")
     args = ap.parse_args()
+    if args.runs < 2 and not args.packs:  # the pack shares are counts: one run will do
+        ap.error(f"argument --runs: a standard error needs at least 2 runs, got {args.runs}")
     specs = resolve_policies(args.policy or list(DEFAULT))
     if args.packs:
         packs([*resolve_policies(["random"]), *specs], args.runs, args.steps)
@@ -109,4 +114,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_strategies_agi.py"))

@@ -8,7 +8,11 @@ the 9-16 s per episode of the paper's reference code on this machine (target: >=
 """
 
 import argparse
+import sys
 import time
+
+from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.commands import positive_int
 
 from patrol_policy.ppo import PPOConfig, Trainer
 
@@ -16,17 +20,17 @@ REFERENCE_S_PER_EPISODE = (9.0, 16.0)  # issue 3: the reference code on this mac
 
 
 def main():
-    ap = argparse.ArgumentParser()
+    ap = Parser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--map", default="grid")
-    ap.add_argument("--robots", type=int, default=3)
-    ap.add_argument("--updates", type=int, default=2)
-    ap.add_argument("--envs", type=int, default=PPOConfig.num_envs)
-    ap.add_argument("--epochs", type=int, default=PPOConfig.update_epochs)
-    ap.add_argument("--minibatches", type=int, default=PPOConfig.minibatches)
+    ap.add_argument("--robots", type=positive_int, default=3)
+    ap.add_argument("--updates", type=positive_int, default=2)
+    ap.add_argument("--envs", type=positive_int, default=PPOConfig.num_envs)
+    ap.add_argument("--epochs", type=positive_int, default=PPOConfig.update_epochs)
+    ap.add_argument("--minibatches", type=positive_int, default=PPOConfig.minibatches)
     ap.add_argument("--features", default=PPOConfig.feature_set)
-    ap.add_argument("--gat-blocks", type=int, default=PPOConfig.gat_blocks)
+    ap.add_argument("--gat-blocks", type=positive_int, default=PPOConfig.gat_blocks)
     ap.add_argument("--critic-time", action="store_true")
-    ap.add_argument("--threads", type=int, default=PPOConfig.threads)
+    ap.add_argument("--threads", type=positive_int, default=PPOConfig.threads)
     args = ap.parse_args()
     cfg = PPOConfig(map=args.map, robots=args.robots, num_envs=args.envs, steps=1000,
                     episodes=args.envs * args.updates, update_epochs=args.epochs,
@@ -59,4 +63,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_reporting(main, "bench_train.py"))
