@@ -48,6 +48,11 @@ def main():
     args = ap.parse_args()
     if len(set(args.groups)) < len(args.groups):  # one row per value: a repeat would be dropped
         ap.error(f"argument --groups: a value is given twice in {','.join(map(str, args.groups))}")
+    with tempfile.TemporaryDirectory() as tmp:  # the one-map training's map file
+        compare(args, Path(tmp) / "office35.yaml")
+
+
+def compare(args, path: Path) -> None:
     # the five families its figures in docs/universal.md were measured over (before `wing`)
     dist = dict(map="", families="office,grid,ring,tree,geometric", nodes_min=10, nodes_max=60,
                 robots=2, robots_max=6, map_pool=12)
@@ -58,7 +63,6 @@ def main():
         for fam in d.families:
             for nodes, seed in d.pool[fam]:
                 patrol_walk(d._generated(fam, nodes, seed))
-    path = Path(tempfile.mkdtemp()) / "office35.yaml"
     path.write_text(map_yaml(generate_map("office", 35, 1)))
     trainers["one map (office, 35 nodes), 4 robots"] = Trainer(PPOConfig(**NET, map=str(path),
                                                                         robots=4))

@@ -9,18 +9,22 @@ reports the wall seconds from before its first import to after that decision, an
 resident memory (ru_maxrss). Prints the medians and the ratios to the .pt path.
 
 With `--ros`, the same three policies through the whole ROS 2 stack instead: one `patrol
-launch` of 300 steps each (ROS discovery on this machine, a domain and log folder of its own),
-and the peak resident memory (VmHWM) of its policy nodes, sampled from /proc (Linux).
+launch` of 300 steps each (ROS discovery on this machine, a log folder and a domain of its own:
+ROS_DOMAIN_ID and the two after it, drawn from the process id when it is unset), and the peak
+resident memory (VmHWM) of its policy nodes, sampled from /proc (Linux).
 """
 
 import argparse
 import json
+import os
 import shutil
+import signal
 import statistics
 import subprocess
 import sys
 import tempfile
 import textwrap
+import time
 from pathlib import Path
 
 from patrol_sim.cli import Parser, run_reporting
@@ -50,34 +54,51 @@ def sample(spec: str, map_name: str, robots: int) -> dict:
     return json.loads(proc.stdout.splitlines()[-1])
 
 
-def ros_peaks(spec: str, map_name: str, robots: int) -> list[int]:
-    """Peak MB of each policy node of one `patrol launch`."""
-    import os
-    import random
-    import time
-
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               ROS_DOMAIN_ID=str(random.randint(120, 200)), ROS_LOG_DIR=tempfile.mkdtemp())
-    with tempfile.TemporaryDirectory() as out:
+def ros_peaks(spec: str, map_name: str, robots: int, domain: int) -> list[int]:
+    """Peak MB of each policy node of one `patrol launch` in ROS domain `domain`."""
+    with tempfile.TemporaryDirectory() as out, tempfile.TemporaryDirectory() as log:
+        env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                   ROS_DOMAIN_ID=str(domain), ROS_LOG_DIR=log)
         launch = subprocess.Popen([str(Path(sys.executable).parent / "patrol"), "launch", "--map",
                                    map_name, "--robots", str(robots), "--policy", spec,
                                    "--steps", "300", "--out", out],
                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-        peak: dict[str, int] = {}
-        while launch.poll() is None:
-            for pid in filter(str.isdigit, os.listdir("/proc")):
-                try:
-                    if "policy_node" not in Path(f"/proc/{pid}/cmdline").read_text():
-                        continue
-                    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                        if line.startswith("VmHWM:"):
-                            peak[pid] = max(peak.get(pid, 0), int(line.split()[1]) // 1024)
-                except OSError:  # the process ended between the listing and the read
-                    pass
-            time.sleep(0.1)
+        try:
+            peak = policy_node_peaks(launch)
+        finally:  # interrupted: the launch stops its nodes before its folders go
+            stop(launch)
     if launch.returncode != 0:
         raise SystemExit(f"patrol launch with {spec} failed ({launch.returncode})")
     return sorted(peak.values())
+
+
+def policy_node_peaks(launch: subprocess.Popen) -> dict[str, int]:
+    """Peak MB (VmHWM) of every policy node seen while `launch` runs, by pid."""
+    peak: dict[str, int] = {}
+    while launch.poll() is None:
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                if "policy_node" not in Path(f"/proc/{pid}/cmdline").read_text():
+                    continue
+                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                    if line.startswith("VmHWM:"):
+                        peak[pid] = max(peak.get(pid, 0), int(line.split()[1]) // 1024)
+            except OSError:  # the process ended between the listing and the read
+                pass
+        time.sleep(0.1)
+    return peak
+
+
+def stop(launch: subprocess.Popen) -> None:
+    """Ctrl-C for a launch still running (it stops its nodes), SIGKILL if that is not enough."""
+    if launch.poll() is not None:
+        return
+    launch.send_signal(signal.SIGINT)
+    try:
+        launch.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        launch.kill()
+        launch.wait()
 
 
 def main() -> int:
@@ -99,9 +120,11 @@ def main() -> int:
         specs = {"greedy": "greedy", f"gat_mat ({model.stem}.npz)": "gat_mat",
                  f"gat_mat ({model.stem}.pt)": f"gat_mat:model={copy}"}
         if args.ros:
-            for label, spec in specs.items():
+            from _ros_domains import launch_domains
+
+            for (label, spec), domain in zip(specs.items(), launch_domains(len(specs))):
                 print(f"{label:28s} policy nodes' peak memory (MB): "
-                      f"{ros_peaks(spec, args.map, args.robots)}")
+                      f"{ros_peaks(spec, args.map, args.robots, domain)}")
             return 0
         runs = {label: [] for label in specs}
         for _ in range(args.repeats):  # interleaved, so a slow spell of the machine hits all

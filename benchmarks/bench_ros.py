@@ -11,6 +11,9 @@ processes over DDS) and prints:
 - the same run offline in this process (Engine + run_episode, without attack figures, as the
   simulator's run) as the baseline, and the ratio.
 
+Each launch gets a ROS domain of its own, ROS_DOMAIN_ID and the ones after it (drawn from the
+process id when ROS_DOMAIN_ID is unset), with discovery kept on this machine.
+
 The machine is shared: run it when nothing else is heavy, and read figures of one run together.
 Target (issue 4): >= 500 steps/s for greedy on grid (T = 5000 in <= 10 s).
 """
@@ -25,6 +28,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from _ros_domains import launch_domains
 
 from patrol_sim.cli import Parser, run_reporting
 from patrol_sim.commands import nonnegative_int, positive_int
@@ -89,13 +94,17 @@ def main() -> int:
     ap.add_argument("--repeats", type=positive_int, default=1)
     ap.add_argument("--skip-gat-mat", action="store_true")
     args = ap.parse_args()
-    tmp = Path(tempfile.mkdtemp(prefix="bench-ros-"))
+    with tempfile.TemporaryDirectory(prefix="bench-ros-") as tmp:  # logs, an untrained model
+        return benchmark(args, Path(tmp))
+
+
+def benchmark(args, tmp: Path) -> int:
     cases = [("grid", 3, "greedy")]
     if not args.skip_gat_mat:
         spec = gat_mat_spec(tmp, "grid", 3)
         if spec is not None:
             cases.append(("grid", 3, spec))
-    domain = os.getpid() % 90 + 5
+    domains = iter(launch_domains(len(cases) * args.repeats))
     print(f"ROS lockstep benchmark: T = {args.steps}, seed {args.seed}, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f}")
     header = f"{'policy':<10} {'run':>3} {'steps/s':>8} {'run s':>6} {'p50 ms':>7} {'p99 ms':>7} " \
@@ -109,8 +118,8 @@ def main() -> int:
         for k in range(args.repeats):
             offline_seconds(patrol_map, robots, spec, args.seed, 10)  # warm: imports, model load
             base = offline_seconds(patrol_map, robots, spec, args.seed, args.steps)
-            r = ros_run(map_name, robots, spec, args.seed, args.steps, domain, str(tmp / "log"))
-            domain += 1
+            r = ros_run(map_name, robots, spec, args.seed, args.steps, next(domains),
+                        str(tmp / "log"))
             label = spec.split(":")[0]
             print(f"{label:<10} {k:>3} {r['steps_per_s']:>8.0f} {r['wall_s']:>6.2f} {r['p50_ms']:>7.2f} "
                   f"{r['p99_ms']:>7.2f} {r['total_s']:>7.1f} {base:>9.3f} {r['wall_s'] / base:>10.0f}x")
