@@ -21,6 +21,7 @@ and H_G per setting (temperature, target rule, λ).
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import sys
@@ -31,7 +32,7 @@ import torch
 from threadpoolctl import threadpool_limits
 
 from patrol_sim.cli import CLIError, Parser, run_reporting
-from patrol_sim.commands import load_team_map, nonnegative_int, output_path, positive_int
+from patrol_sim.commands import comma_items, load_team_map, nonnegative_int, output_path, positive_int
 from patrol_sim.files import prepare_output_file, write_atomically
 
 from patrol_policy.checkpoint import load_model
@@ -72,8 +73,8 @@ def main() -> None:
     seeds = list(range(args.seed, args.seed + args.runs))
     try:
         weights = [model_hg_weight(meta, net.cfg, float(w))
-                   for w in args.hg_weight.split(",") if w] or [model_hg_weight(meta, net.cfg, 0.0)]
-    except ValueError as exc:  # PolicyError too
+                   for w in comma_items(args.hg_weight)] or [model_hg_weight(meta, net.cfg, 0.0)]
+    except (ValueError, argparse.ArgumentTypeError) as exc:  # PolicyError too; an empty item
         raise CLIError(f"--hg-weight: {exc}") from None
     rules = args.targets or [model_targets(meta, net.cfg, "")]
     prior = max(model_idleness_weight(meta, -1.0), model_trained_idleness_weight(meta))

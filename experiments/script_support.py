@@ -1,6 +1,6 @@
-"""What the experiments/ scripts share: reading their run files (one JSON object a line) and
-comma-separated number flags, each refused in one line (CLIError / argparse's error) naming what
-is wrong, as the `patrol` command refuses bad input. The scripts end through
+"""What the experiments/ scripts share: reading their run files (one JSON object a line), a
+bad one refused in one line (CLIError) naming what is wrong, as the `patrol` command refuses
+bad input. The scripts end through
 `patrol_sim.cli.run_reporting`, which turns these errors into one line and exit status 2."""
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ import json
 from pathlib import Path
 
 from patrol_sim.cli import CLIError
-from patrol_sim.commands import comma_items
 
 
 def read_run_lines(path, fields=()) -> list[dict]:
@@ -39,10 +38,3 @@ def read_run_lines(path, fields=()) -> list[dict]:
         raise CLIError(f"{path}: no runs in it")
     return rows
 
-
-def number_list(parse):
-    """An argparse type: comma-separated items, each read by the argparse type `parse` (an
-    empty item is refused, not skipped)."""
-    def parse_list(text: str) -> list:
-        return [parse(item) for item in comma_items(text)]
-    return parse_list

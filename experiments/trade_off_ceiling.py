@@ -42,14 +42,14 @@ from collections import defaultdict
 import numpy as np
 
 from patrol_sim.cli import Parser, run_reporting
-from patrol_sim.commands import positive_int
+from patrol_sim.commands import parsed_items, positive_int
 from patrol_sim.metrics import DEFAULT_ENTROPY_BIN
 
 from patrol_policy.commands import positive_float
 
 from colour_split import add_map_files, label, map_loader
 from entropy_limit import max_entropy_distribution
-from script_support import number_list, read_run_lines
+from script_support import read_run_lines
 
 SPREADS = np.concatenate([[0.0], np.geomspace(0.02, 0.95, 48)])  # σ / mean; above 1 no maximum on 1, 2, …
 
@@ -146,7 +146,7 @@ def interval_agi(intervals: list[list[int]], steps: int) -> float:
 def main() -> int:
     ap = Parser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="runs.jsonl files with per-run intervals")
-    ap.add_argument("--agi", type=number_list(positive_float), default=[],
+    ap.add_argument("--agi", type=parsed_items(positive_float), default=[],
                     help="also print the ceiling at these mean AGI values, e.g. 42.12,45")
     ap.add_argument("--bin", type=positive_int, default=DEFAULT_ENTROPY_BIN,
                     help="entropy bin width")

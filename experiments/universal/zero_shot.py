@@ -71,7 +71,7 @@ import sys
 from pathlib import Path
 
 from patrol_sim.cli import CLIError, Parser, run_reporting
-from patrol_sim.commands import nonnegative_int, positive_int
+from patrol_sim.commands import nonnegative_int, parsed_items, positive_int
 from patrol_sim.evaluation import evaluate, resolve_policies
 from patrol_sim.files import prepare_output_file, write_atomically
 from patrol_sim.generator import FAMILIES, generate_map
@@ -82,7 +82,7 @@ from patrol_policy.commands import nonnegative_float, positive_float, rule_list,
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "experiments"))  # the scripts' shared module
-from script_support import number_list, read_run_lines  # noqa: E402
+from script_support import read_run_lines  # noqa: E402
 
 REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
                         ROOT.parent / "shared/reference/patrolling_sim_maps")
@@ -471,7 +471,7 @@ def main(argv=None) -> int:
     p.add_argument("--temperatures", type=temperature_list, default="0.2,0.3,0.5,0.7,1")
     p.add_argument("--targets", type=rule_list, default="shared,exclusive",
                    help="target rules to try (comma-separated: shared, exclusive)")
-    p.add_argument("--idleness-weights", type=number_list(nonnegative_float),
+    p.add_argument("--idleness-weights", type=parsed_items(nonnegative_float),
                    help="comma-separated idleness weights to sweep too (default: the model's "
                         "own, and the temperature rule above)")
     p.add_argument("--baseline", required=True, help="the baseline's validation run file")

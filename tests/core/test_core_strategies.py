@@ -415,7 +415,6 @@ def test_dtag_keeps_its_goal_and_replans_on_a_conflict():
     assert pol.goal != 5
 
 
-
 def test_dtag_interference_takes_another_shortest_way_to_its_goal():
     m = ring_map([1] * 4)  # 0-1-2-3-0: node 2 is two edges away either way
     no_origin = {"theta_origin": "0"}

@@ -127,6 +127,9 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     (["--out", "x.yaml"], "--out must name a .pt or .npz file"),
     (["--out", "x.pt", "--budget", "0"], "--budget"),
     (["--out", "x.pt", "--targets", "both"], "target rules"),
+    # an empty or repeated rule, which used to be dropped without a word
+    (["--out", "x.pt", "--targets", "shared,,exclusive"], "item 2 of 'shared,,exclusive' is empty"),
+    (["--out", "x.pt", "--targets", "shared,shared"], "target rule shared given twice"),
     (["--out", "x.pt", "--temperature", "0,1"], "temperatures must be positive"),
     (["--out", "x.pt", "--temperature", "1,,2"], "item 2 of '1,,2' is empty"),
     (["--out", "x.pt", "--temperature", "1,2,1"], "temperature 1 given twice"),

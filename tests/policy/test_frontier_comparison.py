@@ -81,7 +81,7 @@ def test_interpolation_is_the_straight_line_between_its_neighbouring_points(poin
     point's H_G to the next one's (a piecewise-linear curve), whatever the points' order."""
     xs = sorted(x for x, _ in points)
     y_of = dict(points)
-    k = int(frac * (len(xs) - 1)) if len(xs) > 2 else 0
+    k = min(int(frac * (len(xs) - 1)), len(xs) - 2)  # frac = 1: the last segment's end
     x0, x1 = xs[k], xs[k + 1]
     agi = x0 + frac * (x1 - x0)
     y = interpolate_entropy(points, agi)

@@ -141,6 +141,7 @@ def test_visits_feature_is_how_far_each_node_lags_behind_the_mean(grid):
     visits = decision_inputs(ctx, "visits", 3, [decision]).x[0]
     assert visits[0, 8] == pytest.approx(3.0) and visits[1, 8] == pytest.approx(-3.0)
 
+
 def test_the_eta_column_is_capped_at_three_intervals():
     """Column 6 of `extended` is the soonest arrival of another robot in ideal revisit
     intervals, capped at 3 (docs/learned.md), and 3 everywhere for a robot alone. A ring of 16

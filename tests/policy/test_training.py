@@ -598,7 +598,6 @@ def test_train_help_says_episodes_round_up_to_whole_batches(tmp_path):
     assert "rounded up to a multiple of --envs" in " ".join(proc.stdout.split())
 
 
-
 def test_a_resume_finds_its_maps_folder_by_content(tmp_path):
     """A maps folder is the checkpoint's when it holds the same files with the same graphs,
     whatever its path; one with a file overwritten by another graph, or renamed (a file's name

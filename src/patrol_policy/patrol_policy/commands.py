@@ -756,12 +756,15 @@ def _frontier_attack_plot(summary, labels, sweeps, ideal, title, path):
 def rule_list(text: str) -> list[str]:
     from patrol_policy.plugin import TARGET_RULES
 
-    rules = [r.strip() for r in text.split(",") if r.strip()]
+    rules = [r.strip() for r in comma_items(text)]  # an empty item is refused, not skipped
     bad = [r for r in rules if r not in TARGET_RULES]
     if not rules or bad:
         raise argparse.ArgumentTypeError(f"expected comma-separated target rules "
                                          f"({', '.join(TARGET_RULES)}), got '{text}'")
-    return list(dict.fromkeys(rules))
+    repeated = next((r for i, r in enumerate(rules) if r in rules[:i]), None)
+    if repeated is not None:
+        raise argparse.ArgumentTypeError(f"target rule {repeated} given twice in '{text}'")
+    return rules
 
 
 def calibrate_command(sub, name):

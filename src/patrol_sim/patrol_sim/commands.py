@@ -66,6 +66,14 @@ def comma_items(text: str) -> list[str]:
     return items
 
 
+def parsed_items(parse):
+    """An argparse type: comma-separated items, each read by the argparse type `parse` (an
+    empty item is refused, not skipped)."""
+    def parse_items(text: str) -> list:
+        return [parse(item) for item in comma_items(text)]
+    return parse_items
+
+
 def int_list(text: str) -> list[int]:
     """Comma-separated integers, each read as an integer flag is (`any_int`)."""
     items = comma_items(text)
