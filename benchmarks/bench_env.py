@@ -3,6 +3,7 @@ the engine's own loop (`evaluation.run_one`) with the same policy in the same pr
 the env's cost per decision at most 3x the engine's.
 
     .venv/bin/python benchmarks/bench_env.py [--runs 10] [--steps 5000] [--repeat 9] [--policy greedy]
+        [--compare-with OLD_ENV_PY]
 
 Both loops run the same greedy instances (built as `patrol eval` builds them) on the same seeds
 and must give the same AGI. The env loop is what a learner's rollout does: `env.last()` (which
@@ -16,15 +17,27 @@ the per-pass ratios.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import patrol_env
-from patrol_sim.cli import Parser, run_reporting
+from patrol_sim.cli import CLIError, Parser, run_reporting
 from patrol_sim.commands import positive_int
 from patrol_sim.evaluation import resolve_policies, run_one
 from patrol_sim.maps import load_map
+
+
+def env_module(path: str):
+    """The module of an env.py file given by path (another version of patrol_env's)."""
+    spec = importlib.util.spec_from_file_location("compared_env", path)
+    if spec is None or not Path(path).is_file():
+        raise CLIError(f"--compare-with {path}: no such file")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def engine_loop(m, robots, spec, seeds, steps):
@@ -65,11 +78,17 @@ def main() -> None:
     ap.add_argument("--steps", type=positive_int, default=5000)
     ap.add_argument("--repeat", type=positive_int, default=9,
                     help="alternating passes; medians reported")
+    ap.add_argument("--compare-with", metavar="ENV_PY", default=None,
+                    help="also time the PatrolEnv of another env.py in the same passes, e.g. "
+                         "an older one: git show REV:src/patrol_env/patrol_env/env.py > old.py")
     args = ap.parse_args()
     m = load_map(args.map)
     spec = resolve_policies([args.policy])[0]
     seeds = list(range(args.runs))
     envs = {"patrol_env.env()": patrol_env.env(map=m, robots=args.robots, steps=args.steps)}
+    if args.compare_with:
+        other = env_module(args.compare_with).PatrolEnv
+        envs[Path(args.compare_with).name] = other(map=m, robots=args.robots, steps=args.steps)
     per_dec = {"engine (run_one)": []} | {k: [] for k in envs}
     ratios = {k: [] for k in envs}
     for _ in range(args.repeat):  # alternate, so load changes hit every loop alike
@@ -91,6 +110,10 @@ def main() -> None:
         spread = (f" ({min(ratios[name]):.2f}-{max(ratios[name]):.2f})" if name in ratios else "")
         overhead = f"{(cost - eng) * 1e6:.1f} us" if name in ratios else "-"
         print(f"{name:<20} {cost * 1e6:>12.1f} {1 / cost:>12.0f} {ratio:>9}{spread} {overhead:>8}")
+    if args.compare_with:  # the two envs' costs, pass by pass
+        mine, other = (per_dec[k] for k in envs)
+        print(f"patrol_env.env() / {Path(args.compare_with).name}: "
+              f"{statistics.median(a / b for a, b in zip(mine, other)):.3f} (median of the passes)")
 
 
 if __name__ == "__main__":

@@ -26,6 +26,10 @@ BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
     ("bench_policy_start.py", ["--repeats", "1"], r"gat_mat \(grid_n3\.npz\) +start +[\d.]+ s"),
     ("bench_env.py", ["--runs", "1", "--steps", "100", "--repeat", "1"],
      r"patrol_env\.env\(\) +[\d.]+ +\d+"),
+    # another env.py timed in the same passes (here the env's own file: the same code)
+    ("bench_env.py", ["--runs", "1", "--steps", "100", "--repeat", "1", "--compare-with",
+                      str(BENCHMARKS.parent / "src/patrol_env/patrol_env/env.py")],
+     r"patrol_env\.env\(\) / env\.py: [\d.]+ \(median of the passes\)"),
     ("bench_jobs.py", ["--runs", "2", "--steps", "100", "--repeat", "1"], r"\(the same runs\)"),
     ("bench_attacks.py", ["--runs", "1", "--steps", "200", "--repeat", "1"],
      r"attack time / run time = [\d.]+"),
@@ -53,6 +57,7 @@ assert len(SCRIPTS) == 13, SCRIPTS
     ("bench_attacks.py", ["--repeat", "0"]),
     ("bench_env.py", ["--runs", "0"]),
     ("bench_env.py", ["--map", "nosuch"]),
+    ("bench_env.py", ["--compare-with", "nosuch.py"]),
     ("bench_inference.py", ["--decisions", "0"]),
     ("bench_inference.py", ["--map", "nosuch"]),
     ("bench_inference.py", ["--model", "nosuch", "--decisions", "1"]),
