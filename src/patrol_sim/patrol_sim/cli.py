@@ -109,7 +109,7 @@ def run_reporting(call, prog: str, interrupted_by: str | None = None) -> int:
     """Run a command's `call()` -> its exit status (None counts as 0): an expected failure
     (`user_errors`) becomes one line `PROG: error: ...` and status 2, Ctrl-C one line
     `PROG: interrupted` (`interrupted_by` instead of PROG when given) and status 130, never a
-    traceback. `patrol` and the experiments/ scripts end this way."""
+    traceback. `patrol` and the experiments/ and benchmarks/ scripts end this way."""
     try:
         return int(call() or 0)
     except KeyboardInterrupt:
