@@ -1,0 +1,277 @@
+"""Distil per-map gat_mat models into the universal network (a probe; nothing here ships).
+
+The universal model sits on the efficient side of the per-map models on grid and irregular
+(docs/universal.md, "On the paper's maps"): lower AGI, less H_G. The per-map models were shaped
+by hours of PPO on one map each; their decisions can be taught to the universal network by
+supervision instead (policy distillation), while it keeps its own decisions elsewhere:
+
+- a *task* is a map and team with a teacher: a per-map model at a given temperature under the
+  exclusive target rule (the universal model's rule, so that teacher and student mask the same
+  neighbours), or the bundled universal model itself (an *anchor*: the student is taught to
+  keep what it does there);
+- the student decides as the universal model does by default (its temperature, its idleness
+  prior κ · I / R, exclusive targets), and the loss is KL(teacher ‖ student) between their
+  action distributions, over the decisions of the collected episodes;
+- episodes are collected by DAgger: the first round follows the teacher, the later ones the
+  student, every decision labelled with the teacher's distribution, the rounds' data pooled.
+
+At the start the anchors' divergence is exactly 0 (the student is their teacher), so every step
+away from the universal model there shows in the loss. What it gave (nothing shipped):
+docs/experiments.md, 2026-12-24, and experiments/universal/distill/command.txt, e.g.
+
+    python experiments/universal/distill.py --task grid:3:grid_n3:0.6 \
+        --task irregular:4:irr_teacher.pt:0.5 --keep strip:2 --threads 2 --out cand1.pt
+
+The file written is the universal model's metadata with this command and its log added
+(`distilled`), and the student's weights, without trainer state.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from patrol_sim.cli import CLIError, Parser, run_reporting
+from patrol_sim.commands import nonnegative_int, positive_int
+from patrol_sim.engine import Engine, run_episode
+from patrol_sim.maps import check_team, load_map
+from patrol_sim.policy import Policy, check_policy, make_policy
+
+from patrol_policy.commands import positive_float
+from patrol_policy.checkpoint import net_from_checkpoint, read_checkpoint, save_checkpoint
+from patrol_policy.distribution import MapDistribution
+from patrol_policy.fast_forward import NumpyGatMat
+from patrol_policy.features import (VisitMemory, decision_inputs, idleness_prior,
+                                    map_context, observation_decision)
+from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
+from patrol_policy.plugin import bundled_model_named
+
+UNIVERSAL = "universal"
+TRAINING_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
+
+
+@dataclass
+class Task:
+    label: str
+    patrol_map: object
+    robots: int
+    teacher: dict  # gat_mat parameters of the teacher
+    anchor: bool
+
+
+class Decisions:
+    """The decisions of one task: the student's inputs, its prior and the teacher's law."""
+
+    def __init__(self):
+        self.rows: list[tuple] = []
+
+    def add(self, inp, prior, teacher_probs):
+        self.rows.append((inp.x[0], inp.own[0], inp.buf_target[0], inp.buf_feat[0],
+                          inp.buf_len[0], prior, teacher_probs))
+
+    def tensors(self):
+        cols = list(zip(*self.rows))
+        x, own, bt, bf, bl, prior, pt = (np.stack(c) for c in cols)
+        inp = InputTensors(torch.from_numpy(x.astype(np.float32)), torch.from_numpy(own.astype(np.int64)),
+                           torch.from_numpy(bt.astype(np.int64)), torch.from_numpy(bf.astype(np.float32)),
+                           torch.from_numpy(bl.astype(np.int64)))
+        return inp, torch.from_numpy(prior.astype(np.float32)), torch.from_numpy(pt.astype(np.float32))
+
+
+class Recorder(Policy):
+    """One robot: records the student's inputs and the teacher's law at each decision, and
+    moves by the teacher's or the student's law."""
+
+    name = "distill_recorder"
+
+    def __init__(self, patrol_map, robot_id, num_robots, rng, teacher, fast, student_setup,
+                 follow_teacher, record):
+        super().__init__(patrol_map, robot_id, num_robots, rng)
+        self.teacher, self.fast, self.record = teacher, fast, record
+        self.temperature, self.kappa = student_setup
+        self.follow_teacher = follow_teacher
+        self.ctx = map_context(patrol_map, num_robots)
+        self.memory = VisitMemory(patrol_map.num_patrol)
+
+    def decide(self, obs, buffer):
+        self.memory.update(obs.last_visit)
+        inp = decision_inputs(self.ctx, "history", self.num_robots,
+                              [observation_decision(obs, self.robot_id, buffer, self.memory)])
+        prior = idleness_prior(self.ctx, inp.own, np.asarray(obs.idleness)[None], self.kappa,
+                               self.ctx.time_scale)[0]
+        p_teacher = self.teacher.probabilities(obs, buffer)
+        self.record.add(inp, prior, p_teacher)
+        if self.follow_teacher:
+            probs = p_teacher
+        else:
+            h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
+            z = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
+                                 self.ctx.nbr_idx, self.ctx.nbr_mask, True)[0].astype(np.float64)
+            z = z / self.temperature + prior
+            probs = np.exp(z - z.max())
+            probs /= probs.sum()
+        node = obs.robot_node[self.robot_id]
+        k = len(self.map.neighbours[node])
+        cum = np.cumsum(probs[:k])
+        slot = int(np.searchsorted(cum, self.rng.random() * cum[-1], side="right"))
+        return self.map.neighbours[node][min(slot, k - 1)]
+
+
+def collect(task: Task, data: Decisions, fast, setup, follow_teacher, seeds, steps):
+    for seed in seeds:
+        team = []
+        for r in range(task.robots):
+            teacher = make_policy("gat_mat", task.patrol_map, r, task.robots, seed, task.teacher)
+            rng = np.random.default_rng([seed, 77, r])
+            team.append(Recorder(task.patrol_map, r, task.robots, rng, teacher, fast, setup,
+                                 follow_teacher, data))
+        run_episode(Engine(task.patrol_map, task.robots, seed=seed, steps=steps), team)
+
+
+def divergence(net, inp, graph, prior, p_teacher, temperature):
+    """Mean KL(teacher || student) over a batch of one task's decisions."""
+    h = net.encode(inp.x, graph)
+    u = net.logits(h, inp, graph)  # masked at the map's non-neighbour slots
+    nbr = graph.nbr_idx[inp.own]
+    free = unclaimed_slots(nbr, graph.nbr_mask[inp.own], inp.buf_target, inp.buf_len)
+    z = (u / temperature + prior).masked_fill(~free, float("-inf"))
+    logp = torch.log_softmax(z, -1)
+    # KL(teacher || student): 0 where the student decides as the teacher does
+    terms = torch.where(p_teacher > 0, p_teacher * (torch.log(p_teacher.clamp_min(1e-30)) - logp),
+                        torch.zeros_like(logp))
+    return terms.sum(-1).mean()
+
+
+def parse_task(text: str) -> Task:
+    """MAP:N:MODEL:T (a teacher) or MAP:N (the universal model keeps its own decisions)."""
+    parts = text.split(":")
+    if len(parts) not in (2, 4):
+        raise CLIError(f"task '{text}': expected MAP:N:MODEL:T or MAP:N")
+    try:
+        robots = positive_int(parts[1])
+        temperature = positive_float(parts[3]) if len(parts) == 4 else None
+    except argparse.ArgumentTypeError as exc:
+        raise CLIError(f"task '{text}': {exc}") from None
+    m = load_map(parts[0])
+    check_team(m, robots)
+    if len(parts) == 2:
+        return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, True)
+    teacher = {"model": parts[2], "temperature": temperature,
+               "targets": "exclusive", "idleness_weight": 0.0}
+    check_policy("gat_mat", teacher)  # a missing or bad model file is refused here
+    return Task(f"{m.name}/{robots}", m, robots, teacher, False)
+
+
+def build_tasks(args) -> list[Task]:
+    tasks = [parse_task(t) for t in args.task] + [parse_task(k) for k in args.keep]
+    if not any(not t.anchor for t in tasks):
+        raise CLIError("give at least one --task with a teacher")
+    # the universal training's own distribution (docs/universal.md, "How it was trained")
+    dist = MapDistribution(11, 2, 8, families=TRAINING_FAMILIES, nodes_min=10, nodes_max=80,
+                           pool=16)
+    for k in range(args.anchors):
+        d = dist.draw(args.anchor_seed + k)
+        tasks.append(Task(f"{d.map.name}/{d.robots}", d.map, d.robots, {"model": UNIVERSAL}, True))
+    return tasks
+
+
+def distill(args) -> None:
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    start = time.time()
+    base_path = bundled_model_named(UNIVERSAL)
+    data = read_checkpoint(base_path)
+    net = net_from_checkpoint(data, base_path)
+    meta = data["meta"]
+    # the student decides as the universal model does by default
+    setup = (float(meta["temperature"]), float(meta["idleness_weight"]))
+    tasks = build_tasks(args)
+    taught = [t for t in tasks if not t.anchor]
+    anchors = [t for t in tasks if t.anchor]
+    store = {t.label: Decisions() for t in tasks}
+    graphs = {t.label: GraphTensors.from_context(map_context(t.patrol_map, t.robots)) for t in tasks}
+    opt = torch.optim.Adam(net.parameters(), lr=args.lr)
+    rng = np.random.default_rng(args.seed)
+    log = []
+    for rnd in range(args.rounds):
+        fast = NumpyGatMat.from_net(net)
+        for i, t in enumerate(tasks):
+            if t.anchor and rnd > 0:  # an anchor's behaviour is its teacher's in every round
+                continue
+            n = args.anchor_episodes if t.anchor else args.episodes
+            seeds = [700000 + 1000 * rnd + 37 * i + k for k in range(n)]
+            collect(t, store[t.label], fast, setup, follow_teacher=(rnd == 0 or t.anchor),
+                    seeds=seeds, steps=args.steps)
+        tensors = {k: v.tensors() for k, v in store.items()}
+        net.train()
+        per_step = min(args.anchors_per_step, len(anchors))
+        for step in range(args.updates):
+            opt.zero_grad()
+            chosen = taught + ([anchors[j] for j in rng.choice(len(anchors), per_step, replace=False)]
+                               if per_step else [])
+            total, kl_taught, kl_anchor = 0.0, 0.0, 0.0
+            for t in chosen:
+                inp, prior, pt = tensors[t.label]
+                idx = torch.from_numpy(rng.integers(0, len(pt), args.batch))
+                kl = divergence(net, inp.index(idx), graphs[t.label], prior[idx], pt[idx], setup[0])
+                weight = args.anchor_weight / per_step if t.anchor else 1.0
+                total = total + weight * kl
+                if t.anchor:
+                    kl_anchor += kl.item() / per_step
+                else:
+                    kl_taught += kl.item()
+            total.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+            opt.step()
+            if step % 50 == 0 or step == args.updates - 1:
+                row = {"round": rnd, "step": step, "task_kl": round(kl_taught, 4),
+                       "anchor_kl": round(kl_anchor, 4), "wall_s": round(time.time() - start, 1),
+                       "decisions": {t.label: len(store[t.label].rows) for t in taught},
+                       "anchor_decisions": sum(len(store[t.label].rows) for t in anchors)}
+                log.append(row)
+                print(json.dumps(row), flush=True)
+        net.eval()
+    meta = dict(meta)
+    meta["distilled"] = {"argv": sys.argv[1:], "wall_s": round(time.time() - start, 1),
+                         "log": log}
+    save_checkpoint(args.out, net, meta)
+    print(f"wrote {args.out} ({time.time() - start:.0f} s)")
+
+
+def main() -> int:
+    ap = Parser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--task", action="append", default=[], required=True,
+                    help="MAP:N:MODEL:T, a teacher (gat_mat model name or file) at temperature "
+                         "T under the exclusive rule; repeatable")
+    ap.add_argument("--keep", action="append", default=[],
+                    help="MAP:N where the universal model is its own teacher; repeatable")
+    ap.add_argument("--anchors", type=nonnegative_int, default=24,
+                    help="draws of the universal training's distribution it keeps")
+    ap.add_argument("--anchor-seed", type=nonnegative_int, default=500000,
+                    help="draw index of the first anchor")
+    ap.add_argument("--rounds", type=positive_int, default=3, help="DAgger rounds")
+    ap.add_argument("--episodes", type=positive_int, default=8, help="per task and round")
+    ap.add_argument("--anchor-episodes", type=positive_int, default=1, help="per anchor")
+    ap.add_argument("--steps", type=positive_int, default=3000, help="episode length T")
+    ap.add_argument("--updates", type=positive_int, default=300, help="optimiser steps per round")
+    ap.add_argument("--batch", type=positive_int, default=128, help="decisions per task and step")
+    ap.add_argument("--anchor-weight", type=positive_float, default=2.0,
+                    help="the anchors' weight in the loss (each task's is 1)")
+    ap.add_argument("--anchors-per-step", type=nonnegative_int, default=3)
+    ap.add_argument("--lr", type=positive_float, default=1e-4)
+    ap.add_argument("--seed", type=nonnegative_int, default=0)
+    ap.add_argument("--threads", type=positive_int, default=1,
+                    help="torch threads (more than the free cores slows it several times)")
+    ap.add_argument("--out", required=True, help="model file (.pt) to write")
+    args = ap.parse_args()
+    return run_reporting(lambda: distill(args), ap.prog)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

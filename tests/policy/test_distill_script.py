@@ -1,0 +1,108 @@
+"""experiments/universal/distill.py: the divergence it minimises is 0 where the student is its
+teacher and falls when it learns another one; its episodes follow the teacher's law; bad tasks
+are refused in one line."""
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from patrol_policy.checkpoint import net_from_checkpoint, read_checkpoint
+from patrol_policy.fast_forward import NumpyGatMat
+from patrol_policy.features import map_context
+from patrol_policy.network import GraphTensors
+from patrol_policy.plugin import bundled_model_named
+
+SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "universal" / "distill.py"
+
+
+def _module():
+    spec = importlib.util.spec_from_file_location("distill", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["distill"] = module  # its dataclass resolves its annotations through it
+    spec.loader.exec_module(module)
+    return module
+
+
+def _student():
+    data = read_checkpoint(bundled_model_named("universal"))
+    meta = data["meta"]
+    return net_from_checkpoint(data), (float(meta["temperature"]), float(meta["idleness_weight"]))
+
+
+def _decisions(dm, task, net, setup, steps=300):
+    data = dm.Decisions()
+    dm.collect(task, data, NumpyGatMat.from_net(net), setup, follow_teacher=True, seeds=[5],
+               steps=steps)
+    return data
+
+
+def test_the_universal_model_as_its_own_teacher_has_divergence_zero():
+    dm = _module()
+    net, setup = _student()
+    task = dm.parse_task("irregular:4")  # four robots: buffers that claim neighbours
+    assert task.anchor and task.teacher == {"model": "universal"}
+    data = _decisions(dm, task, net, setup)
+    inp, prior, teacher = data.tensors()
+    graph = GraphTensors.from_context(map_context(task.patrol_map, task.robots))
+    with torch.no_grad():
+        kl = dm.divergence(net, inp, graph, prior, teacher, setup[0]).item()
+    # the student's law is the plugin's (temperature, prior, exclusive rule) to float rounding
+    assert abs(kl) < 1e-4
+    assert len(data.rows) > 20
+
+
+def test_learning_another_teacher_lowers_the_divergence():
+    dm = _module()
+    net, setup = _student()
+    task = dm.parse_task("strip:2:strip_n2_trained:0.7")
+    assert not task.anchor and task.teacher["targets"] == "exclusive"
+    inp, prior, teacher = _decisions(dm, task, net, setup).tensors()
+    graph = GraphTensors.from_context(map_context(task.patrol_map, task.robots))
+    with torch.no_grad():
+        before = dm.divergence(net, inp, graph, prior, teacher, setup[0]).item()
+    assert before > 0.05  # two different models: their laws differ
+    torch.manual_seed(0)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    for _ in range(30):
+        opt.zero_grad()
+        dm.divergence(net, inp, graph, prior, teacher, setup[0]).backward()
+        opt.step()
+    with torch.no_grad():
+        after = dm.divergence(net, inp, graph, prior, teacher, setup[0]).item()
+    assert after < 0.5 * before
+
+
+def test_recorded_teacher_laws_are_distributions_over_free_neighbours():
+    dm = _module()
+    net, setup = _student()
+    task = dm.parse_task("grid:3:grid_n3:0.6")
+    data = _decisions(dm, task, net, setup, steps=200)
+    ctx = map_context(task.patrol_map, task.robots)
+    for x, own, buf_target, _, buf_len, prior, p_teacher in data.rows:
+        assert p_teacher.sum() == pytest.approx(1.0)
+        real = ctx.nbr_mask[own]
+        assert np.all(p_teacher[~real] == 0) and np.all(prior[~real] == 0)
+        claimed = np.isin(ctx.nbr_idx[own], buf_target[:buf_len]) & real
+        if (real & ~claimed).any():  # the exclusive rule: no mass where another robot heads
+            assert np.all(p_teacher[claimed] == 0)
+
+
+@pytest.mark.parametrize("task, message", [
+    ("grid:x:grid_n3:0.6", "task 'grid:x:grid_n3:0.6': expected a positive integer"),
+    ("grid:3:grid_n3", "expected MAP:N:MODEL:T or MAP:N"),
+    ("grid:3:grid_n3:0", "task 'grid:3:grid_n3:0':"),
+    ("grid:3:nomodel:0.5", "no bundled model named 'nomodel'"),
+])
+def test_bad_tasks_are_refused_in_one_line(task, message, tmp_path):
+    out = tmp_path / "m.pt"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--task", task, "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr
+    assert not out.exists()
