@@ -94,14 +94,14 @@ class Recorder(Policy):
                  follow_teacher, record):
         super().__init__(patrol_map, robot_id, num_robots, rng)
         self.teacher, self.fast, self.record = teacher, fast, record
-        self.temperature, self.kappa = student_setup
+        self.temperature, self.kappa, self.feature_set = student_setup
         self.follow_teacher = follow_teacher
         self.ctx = map_context(patrol_map, num_robots)
         self.memory = VisitMemory(patrol_map.num_patrol)
 
     def decide(self, obs, buffer):
         self.memory.update(obs.last_visit)
-        inp = decision_inputs(self.ctx, "history", self.num_robots,
+        inp = decision_inputs(self.ctx, self.feature_set, self.num_robots,
                               [observation_decision(obs, self.robot_id, buffer, self.memory)])
         prior = idleness_prior(self.ctx, inp.own, np.asarray(obs.idleness)[None], self.kappa,
                                self.ctx.time_scale)[0]
@@ -190,7 +190,7 @@ def distill(args) -> None:
     net = net_from_checkpoint(data, base_path)
     meta = data["meta"]
     # the student decides as the universal model does by default
-    setup = (float(meta["temperature"]), float(meta["idleness_weight"]))
+    setup = (float(meta["temperature"]), float(meta["idleness_weight"]), net.cfg.feature_set)
     tasks = build_tasks(args)
     taught = [t for t in tasks if not t.anchor]
     anchors = [t for t in tasks if t.anchor]

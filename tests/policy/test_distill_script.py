@@ -31,7 +31,8 @@ def _module():
 def _student():
     data = read_checkpoint(bundled_model_named("universal"))
     meta = data["meta"]
-    return net_from_checkpoint(data), (float(meta["temperature"]), float(meta["idleness_weight"]))
+    net = net_from_checkpoint(data)
+    return net, (float(meta["temperature"]), float(meta["idleness_weight"]), net.cfg.feature_set)
 
 
 def _decisions(dm, task, net, setup, steps=300):
