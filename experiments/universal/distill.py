@@ -47,10 +47,10 @@ from patrol_policy.commands import positive_float
 from patrol_policy.checkpoint import net_from_checkpoint, read_checkpoint, save_checkpoint
 from patrol_policy.distribution import MapDistribution
 from patrol_policy.fast_forward import NumpyGatMat
-from patrol_policy.features import (VisitMemory, decision_inputs, idleness_prior,
-                                    map_context, observation_decision)
+from patrol_policy.features import (decision_inputs, idleness_prior, map_context,
+                                    observation_decision)
 from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
-from patrol_policy.plugin import bundled_model_named
+from patrol_policy.plugin import bundled_model_named, sample_neighbour
 
 UNIVERSAL = "universal"
 TRAINING_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
@@ -86,50 +86,40 @@ class Decisions:
 
 class Recorder(Policy):
     """One robot: records the student's inputs and the teacher's law at each decision, and
-    moves by the teacher's or the student's law."""
+    moves by the teacher's or the student's law. Both are gat_mat policies; the student is the
+    universal model with the weights being trained (`fast`), so its law is the plugin's."""
 
     name = "distill_recorder"
 
-    def __init__(self, patrol_map, robot_id, num_robots, rng, teacher, fast, student_setup,
-                 follow_teacher, record):
+    def __init__(self, patrol_map, robot_id, num_robots, rng, teacher, student, follow_teacher,
+                 record):
         super().__init__(patrol_map, robot_id, num_robots, rng)
-        self.teacher, self.fast, self.record = teacher, fast, record
-        self.temperature, self.kappa, self.feature_set = student_setup
+        self.teacher, self.student, self.record = teacher, student, record
         self.follow_teacher = follow_teacher
-        self.ctx = map_context(patrol_map, num_robots)
-        self.memory = VisitMemory(patrol_map.num_patrol)
 
     def decide(self, obs, buffer):
-        self.memory.update(obs.last_visit)
-        inp = decision_inputs(self.ctx, self.feature_set, self.num_robots,
-                              [observation_decision(obs, self.robot_id, buffer, self.memory)])
-        prior = idleness_prior(self.ctx, inp.own, np.asarray(obs.idleness)[None], self.kappa,
-                               self.ctx.time_scale)[0]
+        s = self.student
+        s.memory.update(obs.last_visit)  # idempotent: its probabilities() adds nothing more
+        inp = decision_inputs(s.ctx, s.feature_set, self.num_robots,
+                              [observation_decision(obs, self.robot_id, buffer, s.memory)])
+        prior = idleness_prior(s.ctx, inp.own, np.asarray(obs.idleness)[None], s.idleness_weight,
+                               s.ctx.time_scale)[0]
         p_teacher = self.teacher.probabilities(obs, buffer)
         self.record.add(inp, prior, p_teacher)
-        if self.follow_teacher:
-            probs = p_teacher
-        else:
-            h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
-            z = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
-                                 self.ctx.nbr_idx, self.ctx.nbr_mask, True)[0].astype(np.float64)
-            z = z / self.temperature + prior
-            probs = np.exp(z - z.max())
-            probs /= probs.sum()
-        node = obs.robot_node[self.robot_id]
-        k = len(self.map.neighbours[node])
-        cum = np.cumsum(probs[:k])
-        slot = int(np.searchsorted(cum, self.rng.random() * cum[-1], side="right"))
-        return self.map.neighbours[node][min(slot, k - 1)]
+        probs = p_teacher if self.follow_teacher else s.probabilities(obs, buffer)
+        return sample_neighbour(self.map, obs.robot_node[self.robot_id], probs, self.rng)
 
 
-def collect(task: Task, data: Decisions, fast, setup, follow_teacher, seeds, steps):
+def collect(task: Task, data: Decisions, fast, follow_teacher, seeds, steps):
     for seed in seeds:
         team = []
         for r in range(task.robots):
             teacher = make_policy("gat_mat", task.patrol_map, r, task.robots, seed, task.teacher)
+            student = make_policy("gat_mat", task.patrol_map, r, task.robots, seed,
+                                  {"model": UNIVERSAL})
+            student.fast = fast  # this instance only: the model cache keeps the bundled weights
             rng = np.random.default_rng([seed, 77, r])
-            team.append(Recorder(task.patrol_map, r, task.robots, rng, teacher, fast, setup,
+            team.append(Recorder(task.patrol_map, r, task.robots, rng, teacher, student,
                                  follow_teacher, data))
         run_episode(Engine(task.patrol_map, task.robots, seed=seed, steps=steps), team)
 
@@ -148,19 +138,21 @@ def divergence(net, inp, graph, prior, p_teacher, temperature):
     return terms.sum(-1).mean()
 
 
-def parse_task(text: str) -> Task:
-    """MAP:N:MODEL:T (a teacher) or MAP:N (the universal model keeps its own decisions)."""
+def parse_task(text: str, taught: bool) -> Task:
+    """A --task, MAP:N:MODEL:T (a teacher at temperature T), or a --keep, MAP:N (the universal
+    model keeps its own decisions there)."""
     parts = text.split(":")
-    if len(parts) not in (2, 4):
-        raise CLIError(f"task '{text}': expected MAP:N:MODEL:T or MAP:N")
+    if len(parts) != (4 if taught else 2):
+        raise CLIError(f"{'task' if taught else 'kept map'} '{text}': expected "
+                       f"{'MAP:N:MODEL:T' if taught else 'MAP:N'}")
     try:
         robots = positive_int(parts[1])
-        temperature = positive_float(parts[3]) if len(parts) == 4 else None
+        temperature = positive_float(parts[3]) if taught else None
     except argparse.ArgumentTypeError as exc:
         raise CLIError(f"task '{text}': {exc}") from None
     m = load_map(parts[0])
     check_team(m, robots)
-    if len(parts) == 2:
+    if not taught:
         return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, True)
     teacher = {"model": parts[2], "temperature": temperature,
                "targets": "exclusive", "idleness_weight": 0.0}
@@ -169,9 +161,7 @@ def parse_task(text: str) -> Task:
 
 
 def build_tasks(args) -> list[Task]:
-    tasks = [parse_task(t) for t in args.task] + [parse_task(k) for k in args.keep]
-    if not any(not t.anchor for t in tasks):
-        raise CLIError("give at least one --task with a teacher")
+    tasks = [parse_task(t, True) for t in args.task] + [parse_task(k, False) for k in args.keep]
     # the universal training's own distribution (docs/universal.md, "How it was trained")
     dist = MapDistribution(11, 2, 8, families=TRAINING_FAMILIES, nodes_min=10, nodes_max=80,
                            pool=16)
@@ -189,8 +179,7 @@ def distill(args) -> None:
     data = read_checkpoint(base_path)
     net = net_from_checkpoint(data, base_path)
     meta = data["meta"]
-    # the student decides as the universal model does by default
-    setup = (float(meta["temperature"]), float(meta["idleness_weight"]), net.cfg.feature_set)
+    temperature = float(meta["temperature"])  # the student's: the universal model's default
     tasks = build_tasks(args)
     taught = [t for t in tasks if not t.anchor]
     anchors = [t for t in tasks if t.anchor]
@@ -206,7 +195,7 @@ def distill(args) -> None:
                 continue
             n = args.anchor_episodes if t.anchor else args.episodes
             seeds = [700000 + 1000 * rnd + 37 * i + k for k in range(n)]
-            collect(t, store[t.label], fast, setup, follow_teacher=(rnd == 0 or t.anchor),
+            collect(t, store[t.label], fast, follow_teacher=(rnd == 0 or t.anchor),
                     seeds=seeds, steps=args.steps)
         tensors = {k: v.tensors() for k, v in store.items()}
         net.train()
@@ -219,7 +208,7 @@ def distill(args) -> None:
             for t in chosen:
                 inp, prior, pt = tensors[t.label]
                 idx = torch.from_numpy(rng.integers(0, len(pt), args.batch))
-                kl = divergence(net, inp.index(idx), graphs[t.label], prior[idx], pt[idx], setup[0])
+                kl = divergence(net, inp.index(idx), graphs[t.label], prior[idx], pt[idx], temperature)
                 weight = args.anchor_weight / per_step if t.anchor else 1.0
                 total = total + weight * kl
                 if t.anchor:

@@ -29,29 +29,27 @@ def _module():
 
 
 def _student():
+    """The universal network and its default temperature."""
     data = read_checkpoint(bundled_model_named("universal"))
-    meta = data["meta"]
-    net = net_from_checkpoint(data)
-    return net, (float(meta["temperature"]), float(meta["idleness_weight"]), net.cfg.feature_set)
+    return net_from_checkpoint(data), float(data["meta"]["temperature"])
 
 
-def _decisions(dm, task, net, setup, steps=300):
+def _decisions(dm, task, net, steps=300):
     data = dm.Decisions()
-    dm.collect(task, data, NumpyGatMat.from_net(net), setup, follow_teacher=True, seeds=[5],
-               steps=steps)
+    dm.collect(task, data, NumpyGatMat.from_net(net), follow_teacher=True, seeds=[5], steps=steps)
     return data
 
 
 def test_the_universal_model_as_its_own_teacher_has_divergence_zero():
     dm = _module()
-    net, setup = _student()
-    task = dm.parse_task("irregular:4")  # four robots: buffers that claim neighbours
+    net, temperature = _student()
+    task = dm.parse_task("irregular:4", False)  # four robots: buffers that claim neighbours
     assert task.anchor and task.teacher == {"model": "universal"}
-    data = _decisions(dm, task, net, setup)
+    data = _decisions(dm, task, net)
     inp, prior, teacher = data.tensors()
     graph = GraphTensors.from_context(map_context(task.patrol_map, task.robots))
     with torch.no_grad():
-        kl = dm.divergence(net, inp, graph, prior, teacher, setup[0]).item()
+        kl = dm.divergence(net, inp, graph, prior, teacher, temperature).item()
     # the student's law is the plugin's (temperature, prior, exclusive rule) to float rounding
     assert abs(kl) < 1e-4
     assert len(data.rows) > 20
@@ -59,30 +57,30 @@ def test_the_universal_model_as_its_own_teacher_has_divergence_zero():
 
 def test_learning_another_teacher_lowers_the_divergence():
     dm = _module()
-    net, setup = _student()
-    task = dm.parse_task("strip:2:strip_n2_trained:0.7")
+    net, temperature = _student()
+    task = dm.parse_task("strip:2:strip_n2_trained:0.7", True)
     assert not task.anchor and task.teacher["targets"] == "exclusive"
-    inp, prior, teacher = _decisions(dm, task, net, setup).tensors()
+    inp, prior, teacher = _decisions(dm, task, net).tensors()
     graph = GraphTensors.from_context(map_context(task.patrol_map, task.robots))
     with torch.no_grad():
-        before = dm.divergence(net, inp, graph, prior, teacher, setup[0]).item()
+        before = dm.divergence(net, inp, graph, prior, teacher, temperature).item()
     assert before > 0.05  # two different models: their laws differ
     torch.manual_seed(0)
     opt = torch.optim.Adam(net.parameters(), lr=1e-3)
     for _ in range(30):
         opt.zero_grad()
-        dm.divergence(net, inp, graph, prior, teacher, setup[0]).backward()
+        dm.divergence(net, inp, graph, prior, teacher, temperature).backward()
         opt.step()
     with torch.no_grad():
-        after = dm.divergence(net, inp, graph, prior, teacher, setup[0]).item()
+        after = dm.divergence(net, inp, graph, prior, teacher, temperature).item()
     assert after < 0.5 * before
 
 
 def test_recorded_teacher_laws_are_distributions_over_free_neighbours():
     dm = _module()
-    net, setup = _student()
-    task = dm.parse_task("grid:3:grid_n3:0.6")
-    data = _decisions(dm, task, net, setup, steps=200)
+    net, temperature = _student()
+    task = dm.parse_task("grid:3:grid_n3:0.6", True)
+    data = _decisions(dm, task, net, steps=200)
     ctx = map_context(task.patrol_map, task.robots)
     for x, own, buf_target, _, buf_len, prior, p_teacher in data.rows:
         assert p_teacher.sum() == pytest.approx(1.0)
@@ -95,7 +93,7 @@ def test_recorded_teacher_laws_are_distributions_over_free_neighbours():
 
 @pytest.mark.parametrize("task, message", [
     ("grid:x:grid_n3:0.6", "task 'grid:x:grid_n3:0.6': expected a positive integer"),
-    ("grid:3:grid_n3", "expected MAP:N:MODEL:T or MAP:N"),
+    ("grid:3:grid_n3", "task 'grid:3:grid_n3': expected MAP:N:MODEL:T"),
     ("grid:3:grid_n3:0", "task 'grid:3:grid_n3:0':"),
     ("grid:3:nomodel:0.5", "no bundled model named 'nomodel'"),
 ])

@@ -385,9 +385,14 @@ class GatMatPolicy(Policy):
         return e / e.sum()
 
     def decide(self, obs, buffer):
-        node = obs.robot_node[self.robot_id]
-        probs = self.probabilities(obs, buffer)
-        k = len(self.map.neighbours[node])
-        cum = np.cumsum(probs[:k])  # softmax in float64 subtracts the max: finite, sums to ~1
-        slot = int(np.searchsorted(cum, self.rng.random() * cum[-1], side="right"))
-        return self.map.neighbours[node][min(slot, k - 1)]
+        return sample_neighbour(self.map, obs.robot_node[self.robot_id],
+                                self.probabilities(obs, buffer), self.rng)
+
+
+def sample_neighbour(patrol_map, node: int, probs: np.ndarray, rng: np.random.Generator) -> int:
+    """The neighbour of `node` drawn from `probs`, a law over its neighbour slots (as
+    `GatMatPolicy.probabilities` gives it), with one draw of `rng`."""
+    k = len(patrol_map.neighbours[node])
+    cum = np.cumsum(probs[:k])  # softmax in float64 subtracts the max: finite, sums to ~1
+    slot = int(np.searchsorted(cum, rng.random() * cum[-1], side="right"))
+    return patrol_map.neighbours[node][min(slot, k - 1)]
