@@ -9,6 +9,9 @@ supervision instead (policy distillation), while it keeps its own decisions else
   exclusive target rule (the universal model's rule, so that teacher and student mask the same
   neighbours), or the bundled universal model itself (an *anchor*: the student is taught to
   keep what it does there);
+- a kept map (`--keep`) is an anchor drawn like the others, or, with `--keep-weight W`, a task
+  of its own in every optimiser step with weight W, collected in every round like a taught
+  task (so the student's own drift there is labelled too);
 - the student decides as the universal model does by default (its temperature, its idleness
   prior κ · I / R, exclusive targets), and the loss is KL(teacher ‖ student) between their
   action distributions, over the decisions of the collected episodes;
@@ -62,7 +65,8 @@ class Task:
     patrol_map: object
     robots: int
     teacher: dict  # gat_mat parameters of the teacher
-    anchor: bool
+    anchor: bool  # drawn among the anchors, collected once, following its teacher
+    weight: float = 1.0  # in the loss, when it is in every step (not an anchor)
 
 
 class Decisions:
@@ -138,9 +142,10 @@ def divergence(net, inp, graph, prior, p_teacher, temperature):
     return terms.sum(-1).mean()
 
 
-def parse_task(text: str, taught: bool) -> Task:
+def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Task:
     """A --task, MAP:N:MODEL:T (a teacher at temperature T), or a --keep, MAP:N (the universal
-    model keeps its own decisions there)."""
+    model keeps its own decisions there: an anchor, or with a keep_weight a task of that
+    weight)."""
     parts = text.split(":")
     if len(parts) != (4 if taught else 2):
         raise CLIError(f"{'task' if taught else 'kept map'} '{text}': expected "
@@ -153,7 +158,9 @@ def parse_task(text: str, taught: bool) -> Task:
     m = load_map(parts[0])
     check_team(m, robots)
     if not taught:
-        return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, True)
+        held = keep_weight is not None
+        return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, not held,
+                    keep_weight if held else 1.0)
     teacher = {"model": parts[2], "temperature": temperature,
                "targets": "exclusive", "idleness_weight": 0.0}
     check_policy("gat_mat", teacher)  # a missing or bad model file is refused here
@@ -161,7 +168,8 @@ def parse_task(text: str, taught: bool) -> Task:
 
 
 def build_tasks(args) -> list[Task]:
-    tasks = [parse_task(t, True) for t in args.task] + [parse_task(k, False) for k in args.keep]
+    tasks = ([parse_task(t, True) for t in args.task]
+             + [parse_task(k, False, args.keep_weight) for k in args.keep])
     # the universal training's own distribution (docs/universal.md, "How it was trained")
     dist = MapDistribution(11, 2, 8, families=TRAINING_FAMILIES, nodes_min=10, nodes_max=80,
                            pool=16)
@@ -204,15 +212,17 @@ def distill(args) -> None:
             opt.zero_grad()
             chosen = taught + ([anchors[j] for j in rng.choice(len(anchors), per_step, replace=False)]
                                if per_step else [])
-            total, kl_taught, kl_anchor = 0.0, 0.0, 0.0
+            total, kl_taught, kl_kept, kl_anchor = 0.0, 0.0, 0.0, 0.0
             for t in chosen:
                 inp, prior, pt = tensors[t.label]
                 idx = torch.from_numpy(rng.integers(0, len(pt), args.batch))
                 kl = divergence(net, inp.index(idx), graphs[t.label], prior[idx], pt[idx], temperature)
-                weight = args.anchor_weight / per_step if t.anchor else 1.0
+                weight = args.anchor_weight / per_step if t.anchor else t.weight
                 total = total + weight * kl
                 if t.anchor:
                     kl_anchor += kl.item() / per_step
+                elif t.teacher["model"] == UNIVERSAL:
+                    kl_kept += kl.item()
                 else:
                     kl_taught += kl.item()
             total.backward()
@@ -220,7 +230,7 @@ def distill(args) -> None:
             opt.step()
             if step % 50 == 0 or step == args.updates - 1:
                 row = {"round": rnd, "step": step, "task_kl": round(kl_taught, 4),
-                       "anchor_kl": round(kl_anchor, 4), "wall_s": round(time.time() - start, 1),
+                       "kept_kl": round(kl_kept, 4), "anchor_kl": round(kl_anchor, 4), "wall_s": round(time.time() - start, 1),
                        "decisions": {t.label: len(store[t.label].rows) for t in taught},
                        "anchor_decisions": sum(len(store[t.label].rows) for t in anchors)}
                 log.append(row)
@@ -240,6 +250,8 @@ def main() -> int:
                          "T under the exclusive rule; repeatable")
     ap.add_argument("--keep", action="append", default=[],
                     help="MAP:N where the universal model is its own teacher; repeatable")
+    ap.add_argument("--keep-weight", type=positive_float, default=None,
+                    help="each --keep in every step with this weight (default: among the anchors)")
     ap.add_argument("--anchors", type=nonnegative_int, default=24,
                     help="draws of the universal training's distribution it keeps")
     ap.add_argument("--anchor-seed", type=nonnegative_int, default=500000,

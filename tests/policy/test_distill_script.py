@@ -105,3 +105,24 @@ def test_bad_tasks_are_refused_in_one_line(task, message, tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in proc.stderr
     assert not out.exists()
+
+
+def test_a_kept_map_with_a_weight_is_in_every_step_and_every_round(tmp_path):
+    dm = _module()
+    held = dm.parse_task("strip:2", False, 3.0)
+    assert not held.anchor and held.weight == 3.0 and held.teacher == {"model": "universal"}
+    assert dm.parse_task("strip:2", False).anchor  # without a weight: one of the anchors
+    out = tmp_path / "m.pt"
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--task", "grid:3:grid_n3:0.6", "--keep", "strip:2",
+         "--keep-weight", "3", "--anchors", "0", "--rounds", "2", "--episodes", "1",
+         "--steps", "150", "--updates", "2", "--batch", "16", "--out", str(out)],
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    log = read_checkpoint(out)["meta"]["distilled"]["log"]
+    first, last = log[0], log[-1]
+    # its episodes are collected in both rounds, as a taught task's are
+    assert 0 < first["decisions"]["strip/2 (kept)"] < last["decisions"]["strip/2 (kept)"]
+    # before any step the student is the bundled model, its own teacher there
+    assert first["kept_kl"] < 1e-4 and first["task_kl"] > 0.01
+    assert first["anchor_kl"] == 0
