@@ -50,6 +50,7 @@ from patrol_policy.commands import positive_float
 from patrol_policy.checkpoint import net_from_checkpoint, read_checkpoint, save_checkpoint
 from patrol_policy.distribution import MapDistribution
 from patrol_policy.fast_forward import NumpyGatMat
+from patrol_policy.inference_model import weights_digest
 from patrol_policy.features import (decision_inputs, idleness_prior, map_context,
                                     observation_decision)
 from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
@@ -186,6 +187,7 @@ def distill(args) -> None:
     base_path = bundled_model_named(UNIVERSAL)
     data = read_checkpoint(base_path)
     net = net_from_checkpoint(data, base_path)
+    start_digest = weights_digest({k: v.numpy() for k, v in data["weights"].items()})
     meta = data["meta"]
     temperature = float(meta["temperature"])  # the student's: the universal model's default
     tasks = build_tasks(args)
@@ -237,8 +239,9 @@ def distill(args) -> None:
                 print(json.dumps(row), flush=True)
         net.eval()
     meta = dict(meta)
+    # the weights it started from, so a file derived from those (strip_n2) can be traced to them
     meta["distilled"] = {"argv": sys.argv[1:], "wall_s": round(time.time() - start, 1),
-                         "log": log}
+                         "from_weights_sha256": start_digest, "log": log}
     save_checkpoint(args.out, net, meta)
     print(f"wrote {args.out} ({time.time() - start:.0f} s)")
 

@@ -123,6 +123,38 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     assert read_checkpoint(out)["meta"] == meta  # left as it was
 
 
+def test_a_swept_idleness_weight_runs_as_asked_and_the_file_keeps_the_chosen_one(tmp_path):
+    """`--idleness-weights`: every (κ, temperature) is gat_mat at that κ on the same seeds, and
+    the written model runs at the chosen κ; κ = 0 at T = 8 (near-uniform) and a huge κ
+    (greedy-like) are far apart in AGI, so a tight budget must pick the greedy-like one."""
+    strip = load_map("strip")
+    c = calibrate(strip, 2, "universal", temperatures=(8.0,), runs=2, steps=400, seed=7,
+                  idleness_weights=(0.0, 1000.0), budget=1.02)
+    assert [k.idleness_weight for k in c.candidates] == [0.0, 1000.0]
+    for k in c.candidates:
+        spec = resolve_policies([f"gat_mat:model=universal,temperature=8,"
+                                 f"idleness_weight={k.idleness_weight:g}"])[0]
+        runs = [run_one(strip, 2, spec, 7 + s, 400).metrics for s in range(2)]
+        assert k.agi == pytest.approx(sum(r.agi for r in runs) / 2)
+    uniform, greedy_like = c.candidates
+    assert greedy_like.agi < 0.8 * uniform.agi and greedy_like.within_budget
+    assert c.chosen is greedy_like
+    assert "| idleness weight |" in calibration_markdown(c)
+    out = tmp_path / "k.pt"
+    proc = subprocess.run([PATROL, "calibrate", "--map", "strip", "--robots", "2", "--model",
+                           "universal", "--temperature", "8", "--idleness-weights", "0,1000",
+                           "--budget", "1.02", "--runs", "2", "--steps", "400", "--seed", "7",
+                           "--out", str(out), "--no-progress"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    meta = read_checkpoint(out)["meta"]
+    assert meta["idleness_weight"] == meta["calibration"]["idleness_weight"] == 1000.0
+    assert "idleness weight 1000" in proc.stdout
+    assert make_policy("gat_mat", strip, 0, 2, 0, {"model": str(out)}).idleness_weight == 1000.0
+    with pytest.raises(ValueError, match="idleness weights"):
+        calibrate(strip, 2, "universal", idleness_weights=(-1.0,), runs=1, steps=100)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--out", "x.yaml"], "--out must name a .pt or .npz file"),
     (["--out", "x.pt", "--budget", "0"], "--budget"),
@@ -133,6 +165,8 @@ def test_the_command_writes_a_model_that_runs_at_the_chosen_temperature(tmp_path
     (["--out", "x.pt", "--temperature", "0,1"], "temperatures must be positive"),
     (["--out", "x.pt", "--temperature", "1,,2"], "item 2 of '1,,2' is empty"),
     (["--out", "x.pt", "--temperature", "1,2,1"], "temperature 1 given twice"),
+    (["--out", "x.pt", "--idleness-weights", "16,-1"], "idleness weights must be numbers >= 0"),
+    (["--out", "x.pt", "--idleness-weights", "16,16"], "idleness weight 16 given twice"),
     # checked before the model is loaded and its note printed
     (["--out", "x.pt", "--baseline", "nosuch"], "unknown policy 'nosuch'"),
     (["--out", "x.pt", "--seed", "-1"], "--seed: must be at least 0"),

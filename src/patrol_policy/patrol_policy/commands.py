@@ -28,19 +28,31 @@ SOFTMAX_SWEEP = (0.02, 0.05, 0.1, 0.2, 0.5, 1.0)
 FIELD_STRATEGIES = ("cyclic", "cr", "hcr", "hpcc", "msp", "gbs", "sebs", "dtag", "markov")
 
 
-def temperature_list(text: str) -> list[float]:
-    """Comma-separated positive temperatures; an empty item or one given twice is refused (each
-    would otherwise be dropped without a word)."""
+def _distinct_numbers(text: str, ok, what: str, one: str) -> list[float]:
+    """Comma-separated finite numbers for which `ok` holds; an empty item or one given twice is
+    refused (each would otherwise be dropped without a word)."""
     try:
         vals = [float(x) for x in comma_items(text)]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got '{text}'") from None
-    if not vals or any(not v > 0 or v != v or v == float("inf") for v in vals):
-        raise argparse.ArgumentTypeError(f"temperatures must be positive numbers, got '{text}'")
+    if not vals or any(not ok(v) or v != v or v == float("inf") for v in vals):
+        raise argparse.ArgumentTypeError(f"{what}, got '{text}'")
     repeated = next((v for i, v in enumerate(vals) if v in vals[:i]), None)
     if repeated is not None:
-        raise argparse.ArgumentTypeError(f"temperature {repeated:g} given twice in '{text}'")
+        raise argparse.ArgumentTypeError(f"{one} {repeated:g} given twice in '{text}'")
     return vals
+
+
+def temperature_list(text: str) -> list[float]:
+    """Comma-separated positive temperatures, each once."""
+    return _distinct_numbers(text, lambda v: v > 0, "temperatures must be positive numbers",
+                             "temperature")
+
+
+def idleness_weight_list(text: str) -> list[float]:
+    """Comma-separated idleness weights κ >= 0, each once."""
+    return _distinct_numbers(text, lambda v: v >= 0, "idleness weights must be numbers >= 0",
+                             "idleness weight")
 
 
 def _checked_float(ok, expected: str):
@@ -783,6 +795,9 @@ def calibrate_command(sub, name):
                    + ",".join(f"{t:g}" for t in cal.TEMPERATURES) + ")")
     p.add_argument("--targets", type=rule_list, default=None,
                    help="comma-separated target rules to try (default: the model's own)")
+    p.add_argument("--idleness-weights", type=idleness_weight_list, default=None,
+                   help="comma-separated idleness weights κ to try with every temperature "
+                   "(default: the model's own only)")
     p.add_argument("--budget", type=positive_float, default=cal.BUDGET,
                    help=f"the most AGI allowed, as a multiple of the baseline's (default "
                    f"{cal.BUDGET:g})")
@@ -829,21 +844,23 @@ def _run_calibrate(args):
         print(note, file=sys.stderr)
     rules = args.targets or [model_targets(meta, cfg, "")]
     temps = args.temperature  # distinct: temperature_list refuses a repeat
-    total = args.runs * (1 + len(temps) * len(rules))
+    weights = args.idleness_weights  # None: the model's own κ, which the file keeps
+    total = args.runs * (1 + len(temps) * len(rules) * len(weights or [None]))
     with tqdm(total=total, desc="calibrate", unit="run", disable=args.no_progress or None,
               file=sys.stderr, dynamic_ncols=True) as bar:
         result = calibrate(m, args.robots, str(source), temps, rules, args.budget,
                            args.baseline, args.runs, args.steps, args.seed,
-                           progress=lambda label, run: bar.update(1), jobs=args.jobs)
+                           progress=lambda label, run: bar.update(1), jobs=args.jobs,
+                           idleness_weights=weights)
     record = result.record()
     record["model"] = args.model or source.stem
-    # every candidate ran with the model's own idleness prior, which the written file keeps
-    record["idleness_weight"] = model_idleness_weight(meta, -1.0)
+    # the κ the chosen candidate ran at: the model's own unless swept
+    record["idleness_weight"] = model_idleness_weight(meta, result.chosen.idleness_weight)
     record["command"] = "patrol " + " ".join(shlex.quote(a) for a in args.argv)
     # the chosen temperature is this map and team's: a dense-team rule would override it
     calibrated = {k: v for k, v in meta.items() if k != "temperature_below"}
     calibrated.update(temperature=result.chosen.temperature, targets=result.chosen.targets,
-                      calibration=record)
+                      idleness_weight=record["idleness_weight"], calibration=record)
     _write_model(source, out, calibrated)
     print(f"map {m.name}, {args.robots} robots; model {record['model']}, idleness weight "
           f"{record['idleness_weight']:g}")
