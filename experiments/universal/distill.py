@@ -232,7 +232,8 @@ def distill(args) -> None:
             opt.step()
             if step % 50 == 0 or step == args.updates - 1:
                 row = {"round": rnd, "step": step, "task_kl": round(kl_taught, 4),
-                       "kept_kl": round(kl_kept, 4), "anchor_kl": round(kl_anchor, 4), "wall_s": round(time.time() - start, 1),
+                       "kept_kl": round(kl_kept, 4), "anchor_kl": round(kl_anchor, 4),
+                       "wall_s": round(time.time() - start, 1),
                        "decisions": {t.label: len(store[t.label].rows) for t in taught},
                        "anchor_decisions": sum(len(store[t.label].rows) for t in anchors)}
                 log.append(row)

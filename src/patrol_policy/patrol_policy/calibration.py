@@ -7,8 +7,8 @@ of the candidates whose mean AGI is at most `budget` x the baseline's, the one w
 H_G (the least predictable within that efficiency budget); when none is, the one with the
 lowest mean AGI (ties: the lower temperature, then the rule and weight listed first). The
 calibrated model file is the model with that temperature, rule (and κ) as its defaults and the
-whole table in
-`meta["calibration"]`, so `gat_mat:model=FILE` runs it without further parameters.
+whole table in `meta["calibration"]`, so `gat_mat:model=FILE` runs it without further
+parameters.
 """
 
 from __future__ import annotations
