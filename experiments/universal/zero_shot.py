@@ -46,7 +46,9 @@ AGI ratio (if none meets, the smallest worst-case ratio of all).
 
 `run --calibrate` (gat_mat only) first picks each case's temperature and target rule as
 `patrol calibrate` does with its defaults (its own seeds, never the run's; its runs and horizon
-with `--calibration-runs` / `--calibration-steps`) and records them in every line of that case.
+with `--calibration-runs` / `--calibration-steps`) and records them in every line of that case;
+with `--calibration-idleness-weights K1,K2,...` it picks the idleness weight κ too, as
+`patrol calibrate --idleness-weights` does, and records it with them.
 
 `--shard I/K` runs every K-th case from the I-th (0-based, 0 <= I < K), to split a set over
 processes (each shard its own --out; `cat` joins them); `--jobs J` spreads each case's runs over
@@ -78,7 +80,8 @@ from patrol_sim.generator import FAMILIES, generate_map
 from patrol_sim.maps import load_map, map_from_dict
 
 from patrol_policy import calibration
-from patrol_policy.commands import nonnegative_float, positive_float, rule_list, temperature_list
+from patrol_policy.commands import (idleness_weight_list, nonnegative_float, positive_float,
+                                    rule_list, temperature_list)
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "experiments"))  # the scripts' shared module
@@ -184,6 +187,9 @@ def run(args) -> int:
     spec = resolve_policies([args.policy])[0]
     if getattr(args, "calibrate", False) and spec.name != "gat_mat":
         raise CLIError("--calibrate is for gat_mat policies")
+    if (getattr(args, "calibration_idleness_weights", None) is not None
+            and not getattr(args, "calibrate", False)):
+        raise CLIError("--calibration-idleness-weights needs --calibrate")
     every = cases(args.set, args.reference)
     index, count = args.shard
     todo = every[index::count]
@@ -195,10 +201,14 @@ def run(args) -> int:
     for label, patrol_map, robots in todo:
         case_spec, chosen = spec, {}
         if getattr(args, "calibrate", False):  # `patrol calibrate`'s rule and defaults
+            weights = getattr(args, "calibration_idleness_weights", None)
             c = calibration.calibrate(patrol_map, robots, spec.params["model"],
                                       runs=args.calibration_runs,
-                                      steps=args.calibration_steps, jobs=args.jobs)
+                                      steps=args.calibration_steps, jobs=args.jobs,
+                                      idleness_weights=weights)
             chosen = {"temperature": c.chosen.temperature, "targets": c.chosen.targets}
+            if weights is not None:
+                chosen["idleness_weight"] = c.chosen.idleness_weight
             case_spec = calibration.gat_spec(spec.params["model"], **chosen)
         results = evaluate(patrol_map, robots, [case_spec], args.runs, args.steps, args.seed,
                            jobs=args.jobs)
@@ -455,6 +465,9 @@ def main(argv=None) -> int:
                    help=f"with --calibrate: runs per candidate (default {calibration.RUNS})")
     p.add_argument("--calibration-steps", type=positive_int, default=calibration.STEPS,
                    help=f"with --calibrate: their horizon T (default {calibration.STEPS})")
+    p.add_argument("--calibration-idleness-weights", type=idleness_weight_list, default=None,
+                   help="with --calibrate: idleness weights κ to try with every temperature "
+                        "(default: the model's own only)")
     p.add_argument("--shard", type=shard, default=(0, 1),
                    help="I/K: every K-th case from the I-th (0 <= I < K)")
     p.add_argument("--reference",

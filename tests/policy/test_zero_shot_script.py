@@ -148,6 +148,35 @@ def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_pa
     assert refused.returncode != 0 and "--calibrate is for gat_mat" in refused.stderr
 
 
+def test_run_with_calibrated_idleness_weights_records_and_runs_at_the_chosen_one(tmp_path):
+    from patrol_sim.evaluation import run_one
+
+    from patrol_policy.calibration import calibrate, gat_spec
+
+    out = tmp_path / "cal.jsonl"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
+                           "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
+                           "--runs", "1", "--steps", "300", "--calibrate",
+                           "--calibration-runs", "1", "--calibration-steps", "300",
+                           "--calibration-idleness-weights", "0,1000", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
+    label, patrol_map, robots = _module().cases("small", DATA)[0]
+    chosen = calibrate(patrol_map, robots, "universal", runs=1, steps=300,
+                       idleness_weights=(0.0, 1000.0)).chosen
+    assert row["idleness_weight"] == chosen.idleness_weight in (0.0, 1000.0)
+    assert (row["temperature"], row["targets"]) == (chosen.temperature, chosen.targets)
+    spec = gat_spec("universal", row["temperature"], row["targets"], row["idleness_weight"])
+    assert run_one(patrol_map, robots, spec, row["seed"], 300).metrics.agi == row["agi"]
+    alone = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy", "gat_mat",
+                            "--calibration-idleness-weights", "16", "--out",
+                            str(tmp_path / "x.jsonl")], capture_output=True, text=True,
+                           timeout=120)
+    assert alone.returncode == 2 and "needs --calibrate" in alone.stderr
+    assert len(alone.stderr.strip().splitlines()) == 1
+
+
 def test_the_idleness_weight_rule_takes_the_smallest_worst_case_of_those_meeting():
     zs = _module()
     greedy = _runs({"a": [(100.0, 10.0)] * 2, "b": [(50.0, 5.0)] * 2})
