@@ -219,7 +219,9 @@ def run(args) -> int:
         batch = results[case_spec.label]
         print(f"{label}: AGI {statistics.fmean(r.metrics.agi for r in batch):.2f} "
               f"H_G {statistics.fmean(r.metrics.entropy for r in batch):.2f}"
-              + (f" (calibrated: T = {chosen['temperature']:g}, {chosen['targets']})"
+              + (f" (calibrated: T = {chosen['temperature']:g}, {chosen['targets']}"
+                 + (f", idleness weight {chosen['idleness_weight']:g}"
+                    if "idleness_weight" in chosen else "") + ")"
                  if chosen else ""), flush=True)
     before = out.read_text() if out.is_file() else ""
     write_atomically(out, lambda tmp: Path(tmp).write_text(before + "".join(lines)))

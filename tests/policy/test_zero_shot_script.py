@@ -166,6 +166,7 @@ def test_run_with_calibrated_idleness_weights_records_and_runs_at_the_chosen_one
     chosen = calibrate(patrol_map, robots, "universal", runs=1, steps=300,
                        idleness_weights=(0.0, 1000.0)).chosen
     assert row["idleness_weight"] == chosen.idleness_weight in (0.0, 1000.0)
+    assert f"idleness weight {chosen.idleness_weight:g})" in proc.stdout
     assert (row["temperature"], row["targets"]) == (chosen.temperature, chosen.targets)
     spec = gat_spec("universal", row["temperature"], row["targets"], row["idleness_weight"])
     assert run_one(patrol_map, robots, spec, row["seed"], 300).metrics.agi == row["agi"]
