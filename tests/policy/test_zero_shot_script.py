@@ -121,22 +121,29 @@ def test_the_wing_sets_have_their_maps_and_a_comma_joins_sets():
     assert len(zs.cases("wing", DATA)) == 6
 
 
+def _calibrated_run(tmp_path, *calibration):
+    """One small case through `run --calibrate` with the given calibration flags: its line, the
+    output, and the case."""
+    out = tmp_path / "cal.jsonl"
+    proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
+                           "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
+                           "--runs", "1", "--steps", "300", "--calibrate", *calibration,
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
+    label, patrol_map, robots = _module().cases("small", DATA)[0]
+    assert row["case"] == label and f"calibrated: T = {row['temperature']:g}" in proc.stdout
+    return row, proc.stdout, patrol_map, robots
+
+
 def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_path):
     from patrol_sim.evaluation import run_one
 
     from patrol_policy.calibration import calibrate, gat_spec
 
-    out = tmp_path / "cal.jsonl"
-    proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
-                           "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
-                           "--runs", "1", "--steps", "300", "--calibrate",
-                           "--calibration-runs", "2", "--calibration-steps", "400",
-                           "--jobs", "2", "--out", str(out)],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
-    label, patrol_map, robots = _module().cases("small", DATA)[0]
-    assert row["case"] == label and f"calibrated: T = {row['temperature']:g}" in proc.stdout
+    row, _, patrol_map, robots = _calibrated_run(tmp_path, "--calibration-runs", "2",
+                                                 "--calibration-steps", "400", "--jobs", "2")
+    assert "idleness_weight" not in row  # the model's own κ, not swept
     spec = gat_spec("universal", row["temperature"], row["targets"])
     assert run_one(patrol_map, robots, spec, row["seed"], 300).metrics.agi == row["agi"]
     # the calibration ran with the runs and horizon given
@@ -153,20 +160,13 @@ def test_run_with_calibrated_idleness_weights_records_and_runs_at_the_chosen_one
 
     from patrol_policy.calibration import calibrate, gat_spec
 
-    out = tmp_path / "cal.jsonl"
-    proc = subprocess.run([sys.executable, str(SCRIPT), "run", "--policy",
-                           "gat_mat:model=universal", "--set", "small", "--shard", "0/15",
-                           "--runs", "1", "--steps", "300", "--calibrate",
-                           "--calibration-runs", "1", "--calibration-steps", "300",
-                           "--calibration-idleness-weights", "0,1000", "--out", str(out)],
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    (row,) = [json.loads(line) for line in out.read_text().splitlines()]
-    label, patrol_map, robots = _module().cases("small", DATA)[0]
+    row, stdout, patrol_map, robots = _calibrated_run(
+        tmp_path, "--calibration-runs", "1", "--calibration-steps", "300",
+        "--calibration-idleness-weights", "0,1000")
     chosen = calibrate(patrol_map, robots, "universal", runs=1, steps=300,
                        idleness_weights=(0.0, 1000.0)).chosen
     assert row["idleness_weight"] == chosen.idleness_weight in (0.0, 1000.0)
-    assert f"idleness weight {chosen.idleness_weight:g})" in proc.stdout
+    assert f"idleness weight {chosen.idleness_weight:g})" in stdout
     assert (row["temperature"], row["targets"]) == (chosen.temperature, chosen.targets)
     spec = gat_spec("universal", row["temperature"], row["targets"], row["idleness_weight"])
     assert run_one(patrol_map, robots, spec, row["seed"], 300).metrics.agi == row["agi"]
