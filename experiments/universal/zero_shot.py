@@ -245,7 +245,10 @@ def lacking(by_case: dict, labels: list[str], seeds: set[int]) -> str | None:
 def table(args) -> int:
     runs = [read_runs(p) for p in args.files]
     (name, mine), (base_name, base) = runs[0], runs[1]
-    head = ["case"] + [f"{p} AGI / H_G" for p, _ in runs] + [f"AGI / {base_name}", "pass"]
+    names = [p for p, _ in runs]
+    # two files of one policy (e.g. two calibrations) are told apart by their paths
+    columns = [f"{p} ({f})" if names.count(p) > 1 else p for p, f in zip(names, args.files)]
+    head = ["case"] + [f"{c} AGI / H_G" for c in columns] + [f"AGI / {base_name}", "pass"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     passed = total = 0

@@ -104,6 +104,13 @@ def test_table_ratio_its_paired_standard_error_and_the_verdict(tmp_path):
     assert "1.500 ± 0.000" in rows["y/2"]
     assert "mine: 0 of 2 cases meet" in proc.stdout
     assert "mean AGI ratio 1.3000" in proc.stdout  # (1.1 + 1.5) / 2
+    # a second file of the same policy: both of its columns name their files
+    again = write("again.jsonl", "mine", [("x/2", 0, 9.0, 5.0), ("x/2", 1, 9.0, 5.0),
+                                          ("y/2", 0, 9.0, 5.0), ("y/2", 1, 9.0, 5.0)])
+    proc = subprocess.run([sys.executable, str(SCRIPT), "table", str(mine), str(base), str(again)],
+                          capture_output=True, text=True)
+    head = proc.stdout.splitlines()[0]
+    assert f"| mine ({mine}) AGI / H_G | greedy AGI / H_G | mine ({again}) AGI / H_G |" in head
 
 
 def test_the_wing_sets_have_their_maps_and_a_comma_joins_sets():
