@@ -68,6 +68,7 @@ class Task:
     teacher: dict  # gat_mat parameters of the teacher
     anchor: bool  # drawn among the anchors, collected once, following its teacher
     weight: float = 1.0  # in the loss, when it is in every step (not an anchor)
+    kept: bool = False  # a --keep map: the universal model is its teacher
 
 
 class Decisions:
@@ -161,7 +162,7 @@ def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Tas
     if not taught:
         held = keep_weight is not None
         return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, not held,
-                    keep_weight if held else 1.0)
+                    keep_weight if held else 1.0, kept=True)
     teacher = {"model": parts[2], "temperature": temperature,
                "targets": "exclusive", "idleness_weight": 0.0}
     check_policy("gat_mat", teacher)  # a missing or bad model file is refused here
@@ -223,7 +224,7 @@ def distill(args) -> None:
                 total = total + weight * kl
                 if t.anchor:
                     kl_anchor += kl.item() / per_step
-                elif t.teacher["model"] == UNIVERSAL:
+                elif t.kept:
                     kl_kept += kl.item()
                 else:
                     kl_taught += kl.item()

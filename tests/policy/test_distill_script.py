@@ -111,6 +111,7 @@ def test_a_kept_map_with_a_weight_is_in_every_step_and_every_round(tmp_path):
     dm = _module()
     held = dm.parse_task("strip:2", False, 3.0)
     assert not held.anchor and held.weight == 3.0 and held.teacher == {"model": "universal"}
+    assert held.kept and not dm.parse_task("grid:3:universal:0.5", True).kept
     assert dm.parse_task("strip:2", False).anchor  # without a weight: one of the anchors
     out = tmp_path / "m.pt"
     proc = subprocess.run(
