@@ -192,7 +192,7 @@ def distill(args) -> None:
     meta = data["meta"]
     temperature = float(meta["temperature"])  # the student's: the universal model's default
     tasks = build_tasks(args)
-    taught = [t for t in tasks if not t.anchor]
+    every_step = [t for t in tasks if not t.anchor]  # taught tasks and held kept maps
     anchors = [t for t in tasks if t.anchor]
     store = {t.label: Decisions() for t in tasks}
     graphs = {t.label: GraphTensors.from_context(map_context(t.patrol_map, t.robots)) for t in tasks}
@@ -213,7 +213,7 @@ def distill(args) -> None:
         per_step = min(args.anchors_per_step, len(anchors))
         for step in range(args.updates):
             opt.zero_grad()
-            chosen = taught + ([anchors[j] for j in rng.choice(len(anchors), per_step, replace=False)]
+            chosen = every_step + ([anchors[j] for j in rng.choice(len(anchors), per_step, replace=False)]
                                if per_step else [])
             total, kl_taught, kl_kept, kl_anchor = 0.0, 0.0, 0.0, 0.0
             for t in chosen:
@@ -235,7 +235,7 @@ def distill(args) -> None:
                 row = {"round": rnd, "step": step, "task_kl": round(kl_taught, 4),
                        "kept_kl": round(kl_kept, 4), "anchor_kl": round(kl_anchor, 4),
                        "wall_s": round(time.time() - start, 1),
-                       "decisions": {t.label: len(store[t.label].rows) for t in taught},
+                       "decisions": {t.label: len(store[t.label].rows) for t in every_step},
                        "anchor_decisions": sum(len(store[t.label].rows) for t in anchors)}
                 log.append(row)
                 print(json.dumps(row), flush=True)
