@@ -12,6 +12,8 @@ supervision instead (policy distillation), while it keeps its own decisions else
 - a kept map (`--keep`) is an anchor drawn like the others, or, with `--keep-weight W`, a task
   of its own in every optimiser step with weight W, collected in every round like a taught
   task (so the student's own drift there is labelled too);
+- a teacher may also be a file at its own defaults (`MAP:N:FILE:own`), such as the universal
+  model calibrated on that map by `patrol calibrate`: its temperature and idleness prior;
 - the student decides as the universal model does by default (its temperature, its idleness
   prior κ · I / R, exclusive targets), and the loss is KL(teacher ‖ student) between their
   action distributions, over the decisions of the collected episodes;
@@ -145,16 +147,18 @@ def divergence(net, inp, graph, prior, p_teacher, temperature):
 
 
 def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Task:
-    """A --task, MAP:N:MODEL:T (a teacher at temperature T), or a --keep, MAP:N (the universal
-    model keeps its own decisions there: an anchor, or with a keep_weight a task of that
-    weight)."""
+    """A --task, MAP:N:MODEL:T (a teacher at temperature T, the network alone), MAP:N:MODEL:own
+    (a teacher at the temperature and idleness prior its file keeps: a `patrol calibrate`
+    file), or a --keep, MAP:N (the universal model keeps its own decisions there: an anchor, or
+    with a keep_weight a task of that weight)."""
     parts = text.split(":")
     if len(parts) != (4 if taught else 2):
         raise CLIError(f"{'task' if taught else 'kept map'} '{text}': expected "
                        f"{'MAP:N:MODEL:T' if taught else 'MAP:N'}")
     try:
         robots = positive_int(parts[1])
-        temperature = positive_float(parts[3]) if taught else None
+        own = taught and parts[3] == "own"
+        temperature = positive_float(parts[3]) if taught and not own else None
     except argparse.ArgumentTypeError as exc:
         raise CLIError(f"task '{text}': {exc}") from None
     m = load_map(parts[0])
@@ -163,8 +167,9 @@ def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Tas
         held = keep_weight is not None
         return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, not held,
                     keep_weight if held else 1.0, kept=True)
-    teacher = {"model": parts[2], "temperature": temperature,
-               "targets": "exclusive", "idleness_weight": 0.0}
+    teacher = ({"model": parts[2], "targets": "exclusive"} if own else
+               {"model": parts[2], "temperature": temperature,
+                "targets": "exclusive", "idleness_weight": 0.0})
     check_policy("gat_mat", teacher)  # a missing or bad model file is refused here
     return Task(f"{m.name}/{robots}", m, robots, teacher, False)
 
@@ -252,7 +257,8 @@ def main() -> int:
     ap = Parser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--task", action="append", default=[], required=True,
                     help="MAP:N:MODEL:T, a teacher (gat_mat model name or file) at temperature "
-                         "T under the exclusive rule; repeatable")
+                         "T under the exclusive rule (T = own: at the temperature and idleness "
+                         "prior its file keeps); repeatable")
     ap.add_argument("--keep", action="append", default=[],
                     help="MAP:N where the universal model is its own teacher; repeatable")
     ap.add_argument("--keep-weight", type=positive_float, default=None,

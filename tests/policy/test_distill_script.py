@@ -127,3 +127,27 @@ def test_a_kept_map_with_a_weight_is_in_every_step_and_every_round(tmp_path):
     # before any step the student is the bundled model, its own teacher there
     assert first["kept_kl"] < 1e-4 and first["task_kl"] > 0.01
     assert first["anchor_kl"] == 0
+
+
+def test_a_teacher_at_its_own_defaults_decides_at_the_temperature_and_prior_its_file_keeps(
+        tmp_path):
+    from patrol_policy.checkpoint import save_checkpoint
+
+    dm = _module()
+    net, _ = _student()
+    data = read_checkpoint(bundled_model_named("universal"))
+    meta = dict(data["meta"], temperature=4.0, idleness_weight=64.0)  # as calibrate writes it
+    path = tmp_path / "calibrated.pt"
+    save_checkpoint(str(path), net_from_checkpoint(data), meta)
+    task = dm.parse_task(f"grid:3:{path}:own", True)
+    assert task.teacher == {"model": str(path), "targets": "exclusive"} and not task.anchor
+    spelled_out = dm.Task("grid/3", task.patrol_map, 3, {
+        "model": "universal", "temperature": 4.0, "idleness_weight": 64.0,
+        "targets": "exclusive"}, False)
+    default = dm.Task("grid/3", task.patrol_map, 3, {"model": "universal"}, False)
+    laws = [_decisions(dm, t, net, steps=200).rows for t in (task, spelled_out, default)]
+    own, explicit, bundled = ([np.asarray(row[-1]) for row in rows] for rows in laws)
+    assert len(own) == len(explicit) > 10
+    assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(own, explicit))
+    # and that is not the bundled model's own law (T = 0.5, κ = 16)
+    assert not all(a.shape == b.shape and np.allclose(a, b, atol=1e-3) for a, b in zip(own, bundled))
