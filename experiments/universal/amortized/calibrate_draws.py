@@ -31,6 +31,7 @@ def main() -> int:
     ap.add_argument("--draws", type=int, default=12)
     ap.add_argument("--first", type=int, default=620000, help="draw index of the first draw")
     ap.add_argument("--idleness-weights", default="16,64")
+    ap.add_argument("--budget", default="1", help="patrol calibrate's --budget")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--out-dir", required=True)
     args = ap.parse_args()
@@ -50,6 +51,7 @@ def main() -> int:
         model_path = out / f"{stem}.pt"
         cmd = ["patrol", "calibrate", "--map", str(map_path), "--robots", str(d.robots),
                "--model", "universal", "--idleness-weights", args.idleness_weights,
+               "--budget", args.budget,
                "--jobs", str(args.jobs), "--out", str(model_path), "--no-progress"]
         print(" ".join(cmd), flush=True)
         subprocess.run(cmd, check=True)
