@@ -58,7 +58,9 @@ from patrol_policy.features import (decision_inputs, idleness_prior, map_context
 from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
 from patrol_policy.plugin import bundled_model_named, sample_neighbour
 
-UNIVERSAL = "universal"
+# the network it starts from and keeps where it is its own teacher: the universal model as PPO
+# trained it (bundled as `universal` until 2026-12-24, when that name went to a distilled one)
+UNIVERSAL = "universal_rl"
 TRAINING_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
 
 

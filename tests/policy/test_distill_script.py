@@ -30,7 +30,7 @@ def _module():
 
 def _student():
     """The universal network and its default temperature."""
-    data = read_checkpoint(bundled_model_named("universal"))
+    data = read_checkpoint(bundled_model_named("universal_rl"))
     return net_from_checkpoint(data), float(data["meta"]["temperature"])
 
 
@@ -44,7 +44,7 @@ def test_the_universal_model_as_its_own_teacher_has_divergence_zero():
     dm = _module()
     net, temperature = _student()
     task = dm.parse_task("irregular:4", False)  # four robots: buffers that claim neighbours
-    assert task.anchor and task.teacher == {"model": "universal"}
+    assert task.anchor and task.teacher == {"model": dm.UNIVERSAL}
     data = _decisions(dm, task, net)
     inp, prior, teacher = data.tensors()
     graph = GraphTensors.from_context(map_context(task.patrol_map, task.robots))
@@ -110,7 +110,7 @@ def test_bad_tasks_are_refused_in_one_line(task, message, tmp_path):
 def test_a_kept_map_with_a_weight_is_in_every_step_and_every_round(tmp_path):
     dm = _module()
     held = dm.parse_task("strip:2", False, 3.0)
-    assert not held.anchor and held.weight == 3.0 and held.teacher == {"model": "universal"}
+    assert not held.anchor and held.weight == 3.0 and held.teacher == {"model": dm.UNIVERSAL}
     assert held.kept and not dm.parse_task("grid:3:universal:0.5", True).kept
     assert dm.parse_task("strip:2", False).anchor  # without a weight: one of the anchors
     out = tmp_path / "m.pt"

@@ -93,13 +93,13 @@ def test_a_per_map_model_is_chosen_for_the_bundled_graph_not_for_its_name(tmp_pa
 
 
 def test_strips_per_map_model_is_the_universal_weights_at_its_own_operating_point():
-    """strip_n2 is the universal network, tensor by tensor, with the strip temperature and rule
-    chosen on held-out seeds (docs/universal.md); the model trained on strip alone stays
-    bundled under its own name."""
+    """strip_n2 is the universal network as PPO trained it (universal_rl), tensor by tensor,
+    with the strip temperature and rule chosen on held-out seeds (docs/universal.md); the model
+    trained on strip alone stays bundled under its own name."""
     import torch
 
     strip = read_checkpoint(plugin.resolve_model("", load_map("strip"), 2)[0])
-    universal = read_checkpoint(plugin.bundled_model_named("universal"))
+    universal = read_checkpoint(plugin.bundled_model_named("universal_rl"))
     assert strip["net"] == universal["net"]
     assert strip["weights"].keys() == universal["weights"].keys()
     assert all(torch.equal(w, universal["weights"][k]) for k, w in strip["weights"].items())
@@ -116,7 +116,7 @@ def test_strips_per_map_model_is_the_universal_weights_at_its_own_operating_poin
     assert chosen.temperature == 0.3 and chosen.exclusive and "per-map model strip_n2" in chosen.note
     assert chosen.idleness_weight == 0  # chosen before the universal model had its prior
     # the same decisions as the universal model asked for at that temperature and rule
-    named = resolve_policies(["gat_mat:model=universal,temperature=0.3,targets=exclusive,"
+    named = resolve_policies(["gat_mat:model=universal_rl,temperature=0.3,targets=exclusive,"
                               "idleness_weight=0"])[0]
     default = resolve_policies(["gat_mat"])[0]
     a, b = run_one(strip_map, 2, default, 4, 400), run_one(strip_map, 2, named, 4, 400)

@@ -50,7 +50,7 @@ def main() -> int:
         map_path.write_text(map_yaml(generate_map(family, nodes, seed)))
         model_path = out / f"{stem}.pt"
         cmd = ["patrol", "calibrate", "--map", str(map_path), "--robots", str(d.robots),
-               "--model", "universal", "--idleness-weights", args.idleness_weights,
+               "--model", "universal_rl", "--idleness-weights", args.idleness_weights,
                "--budget", args.budget,
                "--jobs", str(args.jobs), "--out", str(model_path), "--no-progress"]
         print(" ".join(cmd), flush=True)
