@@ -123,6 +123,29 @@ def test_strips_per_map_model_is_the_universal_weights_at_its_own_operating_poin
     assert a.intervals == b.intervals and a.metrics == b.metrics
 
 
+def test_the_bundled_universal_model_is_the_ppo_network_distilled_and_decodes_as_it_did():
+    """`universal` is universal_rl's network distilled toward calibrated teachers
+    (docs/universal.md): its file names the weights it started from, which are universal_rl's,
+    keeps universal_rl's decoding defaults, and its weights differ from them."""
+    import numpy as np
+
+    from patrol_policy.inference_model import weights_digest
+
+    distilled = read_checkpoint(plugin.bundled_model_named("universal"))
+    rl = read_checkpoint(plugin.bundled_model_named("universal_rl"))
+    digest = weights_digest({k: v.numpy() for k, v in rl["weights"].items()})
+    assert distilled["meta"]["distilled"]["from_weights_sha256"] == digest
+    assert distilled["net"] == rl["net"]
+    for key in ("temperature", "idleness_weight", "targets"):
+        assert distilled["meta"][key] == rl["meta"][key], key
+    assert any(not np.array_equal(w.numpy(), rl["weights"][k].numpy())
+               for k, w in distilled["weights"].items())
+    assert "train" in rl and "train" not in distilled  # only universal_rl's training resumes
+    # its recorded command names no machine's absolute paths
+    argv = distilled["meta"]["distilled"]["argv"]
+    assert not any(part.startswith("/") for a in argv for part in a.split(":"))
+
+
 def test_the_policy_says_which_model_it_chose_and_runs_like_the_named_one():
     cumberland = load_map(DATA / "cumberland.graph")
     policy = make_policy("gat_mat", cumberland, 0, 4, 0)
