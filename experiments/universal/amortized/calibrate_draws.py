@@ -1,8 +1,9 @@
-"""Calibrate the universal model on draws of its own training distribution (a probe).
+"""Calibrate the PPO-trained universal network (`universal_rl`) on draws of its own training
+distribution: the teachers of the bundled `universal` model.
 
 `patrol calibrate` picks, per map and team, the temperature and idleness weight at which the
 universal model has the most H_G within greedy's AGI; with κ ∈ {16, 64} it met the zero-shot
-target on 24 of 24 test cases, where the default meets 21 (docs/universal.md). This writes,
+target on 24 of 24 test cases, where its default met 21 (docs/universal.md). This writes,
 for K draws of the universal training's map distribution (its pool of generated maps, fresh
 draw indices), the map as YAML and its calibrated model, and prints one distill.py task per
 draw (`MAP:N:FILE:own`: the calibrated file as teacher, at the temperature and κ it chose), so
