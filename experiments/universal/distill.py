@@ -176,12 +176,16 @@ def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Tas
     return Task(f"{m.name}/{robots}", m, robots, teacher, False)
 
 
+def training_distribution() -> MapDistribution:
+    """The universal training's own distribution (docs/universal.md, "How it was trained")."""
+    return MapDistribution(11, 2, 8, families=TRAINING_FAMILIES, nodes_min=10, nodes_max=80,
+                           pool=16)
+
+
 def build_tasks(args) -> list[Task]:
     tasks = ([parse_task(t, True) for t in args.task]
              + [parse_task(k, False, args.keep_weight) for k in args.keep])
-    # the universal training's own distribution (docs/universal.md, "How it was trained")
-    dist = MapDistribution(11, 2, 8, families=TRAINING_FAMILIES, nodes_min=10, nodes_max=80,
-                           pool=16)
+    dist = training_distribution()
     for k in range(args.anchors):
         d = dist.draw(args.anchor_seed + k)
         tasks.append(Task(f"{d.map.name}/{d.robots}", d.map, d.robots, {"model": UNIVERSAL}, True))

@@ -21,9 +21,9 @@ from pathlib import Path
 
 from patrol_sim.maps import map_yaml
 from patrol_sim.generator import generate_map
-from patrol_policy.distribution import MapDistribution
 
-TRAINING_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # distill.py, beside this folder
+from distill import UNIVERSAL, training_distribution  # noqa: E402
 
 
 def main() -> int:
@@ -38,20 +38,18 @@ def main() -> int:
     args = ap.parse_args()
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    # the universal training's distribution, as distill.py's anchors draw it
-    dist = MapDistribution(11, 2, 8, families=TRAINING_FAMILIES, nodes_min=10, nodes_max=80,
-                           pool=16)
+    dist = training_distribution()  # as distill.py's anchors draw it
     tasks = []
     for k in range(args.draws):
         d = dist.draw(args.first + k)
-        family, nodes, seed = next((f, n, s) for f in dist.pool for n, s in dist.pool[f]
-                                   if dist._generated(f, n, s) is d.map)
+        family, nodes, seed = d.map.name.rsplit("-", 2)  # the generator's FAMILY-M-sSEED
+        nodes, seed = int(nodes), int(seed[1:])
         stem = f"draw{k:02d}_{family}-{nodes}-{seed}_n{d.robots}"
         map_path = out / f"{stem}.yaml"
         map_path.write_text(map_yaml(generate_map(family, nodes, seed)))
         model_path = out / f"{stem}.pt"
         cmd = ["patrol", "calibrate", "--map", str(map_path), "--robots", str(d.robots),
-               "--model", "universal_rl", "--idleness-weights", args.idleness_weights,
+               "--model", UNIVERSAL, "--idleness-weights", args.idleness_weights,
                "--budget", args.budget,
                "--jobs", str(args.jobs), "--out", str(model_path), "--no-progress"]
         print(" ".join(cmd), flush=True)
