@@ -1,6 +1,7 @@
 """experiments/universal/distill.py: the divergence it minimises is 0 where the student is its
 teacher and falls when it learns another one; its episodes follow the teacher's law; bad tasks
-are refused in one line."""
+are refused in one line. experiments/universal/amortized/calibrate_draws.py: the draws it
+selects and the generated maps it refuses."""
 
 import importlib.util
 import subprocess
@@ -151,3 +152,46 @@ def test_a_teacher_at_its_own_defaults_decides_at_the_temperature_and_prior_its_
     assert all(np.allclose(a, b, atol=1e-6) for a, b in zip(own, explicit))
     # and that is not the bundled model's own law (T = 0.5, κ = 16)
     assert not all(a.shape == b.shape and np.allclose(a, b, atol=1e-3) for a, b in zip(own, bundled))
+
+
+CALIBRATE_DRAWS = SCRIPT.parent / "amortized" / "calibrate_draws.py"
+
+
+def _calibrate_draws_module():
+    _module()  # calibrate_draws imports distill from beside its folder
+    spec = importlib.util.spec_from_file_location("calibrate_draws", CALIBRATE_DRAWS)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_selected_draws_are_the_first_with_the_team_size_and_dead_ends_asked_for():
+    cd = _calibrate_draws_module()
+    dist = cd.training_distribution()
+    chosen = cd.selected_draws(dist, 640000, 3, 2, 0.3)
+    assert [c[0] for c in chosen] == sorted(c[0] for c in chosen)
+    picked = {c[0] for c in chosen}
+    matches = 0
+    for index in range(640000, chosen[-1][0] + 1):  # every draw up to the last one picked
+        d = dist.draw(index)
+        match = d.robots == 2 and cd.dead_end_share(d.map) >= 0.3
+        assert match == (index in picked)
+        matches += match
+    assert matches == 3
+    for index, family, nodes, seed, robots in chosen:
+        assert dist.draw(index).map.name == f"{family}-{nodes}-s{seed}" and robots == 2
+    # no selection: consecutive draws, as amort1's and amort2's teachers were drawn
+    assert [c[0] for c in cd.selected_draws(dist, 620000, 4, None, 0.0)] == list(range(620000, 620004))
+
+
+@pytest.mark.parametrize("text, message", [
+    ("wing:12:4", "FAMILY one of office"),  # not a training family
+    ("office:12", "expected FAMILY:NODES:N"),
+    ("office:x:4", "--generated 'office:x:4'"),
+    ("office:12:13", "than robots (13)"),  # more robots than patrol nodes
+])
+def test_bad_generated_maps_are_refused_in_one_line(text, message):
+    cd = _calibrate_draws_module()
+    with pytest.raises(Exception) as err:
+        cd.generated_case(text, 5151)
+    assert message in str(err.value) and "\n" not in str(err.value)
