@@ -45,11 +45,13 @@ def selected_draws(dist, first: int, count: int, robots: int | None, min_dead_en
     out = []
     for index in range(first, first + limit):
         if len(out) == count:
-            return out
+            break
         d = dist.draw(index)
         if (robots is None or d.robots == robots) and dead_end_share(d.map) >= min_dead_ends:
             family, nodes, seed = d.map.name.rsplit("-", 2)  # the generator's FAMILY-M-sSEED
             out.append((index, family, int(nodes), int(seed[1:]), d.robots))
+    if len(out) == count:
+        return out
     raise CLIError(f"only {len(out)} of {count} draws from {first} on match in {limit}")
 
 
