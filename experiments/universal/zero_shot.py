@@ -150,11 +150,16 @@ def cases(which: str, reference: Path | str | None) -> list[tuple[str, object, i
     return out
 
 
+def dead_end_share(patrol_map) -> float:
+    """The share of a map's patrol nodes with one neighbour."""
+    return sum(len(n) == 1 for n in patrol_map.neighbours) / patrol_map.num_patrol
+
+
 def structure(args) -> int:
     """How the reference buildings differ from the generated families: the share of dead ends
     (patrol nodes with one neighbour) and the mean travel time of an edge."""
     def row(name, maps):
-        leaves = [sum(len(n) == 1 for n in m.neighbours) / m.num_patrol for m in maps]
+        leaves = [dead_end_share(m) for m in maps]
         travel = [statistics.fmean(e.length for e in m.action_edges.values()) for m in maps]
         print(f"| {name} | {statistics.fmean(leaves):.2f} ({min(leaves):.2f}–{max(leaves):.2f}) "
               f"| {statistics.fmean(travel):.1f} |")

@@ -30,12 +30,9 @@ from patrol_sim.commands import positive_int
 from patrol_sim.maps import check_team, map_from_dict, map_yaml
 from patrol_sim.generator import generate_map
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # distill.py, beside this folder
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # distill.py, zero_shot.py beside
 from distill import TRAINING_FAMILIES, UNIVERSAL, training_distribution  # noqa: E402
-
-
-def dead_end_share(patrol_map) -> float:
-    return sum(len(n) == 1 for n in patrol_map.neighbours) / patrol_map.num_patrol
+from zero_shot import dead_end_share  # noqa: E402
 
 
 def selected_draws(dist, first: int, count: int, robots: int | None, min_dead_ends: float,
