@@ -395,24 +395,30 @@ def meets(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple[float,
 
 
 def choose_dense_rule(revisit: dict[str, float], met: dict[float, set[str]], default: float,
-                      max_bound: float) -> tuple[float, float, int, int]:
+                      max_bound: float, margins: dict[float, dict[str, float]] | None = None
+                      ) -> tuple[float, float, int, int]:
     """The rule fixed before the dense-team runs (docs/experiments.md, 2026-12-23): of the rules
     "temperature T_d where R < R0, else `default`" (T_d a measured temperature above the default,
     R0 a midpoint between consecutive revisit intervals of the cases, at most `max_bound`), the
     one under which the most cases meet the target; ties: the lower T_d, then the smaller R0.
-    `revisit`: case -> R; `met`: temperature -> the cases meeting at it. Returns (T_d, R0, its
-    count, the default's count)."""
+    With `margins` (temperature -> case -> mean H_G minus the baseline's; the 2026-12-25 rule)
+    ties go first to the rule whose smallest margin over the cases it switches (R < R0) is
+    largest. `revisit`: case -> R; `met`: temperature -> the cases meeting at it. Returns (T_d,
+    R0, its count, the default's count)."""
     values = sorted(set(revisit.values()))
     bounds = [(a + b) / 2 for a, b in zip(values, values[1:])] + [values[-1] + 1]
     bounds = [r0 for r0 in bounds if r0 <= max_bound]
     base = len(met[default])
-    best = None
+    best, best_key = None, None
     for t_dense in sorted(t for t in met if t > default):
         for r0 in bounds:
             count = sum(case in met[t_dense if r < r0 else default]
                         for case, r in revisit.items())
-            if best is None or count > best[2]:  # strictly more: ties keep the earlier
-                best = (t_dense, r0, count, base)
+            worst = 0.0 if margins is None else min(
+                margins[t_dense][case] for case, r in revisit.items() if r < r0)
+            key = (count, worst)
+            if best_key is None or key > best_key:  # strictly better: ties keep the earlier
+                best, best_key = (t_dense, r0, count, base), key
     return best
 
 
@@ -441,7 +447,13 @@ def dense_rule(args) -> int:
             cells.append(f"{agi / agi_base:.3f}, {hg - hg_base:+.2f}"
                          + (" ✓" if case in met[t] else ""))
         print(f"| {case} | {revisit[case]:.1f} | " + " | ".join(cells) + " |")
-    t_dense, r0, count, base = choose_dense_rule(revisit, met, args.default, args.max_bound)
+    margins = None
+    if args.ties == "margin":
+        margins = {t: {case: case_means(by_case[case])[1] - case_means(
+                       {s: baseline[case][s] for s in by_case[case]})[1] for case in revisit}
+                   for t, by_case in runs_at.items()}
+    t_dense, r0, count, base = choose_dense_rule(revisit, met, args.default, args.max_bound,
+                                                 margins)
     print(f"\nat T = {args.default:g} everywhere: {base} of {len(revisit)} meet; the rule "
           f"T = {t_dense:g} where R < {r0:g}, else {args.default:g}: {count} of {len(revisit)}; "
           + ("adopted (at least 2 more)" if count >= base + 2 else "not adopted (fewer than 2 "
@@ -519,6 +531,10 @@ def main(argv=None) -> int:
                    help="the shipped default temperature")
     p.add_argument("--max-bound", type=positive_float, default=92.0,
                    help="the largest R0 allowed (below the old validation set's R)")
+    p.add_argument("--ties", choices=("temperature", "margin"), default="temperature",
+                   help="equal counts go to the lower temperature (the 2026-12-23 rule) or to "
+                        "the largest smallest H_G margin over the switched cases first "
+                        "(margin: the 2026-12-25 rule)")
     p.add_argument("--set", default="validation-dense")
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")

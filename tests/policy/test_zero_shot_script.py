@@ -229,6 +229,17 @@ def test_the_dense_set_has_short_revisit_intervals_and_its_rule_is_worked_by_han
     met = {0.5: set(), 2.0: {"a", "b", "c", "d"}}
     assert zs.choose_dense_rule(revisit, met, 0.5, 92) == (2.0, 61.0, 4, 0)
     assert zs.choose_dense_rule(revisit, met, 0.5, 55) == (2.0, 50.0, 3, 0)
+    # the margin tie-break: T = 2 and T = 8 below R0 = 30 both give three; at T = 2 the
+    # switched cases a and b meet by 0.1 and 0.5 nats, at T = 8 by 0.3 and 0.4, so T = 8 (its
+    # worst, 0.3, beats 0.1). R0 = 50 at T = 8 would switch c too (-1.0): worse, so R0 stays 30
+    met = {0.5: {"d"}, 2.0: {"a", "b"}, 8.0: {"a", "b"}}
+    margins = {0.5: {"a": -2.0, "b": -1.0, "c": -1.5, "d": 2.0},
+               2.0: {"a": 0.1, "b": 0.5, "c": -0.5, "d": 1.0},
+               8.0: {"a": 0.3, "b": 0.4, "c": -1.0, "d": 0.5}}
+    assert zs.choose_dense_rule(revisit, met, 0.5, 92, margins) == (8.0, 30.0, 3, 1)
+    # the count still comes first: with c meeting at T = 2, T = 2 below 50 (four) wins
+    met[2.0] = {"a", "b", "c"}
+    assert zs.choose_dense_rule(revisit, met, 0.5, 92, margins) == (2.0, 50.0, 4, 1)
 
 
 def test_meets_needs_both_the_agi_budget_and_more_entropy():
