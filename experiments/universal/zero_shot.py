@@ -196,6 +196,11 @@ def run(args) -> int:
             and not getattr(args, "calibrate", False)):
         raise CLIError("--calibration-idleness-weights needs --calibrate")
     every = cases(args.set, args.reference)
+    if args.cases is not None:
+        unknown = sorted(set(args.cases) - {label for label, _, _ in every})
+        if unknown:
+            raise CLIError(f"--cases: {', '.join(unknown)} not in set '{args.set}'")
+        every = [case for case in every if case[0] in args.cases]
     index, count = args.shard
     todo = every[index::count]
     if not todo:
@@ -490,6 +495,9 @@ def main(argv=None) -> int:
     p.add_argument("--calibration-idleness-weights", type=idleness_weight_list, default=None,
                    help="with --calibrate: idleness weights κ to try with every temperature "
                         "(default: the model's own only)")
+    p.add_argument("--cases", type=parsed_items(str),
+                   help="only these cases of the set, comma-separated labels (e.g. "
+                        "DIAG_labs/8,grid/8)")
     p.add_argument("--shard", type=shard, default=(0, 1),
                    help="I/K: every K-th case from the I-th (0 <= I < K)")
     p.add_argument("--reference",

@@ -143,6 +143,21 @@ def _calibrated_run(tmp_path, *calibration):
     return row, proc.stdout, patrol_map, robots
 
 
+def test_run_with_cases_runs_only_those_and_the_same_runs_as_the_whole_set(tmp_path):
+    from patrol_sim.evaluation import resolve_policies, run_one
+
+    out = tmp_path / "two.jsonl"
+    proc = _script("run", *QUICK, "--cases", "tree-50/4,grid-50/4", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [row["case"] for row in rows] == ["grid-50/4", "tree-50/4"]  # the set's order
+    by_label = {label: (m, n) for label, m, n in _module().cases("validation", DATA)}
+    greedy = resolve_policies(["greedy"])[0]
+    for row in rows:  # each the run the whole set has for that case and seed
+        patrol_map, robots = by_label[row["case"]]
+        assert run_one(patrol_map, robots, greedy, row["seed"], 10).metrics.agi == row["agi"]
+
+
 def test_run_with_calibrate_records_each_cases_temperature_and_runs_at_it(tmp_path):
     from patrol_sim.evaluation import run_one
 
@@ -280,6 +295,7 @@ QUICK = ["--policy", "greedy", "--set", "validation", "--runs", "1", "--steps", 
     ["run", *QUICK, "--shard", "x", "--out", "{out}"],
     ["run", *QUICK, "--shard", "1", "--out", "{out}"],
     ["run", *QUICK, "--shard", "7/8", "--out", "{out}"],  # the set has 5 cases: none for it
+    ["run", *QUICK, "--cases", "office-50/4,nosuch/2", "--out", "{out}"],
     ["calibrate", "--model", "universal", "--temperatures", "a", "--baseline", "{baseline}",
      "--out-dir", "{out_dir}"],
     ["calibrate", "--model", "universal", "--targets", "both", "--baseline", "{baseline}",
