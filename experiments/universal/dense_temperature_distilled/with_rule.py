@@ -1,0 +1,46 @@
+"""Write a model file (.pt or .npz) with a dense-team default temperature: the weights and the
+other metadata of --model, unchanged, and `temperature_below` set to the given [R, T] pairs
+(what `patrol train --default-temperature-below` stores), so that gat_mat runs at T on teams
+whose ideal revisit interval is below R. Trains nothing.
+
+    python experiments/universal/dense_temperature_distilled/with_rule.py --model universal \
+        --below 31.375:4 --out universal_dense.npz
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from patrol_sim.cli import CLIError, Parser, run_reporting
+
+from patrol_policy.commands import _revisit_temperature, _write_model
+from patrol_policy.plugin import bundled_model_named, load_cached, temperatures_below
+
+
+def main(argv=None) -> int:
+    parser = Parser(prog="with_rule.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--model", required=True, help="bundled model name or model file")
+    parser.add_argument("--below", required=True, type=_revisit_temperature, action="append",
+                        metavar="R:T", help="a default temperature T below R (repeatable)")
+    parser.add_argument("--out", required=True, type=Path, help="the file to write (.pt, .npz)")
+    args = parser.parse_args(argv)
+
+    def go():
+        source = Path(args.model)
+        if not source.is_file():
+            source = bundled_model_named(args.model)
+        if args.out.suffix not in (".pt", ".npz") or (
+                source.suffix == ".npz" and args.out.suffix == ".pt"):
+            raise CLIError(f"--out {args.out}: write a .npz, or a .pt from a .pt model")
+        _, meta = load_cached(source)
+        meta = dict(meta, temperature_below=[list(p) for p in sorted(args.below)])
+        temperatures_below(meta)  # refuses what gat_mat would refuse, before writing
+        _write_model(source, args.out, meta)
+        print(f"wrote {args.out}: {source.name} with temperature_below {meta['temperature_below']}")
+        return 0
+
+    return run_reporting(go, "with_rule.py")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
