@@ -27,13 +27,17 @@ def test_the_rule_is_stored_and_the_weights_and_other_defaults_are_the_bundled_o
     _, weights, meta = read_inference_model(out)
     _, bundled, bundled_meta = read_inference_model(MODELS_DIR / "universal.npz")
     assert meta.pop("temperature_below") == [[12.0, 8.0], [30.0, 4.0]]  # sorted by R
+    bundled_meta.pop("temperature_below", None)  # a rule the bundled file has is replaced
+    assert meta.pop("command") == (bundled_meta.pop("command") + " ; python experiments/"
+                                   "universal/dense_temperature_distilled/with_rule.py --model "
+                                   f"universal --below 30:4 --below 12:8 --out {out}")
     assert meta == bundled_meta
     assert weights.keys() == bundled.keys()
     assert all(np.array_equal(weights[k], bundled[k]) for k in weights)
     meta["temperature_below"] = [[12.0, 8.0], [30.0, 4.0]]
     assert default_temperature(meta, 10.0) == (8.0, 12.0)
     assert default_temperature(meta, 20.0) == (4.0, 30.0)
-    assert default_temperature(meta, 30.0) == (bundled_meta["temperature"], None)
+    assert default_temperature(meta, 30.0) == (bundled_meta["temperature"], None)  # R not below
 
 
 @pytest.mark.parametrize("below", [["--below", "0:4"], ["--below", "31:4", "--below", "31:8"],

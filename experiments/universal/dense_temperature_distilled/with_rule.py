@@ -8,6 +8,7 @@ whose ideal revisit interval is below R. Trains nothing.
 """
 from __future__ import annotations
 
+import shlex
 import sys
 from pathlib import Path
 
@@ -15,6 +16,8 @@ from patrol_sim.cli import CLIError, Parser, run_reporting
 
 from patrol_policy.commands import _revisit_temperature, _write_model
 from patrol_policy.plugin import bundled_model_named, load_cached, temperatures_below
+
+RELATIVE = "experiments/universal/dense_temperature_distilled/with_rule.py"
 
 
 def main(argv=None) -> int:
@@ -33,7 +36,11 @@ def main(argv=None) -> int:
                 source.suffix == ".npz" and args.out.suffix == ".pt"):
             raise CLIError(f"--out {args.out}: write a .npz, or a .pt from a .pt model")
         _, meta = load_cached(source)
-        meta = dict(meta, temperature_below=[list(p) for p in sorted(args.below)])
+        # the file's record of how it was made goes on with this step, as a resumed
+        # `patrol train` adds its command
+        step = "python " + " ".join(shlex.quote(a) for a in [RELATIVE, *(argv or sys.argv[1:])])
+        meta = dict(meta, temperature_below=[list(p) for p in sorted(args.below)],
+                    command=f"{meta['command']} ; {step}" if meta.get("command") else step)
         temperatures_below(meta)  # refuses what gat_mat would refuse, before writing
         _write_model(source, args.out, meta)
         print(f"wrote {args.out}: {source.name} with temperature_below {meta['temperature_below']}")
