@@ -95,6 +95,19 @@ def main():
         print(f"  {name:30s} {wall:8.3f} ms wall  {cpu:8.3f} ms CPU per decision")
     print(f"  gat_mat / greedy (CPU): {rows[0][1][1] / max(rows[2][1][1], 1e-9):.0f}x; "
           f"numpy path vs torch forward: {rows[1][1][1] / rows[0][1][1]:.1f}x faster")
+    # the same decisions with numpy's BLAS on its default thread count, as before the plugin
+    # kept it to one thread (plugin.one_blas_thread)
+    import contextlib
+
+    import patrol_policy.plugin as plugin
+
+    one_thread, plugin.one_blas_thread = plugin.one_blas_thread, contextlib.nullcontext
+    try:
+        wall, cpu = time_it(lambda o, b, r: gat[r].decide(o, b), states)
+    finally:
+        plugin.one_blas_thread = one_thread
+    print(f"  {'gat_mat, BLAS on every thread':30s} {wall:8.3f} ms wall  {cpu:8.3f} ms CPU per "
+          f"decision (one thread / every thread, wall: {rows[0][1][0] / wall:.2f}x)")
     if gat[0].idleness_weight > 0:  # what the model's idleness prior adds to a decision
         plain = [make_policy("gat_mat", m, r, n, 0, {**params, "idleness_weight": 0.0})
                  for r in range(n)]

@@ -50,3 +50,29 @@ def test_numpy_mirror_matches_torch(mapname, robots, feature_set, blocks, global
         assert np.array_equal(np.isfinite(u1[0]), np.isfinite(ref[b]))
         np.testing.assert_allclose(u1[0][np.isfinite(u1[0])], ref[b][np.isfinite(ref[b])],
                                    rtol=1e-4, atol=1e-4)
+
+
+def test_a_plugin_decision_runs_numpys_blas_on_one_thread_and_gives_the_count_back():
+    """On a busy machine a second BLAS thread made each decision several times slower
+    (plugin.one_blas_thread); the forward pass runs on one, and the process's setting is the
+    same after the decision as before it."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from patrol_sim.engine import Engine
+    from patrol_sim.policy import make_policy
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    assert blas_threads(), "numpy's BLAS is not seen by threadpoolctl"
+    m = load_map("grid")
+    engine = Engine(m, 3, seed=0, steps=0)
+    robot = engine.order.arrange(engine.deciding())[0]  # the first robot to decide
+    policy = make_policy("gat_mat", m, robot, 3, 0, {"model": "universal"})
+    seen = []
+    encode = policy.fast.encode
+    policy.fast.encode = lambda *a: (seen.append(blas_threads()), encode(*a))[1]
+    with threadpool_limits(limits=2, user_api="blas"):  # as numpy has it on a 2-core machine
+        policy.decide(engine.observation(), engine.travelling_buffer())
+        after = blas_threads()
+    assert seen == [[1] * len(after)] and set(after) == {2}

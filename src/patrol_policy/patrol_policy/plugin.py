@@ -59,6 +59,21 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 
 _models: dict[str, tuple[float, object, dict]] = {}  # path -> (mtime, net, meta)
 
+
+@functools.cache
+def _blas_controller():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+def one_blas_thread():
+    """A context in which numpy's BLAS runs on one thread. A decision's products are small
+    ((M, 32) by (32, 64) on a map of M nodes): a second BLAS thread buys nothing there and
+    spins on a core that another policy node, the simulator or a second evaluation needs,
+    which made decisions several times slower on a busy machine. About 10 µs a call."""
+    return _blas_controller().limit(limits=1, user_api="blas")
+
 TARGET_RULES = ("shared", "exclusive")
 
 
@@ -369,9 +384,10 @@ class GatMatPolicy(Policy):
                               self.hg_weight)
         # numpy mirror of the torch network for one decision (fast_forward.py): same numbers,
         # a fraction of torch's per-operator overhead
-        h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
-        logits = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
-                                  self.ctx.nbr_idx, self.ctx.nbr_mask, self.exclusive)[0]
+        with one_blas_thread():
+            h = self.fast.encode(inp.x, self.ctx.gat_idx, self.ctx.gat_mask)
+            logits = self.fast.logits(h, inp.own, inp.buf_target, inp.buf_feat, inp.buf_len,
+                                      self.ctx.nbr_idx, self.ctx.nbr_mask, self.exclusive)[0]
         z = logits.astype(np.float64)
         idleness = np.asarray(obs.idleness)[None]
         if self.trained_idleness_weight > 0:  # the policy the weights were trained as
