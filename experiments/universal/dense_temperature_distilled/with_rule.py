@@ -4,7 +4,7 @@ other metadata of --model, unchanged, and `temperature_below` set to the given [
 whose ideal revisit interval is below R. Trains nothing.
 
     python experiments/universal/dense_temperature_distilled/with_rule.py --model universal \
-        --below 31.375:4 --out universal_dense.npz
+        --below 23.875:4 --out universal_dense.npz
 """
 from __future__ import annotations
 

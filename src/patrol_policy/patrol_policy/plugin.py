@@ -74,6 +74,7 @@ def one_blas_thread():
     which made decisions several times slower on a busy machine. About 10 µs a call."""
     return _blas_controller().limit(limits=1, user_api="blas")
 
+
 TARGET_RULES = ("shared", "exclusive")
 
 
