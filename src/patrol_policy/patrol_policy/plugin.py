@@ -71,7 +71,7 @@ def one_blas_thread():
     """A context in which numpy's BLAS runs on one thread. A decision's products are small
     ((M, 32) by (32, 64) on a map of M nodes): a second BLAS thread buys nothing there and
     spins on a core that another policy node, the simulator or a second evaluation needs,
-    which made decisions several times slower on a busy machine. About 10 µs a call."""
+    which made decisions several times slower on a busy machine. About 13 µs a call."""
     return _blas_controller().limit(limits=1, user_api="blas")
 
 
