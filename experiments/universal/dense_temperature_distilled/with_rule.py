@@ -17,7 +17,8 @@ from patrol_sim.cli import CLIError, Parser, run_reporting
 from patrol_policy.commands import _revisit_temperature, _write_model
 from patrol_policy.plugin import bundled_model_named, load_cached, temperatures_below
 
-RELATIVE = "experiments/universal/dense_temperature_distilled/with_rule.py"
+# this script as the repository names it, for the command the model file records
+RELATIVE = Path(__file__).resolve().relative_to(Path(__file__).resolve().parents[3]).as_posix()
 
 
 def main(argv=None) -> int:
