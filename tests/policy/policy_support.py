@@ -112,3 +112,12 @@ def assert_refused(proc: subprocess.CompletedProcess) -> None:
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
     assert "Traceback" not in proc.stderr, proc.stderr
+
+
+def sigint_as_at_a_terminal() -> None:
+    """A `preexec_fn` for a child that a test stops with SIGINT: its SIGINT back to the default,
+    so that Python makes it KeyboardInterrupt, as at a terminal. A child of a non-interactive
+    shell's background job would otherwise inherit it ignored, and the signal would not reach it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

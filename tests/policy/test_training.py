@@ -424,12 +424,11 @@ def test_critic_time_trains_resumes_and_must_match_on_resume(tmp_path):
 # -- what a resume keeps, checks and refuses --------------------------------------------------
 def _start_interruptible(cwd, *args):
     """`patrol train` in a process of its own whose SIGINT is Python's KeyboardInterrupt, as at
-    a terminal (a child of a non-interactive shell would inherit SIGINT ignored)."""
-    import signal
+    a terminal."""
+    from policy_support import sigint_as_at_a_terminal
 
     return subprocess.Popen([PATROL, "train", *args], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            stderr=subprocess.PIPE, text=True, preexec_fn=sigint_as_at_a_terminal)
 
 
 def test_an_interrupted_and_resumed_training_keeps_its_first_command_and_stored_defaults(tmp_path):

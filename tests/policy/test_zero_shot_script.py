@@ -320,14 +320,14 @@ def test_a_run_stopped_midway_adds_nothing_to_its_file(tmp_path):
     one line with status 130."""
     import signal
 
+    from policy_support import sigint_as_at_a_terminal
+
     out = tmp_path / "runs.jsonl"
     out.write_text('{"case": "earlier"}\n')
     proc = subprocess.Popen([sys.executable, str(SCRIPT), "run", "--policy", "greedy", "--set",
                              "validation", "--runs", "1", "--steps", "20000", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            # SIGINT as at a terminal: a child of a non-interactive shell
-                            # would inherit it ignored, and Ctrl-C would not reach the script
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            preexec_fn=sigint_as_at_a_terminal)
     try:
         first = proc.stdout.readline()  # the first case is done
         proc.send_signal(signal.SIGINT)
