@@ -93,9 +93,13 @@ TEAMS = (2, 4, 8)
 # the sets' generated maps come from the five families the universal model was trained on; the
 # sets were fixed before the `wing` family existed and stay as they were
 SET_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
-SETS = ("test", "test-wing", "validation", "validation-wing", "validation-dense", "small", "wing")
+SETS = ("test", "test-wing", "validation", "validation-wing", "validation-dense",
+        "validation-two", "small", "wing")
 TEST_MAP_SEED, VALIDATION_MAP_SEED, SMALL_MAP_SEED = 4242, 777, 31337
-DENSE_MAP_SEED = 2718
+DENSE_MAP_SEED, TWO_ROBOT_MAP_SEED = 2718, 4711
+# patrol nodes of `validation-two`: 2-robot teams on the two families with many dead ends (tree
+# and wing, 0.42-0.50 of their nodes at these sizes), where a default for such teams is chosen
+TWO_ROBOT_SIZES = (16, 24, 30, 40, 50, 64)
 # (family, patrol nodes, robots) of `validation-dense`: short ideal revisit intervals
 # (R = lap / N from 13 to 64 steps), where a default temperature for dense teams is chosen
 DENSE_CASES = (("wing", 12, 4), ("wing", 16, 8), ("wing", 24, 8), ("wing", 30, 4),
@@ -140,6 +144,9 @@ def cases(which: str, reference: Path | str | None) -> list[tuple[str, object, i
         out += [(f"{family}-{nodes}/{robots}",
                  map_from_dict(generate_map(family, nodes, DENSE_MAP_SEED)), robots)
                 for family, nodes, robots in DENSE_CASES]
+    elif which == "validation-two":  # 2 robots where dead ends abound: the default for them
+        out += generated(("tree", "wing"), tuple((n, 2) for n in TWO_ROBOT_SIZES),
+                         TWO_ROBOT_MAP_SEED)
     elif which == "small":  # a diagnostic of the test's misses on small maps, never a choice
         out += generated(SET_FAMILIES, ((12, 4), (12, 2), (40, 2)), SMALL_MAP_SEED)
     elif which == "wing":  # a diagnostic: does the wing family reproduce the test's misses?
@@ -466,6 +473,70 @@ def dense_rule(args) -> int:
     return 0
 
 
+def choose_switched_setting(cases_: list[str], switched: set[str], met: dict[str, set[str]],
+                            default: str, margins: dict[str, dict[str, float]]
+                            ) -> tuple[str, int, int]:
+    """The rule fixed before the 2-robot runs (docs/experiments.md, 2026-12-25): of the settings
+    of `met` other than `default`, in the order given, the one under which the most of `cases_`
+    meet the target when the `switched` cases take it and the others keep `default`; ties go to
+    the largest smallest H_G margin (`margins`: setting -> case -> mean H_G minus the
+    baseline's) over the switched cases, then to the earlier setting. Returns (the setting, its
+    count, the default's count)."""
+    base = sum(case in met[default] for case in cases_)
+    best, best_key = None, None
+    for setting in (s for s in met if s != default):
+        count = sum(case in met[setting if case in switched else default] for case in cases_)
+        key = (count, min(margins[setting][case] for case in switched))
+        if best_key is None or key > best_key:  # strictly better: ties keep the earlier
+            best, best_key = (setting, count, base), key
+    return best
+
+
+def dead_end_rule(args) -> int:
+    every = cases(args.set, args.reference)
+    labels = [label for label, _, _ in every]
+    switched = {label for label, m, robots in every
+                if robots == args.robots and dead_end_share(m) >= args.min_share}
+    if not switched:
+        raise CLIError(f"no case of set '{args.set}' has {args.robots} robots and a dead-end "
+                       f"share of at least {args.min_share:g}")
+    baseline = read_runs(args.baseline)[1]
+    runs, default = {}, None
+    for path in [args.default, *args.settings]:
+        policy, by_case = read_runs(path)
+        needed = labels if path == args.default else sorted(switched)
+        missing = next((c for c in needed if c not in by_case or c not in baseline
+                        or set(by_case[c]) - set(baseline[c])), None)
+        if missing is not None:
+            raise CLIError(f"{path}: no runs of case {missing} (or the baseline lacks its "
+                           f"seeds); every file needs the cases it is scored on")
+        if policy in runs:
+            raise CLIError(f"{path}: a second file of policy {policy}")
+        runs[policy] = by_case
+        default = default or policy
+    met, margins, cells = {}, {}, {}
+    for policy, by_case in runs.items():
+        scored = labels if policy == default else sorted(switched)
+        met[policy] = {c for c in scored if meets(by_case[c], baseline[c])}
+        for c in scored:
+            agi, hg = case_means(by_case[c])
+            agi_base, hg_base = case_means({s: baseline[c][s] for s in by_case[c]})
+            margins.setdefault(policy, {})[c] = hg - hg_base
+            cells.setdefault(c, []).append(f"{agi / agi_base:.3f}, {hg - hg_base:+.2f}"
+                                           + (" ✓" if c in met[policy] else ""))
+    print("| case | dead ends | " + " | ".join(runs) + " |")
+    print("|---|---|" + "---|" * len(runs))
+    for label, m, _ in every:
+        if label in switched:
+            print(f"| {label} | {dead_end_share(m):.2f} | " + " | ".join(cells[label]) + " |")
+    setting, count, base = choose_switched_setting(labels, switched, met, default, margins)
+    print(f"\n{len(switched)} of {len(labels)} cases switched; {default} everywhere: {base} of "
+          f"{len(labels)} meet; {setting} on the switched cases: {count} of {len(labels)}; "
+          + ("adopted (at least 2 more)" if count >= base + 2 else
+             "not adopted (fewer than 2 more)"))
+    return 0
+
+
 def runs_at_temperature(text: str) -> tuple[float, str]:
     """An argparse type: T=FILE, a positive temperature and a run file."""
     t, sep, path = text.partition("=")
@@ -547,6 +618,20 @@ def main(argv=None) -> int:
     p.add_argument("--reference",
                    help="patrolling_sim's map folder (default: shared/reference/...)")
     p.set_defaults(func=dense_rule)
+    p = sub.add_parser("dead-end-rule", help="choose a setting for teams of a given size on "
+                       "maps with many dead ends, from runs of the default and of candidates")
+    p.add_argument("--baseline", required=True, help="the baseline's run file on the set")
+    p.add_argument("--default", required=True, help="the default setting's run file (every case)")
+    p.add_argument("--settings", nargs="+", required=True, metavar="FILE",
+                   help="each candidate setting's run file (the switched cases at least), in "
+                        "the order ties are broken")
+    p.add_argument("--robots", type=positive_int, default=2, help="the team size switched")
+    p.add_argument("--min-share", type=positive_float, default=0.35,
+                   help="the dead-end share from which a case is switched")
+    p.add_argument("--set", default="validation-two,validation-wing")
+    p.add_argument("--reference",
+                   help="patrolling_sim's map folder (default: shared/reference/...)")
+    p.set_defaults(func=dead_end_rule)
     p = sub.add_parser("structure", help="dead ends and edge travel times of the reference "
                        "buildings and the generated families")
     p.add_argument("--reference",

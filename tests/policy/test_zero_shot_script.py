@@ -257,6 +257,27 @@ def test_the_dense_set_has_short_revisit_intervals_and_its_rule_is_worked_by_han
     assert zs.choose_dense_rule(revisit, met, 0.5, 92, margins) == (2.0, 50.0, 4, 1)
 
 
+def test_the_two_robot_set_is_dead_end_rich_and_its_rule_is_worked_by_hand():
+    zs = _module()
+    two = zs.cases("validation-two", DATA)
+    assert len(two) == 12 and all(n == 2 for _, _, n in two)
+    assert {label.split("-")[0] for label, _, _ in two} == {"tree", "wing"}
+    assert all(zs.dead_end_share(m) >= 0.35 for _, m, _ in two)  # every one is switched
+    # five cases; a and b are switched. The default meets c, d and e only; setting X meets a
+    # and b (5 in all), Y a only (4). X wins on the count although Y's margins are larger
+    cases_, switched = ["a", "b", "c", "d", "e"], {"a", "b"}
+    met = {"default": {"c", "d", "e"}, "X": {"a", "b"}, "Y": {"a", "c", "d"}}
+    margins = {"X": {"a": 0.1, "b": 0.2}, "Y": {"a": 3.0, "b": -1.0}}
+    assert zs.choose_switched_setting(cases_, switched, met, "default", margins) == ("X", 5, 3)
+    # Y's c and d do not count: they are not switched, so they keep the default either way
+    met["Y"] = {"a", "b", "c", "d"}
+    margins["Y"] = {"a": 0.5, "b": 0.3}
+    assert zs.choose_switched_setting(cases_, switched, met, "default", margins) == ("Y", 5, 3)
+    # equal counts and equal smallest margins: the earlier setting
+    margins["Y"] = {"a": 0.1, "b": 0.9}
+    assert zs.choose_switched_setting(cases_, switched, met, "default", margins) == ("X", 5, 3)
+
+
 def test_meets_needs_both_the_agi_budget_and_more_entropy():
     zs = _module()
     base = {0: (10.0, 5.0), 1: (10.0, 5.0)}
@@ -302,6 +323,12 @@ QUICK = ["--policy", "greedy", "--set", "validation", "--runs", "1", "--steps", 
      "--out-dir", "{out_dir}"],
     ["calibrate", "--model", "universal", "--baseline", "{missing}", "--out-dir", "{out_dir}"],
     ["dense-rule", "--baseline", "{baseline}", "--runs-at", "0.5"],
+    ["dead-end-rule", "--baseline", "{baseline}", "--default", "{baseline}", "--settings",
+     "{missing}"],
+    ["dead-end-rule", "--baseline", "{baseline}", "--default", "{baseline}", "--settings",
+     "{baseline}"],  # no runs of the set's cases
+    ["dead-end-rule", "--baseline", "{baseline}", "--default", "{baseline}", "--settings",
+     "{baseline}", "--set", "validation", "--min-share", "0.9"],  # nothing switched
 ])
 def test_bad_input_is_refused_in_one_line_and_writes_nothing(tmp_path, args):
     from policy_support import assert_refused
@@ -312,6 +339,28 @@ def test_bad_input_is_refused_in_one_line_and_writes_nothing(tmp_path, args):
     proc = _script(*(str(a).format(**places) for a in args))
     assert_refused(proc)
     assert [p.name for p in tmp_path.iterdir()] == ["greedy.jsonl"]  # nothing written
+
+
+def test_the_dead_end_rule_reads_run_files_and_adopts_a_setting_that_meets_more(tmp_path):
+    labels = [label for label, _, _ in _module().cases("validation-two", DATA)]
+    seeds = [60000, 60001]
+    greedy = _run_file(tmp_path / "greedy.jsonl", "greedy", labels, seeds, 10.0, 5.0)
+    default = _run_file(tmp_path / "default.jsonl", "gat_mat:model=universal", labels, seeds,
+                        10.5, 6.0)  # 1.05 x greedy's AGI: misses everywhere
+    hot = _run_file(tmp_path / "hot.jsonl", "gat_mat:model=universal,temperature=8", labels,
+                    seeds, 10.2, 5.5)  # meets everywhere
+    proc = _script("dead-end-rule", "--baseline", greedy, "--default", default, "--settings",
+                   hot, "--set", "validation-two")
+    assert proc.returncode == 0, proc.stderr
+    last = proc.stdout.strip().splitlines()[-1]
+    assert last.startswith("12 of 12 cases switched") and "0 of 12 meet" in last
+    assert "temperature=8 on the switched cases: 12 of 12; adopted" in last
+    # a setting that meets no more than the default is not adopted
+    cold = _run_file(tmp_path / "cold.jsonl", "gat_mat:model=universal,temperature=0.1",
+                     labels, seeds, 10.2, 4.0)
+    proc = _script("dead-end-rule", "--baseline", greedy, "--default", default, "--settings",
+                   cold, "--set", "validation-two")
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("not adopted (fewer than 2 more)")
 
 
 def test_a_run_stopped_midway_adds_nothing_to_its_file(tmp_path):
