@@ -56,10 +56,11 @@ from patrol_policy.inference_model import weights_digest
 from patrol_policy.features import (decision_inputs, idleness_prior, map_context,
                                     observation_decision)
 from patrol_policy.network import GraphTensors, InputTensors, unclaimed_slots
-from patrol_policy.plugin import bundled_model_named, sample_neighbour
+from patrol_policy.plugin import bundled_model_named, default_temperature, sample_neighbour
 
-# the network it starts from and keeps where it is its own teacher: the universal model as PPO
-# trained it (bundled as `universal` until 2026-12-24, when that name went to a distilled one)
+# the network it starts from by default and keeps where it is its own teacher: the universal
+# model as PPO trained it (bundled as `universal` until 2026-12-24, when that name went to a
+# distilled one); `--start` names another
 UNIVERSAL = "universal_rl"
 TRAINING_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
 
@@ -120,13 +121,14 @@ class Recorder(Policy):
         return sample_neighbour(self.map, obs.robot_node[self.robot_id], probs, self.rng)
 
 
-def collect(task: Task, data: Decisions, fast, follow_teacher, seeds, steps):
+def collect(task: Task, data: Decisions, fast, follow_teacher, seeds, steps,
+            start: str = UNIVERSAL):
     for seed in seeds:
         team = []
         for r in range(task.robots):
             teacher = make_policy("gat_mat", task.patrol_map, r, task.robots, seed, task.teacher)
             student = make_policy("gat_mat", task.patrol_map, r, task.robots, seed,
-                                  {"model": UNIVERSAL})
+                                  {"model": start})
             student.fast = fast  # this instance only: the model cache keeps the bundled weights
             rng = np.random.default_rng([seed, 77, r])
             team.append(Recorder(task.patrol_map, r, task.robots, rng, teacher, student,
@@ -148,7 +150,8 @@ def divergence(net, inp, graph, prior, p_teacher, temperature):
     return terms.sum(-1).mean()
 
 
-def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Task:
+def parse_task(text: str, taught: bool, keep_weight: float | None = None,
+               start: str = UNIVERSAL) -> Task:
     """A --task, MAP:N:MODEL:T (a teacher at temperature T, the network alone), MAP:N:MODEL:own
     (a teacher at the temperature and idleness prior its file keeps: a `patrol calibrate`
     file), or a --keep, MAP:N (the universal model keeps its own decisions there: an anchor, or
@@ -167,7 +170,7 @@ def parse_task(text: str, taught: bool, keep_weight: float | None = None) -> Tas
     check_team(m, robots)
     if not taught:
         held = keep_weight is not None
-        return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": UNIVERSAL}, not held,
+        return Task(f"{m.name}/{robots} (kept)", m, robots, {"model": start}, not held,
                     keep_weight if held else 1.0, kept=True)
     teacher = ({"model": parts[2], "targets": "exclusive"} if own else
                {"model": parts[2], "temperature": temperature,
@@ -184,11 +187,12 @@ def training_distribution() -> MapDistribution:
 
 def build_tasks(args) -> list[Task]:
     tasks = ([parse_task(t, True) for t in args.task]
-             + [parse_task(k, False, args.keep_weight) for k in args.keep])
+             + [parse_task(k, False, args.keep_weight, args.start) for k in args.keep])
     dist = training_distribution()
     for k in range(args.anchors):
         d = dist.draw(args.anchor_seed + k)
-        tasks.append(Task(f"{d.map.name}/{d.robots}", d.map, d.robots, {"model": UNIVERSAL}, True))
+        tasks.append(Task(f"{d.map.name}/{d.robots}", d.map, d.robots, {"model": args.start},
+                          True))
     return tasks
 
 
@@ -196,13 +200,16 @@ def distill(args) -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     start = time.time()
-    base_path = bundled_model_named(UNIVERSAL)
+    base_path = bundled_model_named(args.start)
     data = read_checkpoint(base_path)
     net = net_from_checkpoint(data, base_path)
     start_digest = weights_digest({k: v.numpy() for k, v in data["weights"].items()})
     meta = data["meta"]
-    temperature = float(meta["temperature"])  # the student's: the universal model's default
     tasks = build_tasks(args)
+    # the student's temperature on each task: the start model's default there (its dense-team
+    # temperature where it has one), so that an anchor's divergence starts at exactly 0
+    temperature = {t.label: default_temperature(meta, map_context(t.patrol_map, t.robots)
+                                                .time_scale)[0] for t in tasks}
     every_step = [t for t in tasks if not t.anchor]  # taught tasks and held kept maps
     anchors = [t for t in tasks if t.anchor]
     store = {t.label: Decisions() for t in tasks}
@@ -218,7 +225,7 @@ def distill(args) -> None:
             n = args.anchor_episodes if t.anchor else args.episodes
             seeds = [700000 + 1000 * rnd + 37 * i + k for k in range(n)]
             collect(t, store[t.label], fast, follow_teacher=(rnd == 0 or t.anchor),
-                    seeds=seeds, steps=args.steps)
+                    seeds=seeds, steps=args.steps, start=args.start)
         tensors = {k: v.tensors() for k, v in store.items()}
         net.train()
         per_step = min(args.anchors_per_step, len(anchors))
@@ -230,7 +237,8 @@ def distill(args) -> None:
             for t in chosen:
                 inp, prior, pt = tensors[t.label]
                 idx = torch.from_numpy(rng.integers(0, len(pt), args.batch))
-                kl = divergence(net, inp.index(idx), graphs[t.label], prior[idx], pt[idx], temperature)
+                kl = divergence(net, inp.index(idx), graphs[t.label], prior[idx], pt[idx],
+                                temperature[t.label])
                 weight = args.anchor_weight / per_step if t.anchor else t.weight
                 total = total + weight * kl
                 if t.anchor:
@@ -284,6 +292,9 @@ def main() -> int:
     ap.add_argument("--anchors-per-step", type=nonnegative_int, default=3)
     ap.add_argument("--lr", type=positive_float, default=1e-4)
     ap.add_argument("--seed", type=nonnegative_int, default=0)
+    ap.add_argument("--start", default=UNIVERSAL,
+                    help=f"the bundled model it starts from and keeps on the anchors and kept "
+                         f"maps (default {UNIVERSAL})")
     ap.add_argument("--threads", type=positive_int, default=1,
                     help="torch threads (more than the free cores slows it several times)")
     ap.add_argument("--out", required=True, help="model file (.pt) to write")

@@ -130,6 +130,33 @@ def test_a_kept_map_with_a_weight_is_in_every_step_and_every_round(tmp_path):
     assert first["anchor_kl"] == 0
 
 
+def test_a_start_with_a_dense_team_temperature_is_its_own_teacher_there(tmp_path):
+    """--start universal: the bundled model runs at T = 4 on teams whose R is below 23.875
+    steps, so on such a team the student's loss must use that temperature, not the file's 0.5:
+    before any step the kept map's divergence is 0 (it would not be at T = 0.5)."""
+    import yaml
+
+    from patrol_sim.generator import generate_map
+    from patrol_sim.maps import map_from_dict
+    from patrol_sim.tour import ideal_revisit_interval
+
+    doc = generate_map("ring", 16, 2718)
+    assert ideal_revisit_interval(map_from_dict(doc), 8) < 23.875
+    dense = tmp_path / "ring16.yaml"
+    dense.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "m.pt"
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--start", "universal", "--task", "grid:3:grid_n3:0.6",
+         "--keep", f"{dense}:8", "--keep-weight", "1", "--anchors", "0", "--rounds", "1",
+         "--episodes", "1", "--steps", "150", "--updates", "1", "--batch", "64",
+         "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    data = read_checkpoint(out)
+    first = data["meta"]["distilled"]["log"][0]
+    assert first["kept_kl"] < 1e-4 and first["task_kl"] > 0.01
+    assert data["meta"]["temperature_below"] == [[23.875, 4.0]]  # the start's metadata goes on
+
+
 def test_a_teacher_at_its_own_defaults_decides_at_the_temperature_and_prior_its_file_keeps(
         tmp_path):
     from patrol_policy.checkpoint import save_checkpoint
