@@ -7,15 +7,15 @@ supervision instead (policy distillation), while it keeps its own decisions else
 
 - a *task* is a map and team with a teacher: a per-map model at a given temperature under the
   exclusive target rule (the universal model's rule, so that teacher and student mask the same
-  neighbours), or the bundled universal model itself (an *anchor*: the student is taught to
-  keep what it does there);
+  neighbours), or the model it starts from itself (an *anchor*: the student is taught to
+  keep what it does there; `universal_rl` unless `--start` names another bundled model);
 - a kept map (`--keep`) is an anchor drawn like the others, or, with `--keep-weight W`, a task
   of its own in every optimiser step with weight W, collected in every round like a taught
   task (so the student's own drift there is labelled too);
 - a teacher may also be a file at its own defaults (`MAP:N:FILE:own`), such as the universal
   model calibrated on that map by `patrol calibrate`: its temperature and idleness prior;
-- the student decides as the universal model does by default (its temperature, its idleness
-  prior κ · I / R, exclusive targets), and the loss is KL(teacher ‖ student) between their
+- the student decides as the model it starts from does by default (its temperature on that
+  map and team, its idleness prior κ · I / R, exclusive targets), and the loss is KL(teacher ‖ student) between their
   action distributions, over the decisions of the collected episodes;
 - episodes are collected by DAgger: the first round follows the teacher, the later ones the
   student, every decision labelled with the teacher's distribution, the rounds' data pooled.

@@ -18,7 +18,9 @@ bundled model never trained on, in the test's shapes (map seed 4242: 40 nodes wi
 with N = 8) and 40 nodes with N = 2, the team of the reference maps' 2-robot misses; fixed after
 every choice of the bundled model was made. `validation-dense` (map seed 2718, never used before it)
 has twelve dense teams of every family, ideal revisit intervals R = lap / N of 13-64 steps, for
-choosing a default temperature by R. `--set a,b` takes the cases of both.
+choosing a default temperature by R. `validation-two` (map seed 4711, never used before it) has
+the two families with many dead ends, tree and wing, at 16-64 nodes with N = 2, for choosing a
+default for 2-robot teams on such maps (`dead-end-rule`). `--set a,b` takes the cases of both.
 
 And `small`, a diagnostic that decides nothing: one generated map of each family at 12 nodes
 with N = 4 and N = 2 and at 40 nodes with N = 2 (map seed 31337), the sizes and teams of the
