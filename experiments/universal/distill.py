@@ -15,8 +15,9 @@ supervision instead (policy distillation), while it keeps its own decisions else
 - a teacher may also be a file at its own defaults (`MAP:N:FILE:own`), such as the universal
   model calibrated on that map by `patrol calibrate`: its temperature and idleness prior;
 - the student decides as the model it starts from does by default (its temperature on that
-  map and team, its idleness prior κ · I / R, exclusive targets), and the loss is KL(teacher ‖ student) between their
-  action distributions, over the decisions of the collected episodes;
+  map and team, its idleness prior κ · I / R, exclusive targets), and the loss is
+  KL(teacher ‖ student) between their action distributions, over the decisions of the
+  collected episodes;
 - episodes are collected by DAgger: the first round follows the teacher, the later ones the
   student, every decision labelled with the teacher's distribution, the rounds' data pooled.
 
@@ -154,7 +155,7 @@ def parse_task(text: str, taught: bool, keep_weight: float | None = None,
                start: str = UNIVERSAL) -> Task:
     """A --task, MAP:N:MODEL:T (a teacher at temperature T, the network alone), MAP:N:MODEL:own
     (a teacher at the temperature and idleness prior its file keeps: a `patrol calibrate`
-    file), or a --keep, MAP:N (the universal model keeps its own decisions there: an anchor, or
+    file), or a --keep, MAP:N (the start model keeps its own decisions there: an anchor, or
     with a keep_weight a task of that weight)."""
     parts = text.split(":")
     if len(parts) != (4 if taught else 2):
