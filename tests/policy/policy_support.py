@@ -106,6 +106,21 @@ def patrol_here(*args, cwd=None) -> subprocess.CompletedProcess:
     return subprocess.CompletedProcess(["patrol", *argv], rc, out.getvalue(), err.getvalue())
 
 
+def script_module(path, name: str, register: bool = False):
+    """A script of experiments/ or benchmarks/ loaded as a module `name`, without running its
+    main; `register` puts it in sys.modules first (a dataclass of the script resolves its
+    annotations through it)."""
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    if register:
+        sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
 def assert_refused(proc: subprocess.CompletedProcess) -> None:
     """A command's refusal of bad input, as the project's CLIs refuse it: exit status 2 and one
     line on stderr, no traceback."""

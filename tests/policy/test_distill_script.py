@@ -3,7 +3,6 @@ teacher and falls when it learns another one; its episodes follow the teacher's 
 are refused in one line. experiments/universal/amortized/calibrate_draws.py: the draws it
 selects and the generated maps it refuses."""
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -18,15 +17,13 @@ from patrol_policy.features import map_context
 from patrol_policy.network import GraphTensors
 from patrol_policy.plugin import bundled_model_named
 
+from policy_support import script_module
+
 SCRIPT = Path(__file__).resolve().parents[2] / "experiments" / "universal" / "distill.py"
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("distill", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["distill"] = module  # its dataclass resolves its annotations through it
-    spec.loader.exec_module(module)
-    return module
+    return script_module(SCRIPT, "distill", register=True)  # for its dataclass's annotations
 
 
 def _student():
@@ -186,10 +183,7 @@ CALIBRATE_DRAWS = SCRIPT.parent / "amortized" / "calibrate_draws.py"
 
 def _calibrate_draws_module():
     _module()  # calibrate_draws imports distill from beside its folder
-    spec = importlib.util.spec_from_file_location("calibrate_draws", CALIBRATE_DRAWS)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script_module(CALIBRATE_DRAWS, "calibrate_draws")
 
 
 def test_selected_draws_are_the_first_with_the_team_size_and_dead_ends_asked_for():

@@ -1,7 +1,6 @@
 """experiments/universal/two_robot_dead_ends/steady_state.py: a node's idleness summed over a
 window, worked by hand, and the whole run's mean idleness is the run's AGI."""
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -9,15 +8,14 @@ from pathlib import Path
 
 import pytest
 
+from policy_support import script_module
+
 SCRIPT = (Path(__file__).resolve().parents[2] / "experiments" / "universal"
           / "two_robot_dead_ends" / "steady_state.py")
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("steady_state", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return script_module(SCRIPT, "steady_state")
 
 
 def test_idleness_over_a_window_worked_by_hand():

@@ -1,7 +1,6 @@
 """experiments/universal/zero_shot.py: the cases it fixes, its calibration rule and its table,
 worked by hand."""
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -14,10 +13,9 @@ DATA = Path(__file__).resolve().parents[1] / "data" / "patrolling_sim_maps"
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("zero_shot", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from policy_support import script_module
+
+    return script_module(SCRIPT, "zero_shot")
 
 
 def _runs(agi_hg_by_case):
