@@ -50,3 +50,7 @@ def test_the_whole_run_gives_its_agi_and_the_script_compares_two_policies(tmp_pa
                            "nosuch"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "no runs of policy 'nosuch'" in proc.stderr
     assert "Traceback" not in proc.stderr
+    proc = subprocess.run([sys.executable, str(SCRIPT), str(out / "runs.jsonl"), "--policy",
+                           "random", "--split", "400"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and "not inside the runs' horizon" in proc.stderr

@@ -63,6 +63,8 @@ def main(argv=None) -> int:
         for seed in sorted(set(by[args.policy]) & set(by[args.baseline])):
             mine, base = by[args.policy][seed], by[args.baseline][seed]
             steps = mine["steps"]
+            if args.split >= steps:
+                raise CLIError(f"--split {args.split} is not inside the runs' horizon T = {steps}")
             ratios = [mean_idleness(mine, a, b) / mean_idleness(base, a, b)
                       for a, b in ((0, steps), (0, args.split), (args.split, steps))]
             print(f"seed {seed}: AGI / {args.baseline}'s {ratios[0]:.3f} (the file's "
