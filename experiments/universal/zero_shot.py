@@ -301,13 +301,36 @@ def case_means(runs: dict[int, tuple[float, float]]) -> tuple[float, float]:
             statistics.fmean(h for _, h in runs.values()))
 
 
+def paired_means(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple[float, float]]
+                 ) -> tuple[float, float, float, float]:
+    """(mean AGI, mean H_G, the baseline's mean AGI, its mean H_G) of one case, the baseline's
+    over the seeds the runs have."""
+    return (*case_means(runs), *case_means({s: baseline[s] for s in runs}))
+
+
+def comparison_cell(runs, baseline, met: bool) -> str:
+    """A rule table's cell: AGI over the baseline's, H_G minus the baseline's, ✓ if met."""
+    agi, hg, agi_base, hg_base = paired_means(runs, baseline)
+    return f"{agi / agi_base:.3f}, {hg - hg_base:+.2f}" + (" ✓" if met else "")
+
+
+def hg_margin(runs, baseline) -> float:
+    _, hg, _, hg_base = paired_means(runs, baseline)
+    return hg - hg_base
+
+
+def adoption(count: int, base: int) -> str:
+    """A rule's verdict: adopted only if it meets at least 2 cases more than the default."""
+    return ("adopted (at least 2 more)" if count >= base + 2 else
+            "not adopted (fewer than 2 more)")
+
+
 def worst_case(by_case: dict, baseline: dict) -> tuple[float, bool]:
     """(the largest AGI ratio to the baseline over the cases, whether H_G is above the
     baseline's on every case), each case over the seeds it has."""
     ratios, above = [], True
     for case, runs in by_case.items():
-        agi, hg = case_means(runs)
-        agi_base, hg_base = case_means({s: baseline[case][s] for s in runs})
+        agi, hg, agi_base, hg_base = paired_means(runs, baseline[case])
         ratios.append(agi / agi_base)
         above = above and hg > hg_base
     return max(ratios), above
@@ -403,9 +426,25 @@ def check_complete(path: Path, by_case: dict, labels: list[str], seeds: set[int]
 def meets(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple[float, float]]) -> bool:
     """The target on one case: mean AGI at most 1.03 x the baseline's and mean H_G above it,
     over the seeds the runs have."""
-    agi, hg = case_means(runs)
-    agi_base, hg_base = case_means({s: baseline[s] for s in runs})
+    agi, hg, agi_base, hg_base = paired_means(runs, baseline)
     return agi <= AGI_TOLERANCE * agi_base and hg > hg_base
+
+
+def best_switch(cases_, met: dict, default, options: list, margins: dict | None = None
+                ) -> tuple[int, int]:
+    """Of `options`, (setting, the cases it switches) pairs in the order ties are broken, the
+    one under which the most of `cases_` meet the target when the switched cases take the
+    setting and the others keep `default` (`met`: setting -> the cases meeting at it); ties go
+    to the largest smallest H_G margin over the switched cases (`margins`: setting -> case ->
+    mean H_G minus the baseline's) when it is given, then to the earlier option. Returns (the
+    option's index, its count)."""
+    best, best_key = None, None
+    for k, (setting, switched) in enumerate(options):
+        count = sum(case in met[setting if case in switched else default] for case in cases_)
+        worst = 0.0 if margins is None else min(margins[setting][case] for case in switched)
+        if best_key is None or (count, worst) > best_key:  # strictly better: ties keep the earlier
+            best, best_key = (k, count), (count, worst)
+    return best
 
 
 def choose_dense_rule(revisit: dict[str, float], met: dict[float, set[str]], default: float,
@@ -422,18 +461,11 @@ def choose_dense_rule(revisit: dict[str, float], met: dict[float, set[str]], def
     values = sorted(set(revisit.values()))
     bounds = [(a + b) / 2 for a, b in zip(values, values[1:])] + [values[-1] + 1]
     bounds = [r0 for r0 in bounds if r0 <= max_bound]
-    base = len(met[default])
-    best, best_key = None, None
-    for t_dense in sorted(t for t in met if t > default):
-        for r0 in bounds:
-            count = sum(case in met[t_dense if r < r0 else default]
-                        for case, r in revisit.items())
-            worst = 0.0 if margins is None else min(
-                margins[t_dense][case] for case, r in revisit.items() if r < r0)
-            key = (count, worst)
-            if best_key is None or key > best_key:  # strictly better: ties keep the earlier
-                best, best_key = (t_dense, r0, count, base), key
-    return best
+    rules = [(t_dense, r0) for t_dense in sorted(t for t in met if t > default) for r0 in bounds]
+    options = [(t_dense, {case for case, r in revisit.items() if r < r0})
+               for t_dense, r0 in rules]
+    k, count = best_switch(list(revisit), met, default, options, margins)
+    return (*rules[k], count, len(met[default]))
 
 
 def dense_rule(args) -> int:
@@ -454,24 +486,18 @@ def dense_rule(args) -> int:
                                                 for t in temps) + " |")
     print("|---|---|" + "---|" * len(temps))
     for case in sorted(revisit, key=revisit.get):
-        cells = []
-        for t in temps:
-            agi, hg = case_means(runs_at[t][case])
-            agi_base, hg_base = case_means({s: baseline[case][s] for s in runs_at[t][case]})
-            cells.append(f"{agi / agi_base:.3f}, {hg - hg_base:+.2f}"
-                         + (" ✓" if case in met[t] else ""))
+        cells = [comparison_cell(runs_at[t][case], baseline[case], case in met[t])
+                 for t in temps]
         print(f"| {case} | {revisit[case]:.1f} | " + " | ".join(cells) + " |")
     margins = None
     if args.ties == "margin":
-        margins = {t: {case: case_means(by_case[case])[1] - case_means(
-                       {s: baseline[case][s] for s in by_case[case]})[1] for case in revisit}
+        margins = {t: {case: hg_margin(by_case[case], baseline[case]) for case in revisit}
                    for t, by_case in runs_at.items()}
     t_dense, r0, count, base = choose_dense_rule(revisit, met, args.default, args.max_bound,
                                                  margins)
     print(f"\nat T = {args.default:g} everywhere: {base} of {len(revisit)} meet; the rule "
           f"T = {t_dense:g} where R < {r0:g}, else {args.default:g}: {count} of {len(revisit)}; "
-          + ("adopted (at least 2 more)" if count >= base + 2 else "not adopted (fewer than 2 "
-                                                                    "more)"))
+          + adoption(count, base))
     return 0
 
 
@@ -484,14 +510,9 @@ def choose_switched_setting(cases_: list[str], switched: set[str], met: dict[str
     the largest smallest H_G margin (`margins`: setting -> case -> mean H_G minus the
     baseline's) over the switched cases, then to the earlier setting. Returns (the setting, its
     count, the default's count)."""
-    base = sum(case in met[default] for case in cases_)
-    best, best_key = None, None
-    for setting in (s for s in met if s != default):
-        count = sum(case in met[setting if case in switched else default] for case in cases_)
-        key = (count, min(margins[setting][case] for case in switched))
-        if best_key is None or key > best_key:  # strictly better: ties keep the earlier
-            best, best_key = (setting, count, base), key
-    return best
+    settings = [setting for setting in met if setting != default]
+    k, count = best_switch(cases_, met, default, [(s, switched) for s in settings], margins)
+    return settings[k], count, sum(case in met[default] for case in cases_)
 
 
 def dead_end_rule(args) -> int:
@@ -520,12 +541,10 @@ def dead_end_rule(args) -> int:
     for policy, by_case in runs.items():
         scored = labels if policy == default else sorted(switched)
         met[policy] = {c for c in scored if meets(by_case[c], baseline[c])}
+        margins[policy] = {c: hg_margin(by_case[c], baseline[c]) for c in scored}
         for c in scored:
-            agi, hg = case_means(by_case[c])
-            agi_base, hg_base = case_means({s: baseline[c][s] for s in by_case[c]})
-            margins.setdefault(policy, {})[c] = hg - hg_base
-            cells.setdefault(c, []).append(f"{agi / agi_base:.3f}, {hg - hg_base:+.2f}"
-                                           + (" ✓" if c in met[policy] else ""))
+            cells.setdefault(c, []).append(comparison_cell(by_case[c], baseline[c],
+                                                           c in met[policy]))
     print("| case | dead ends | " + " | ".join(runs) + " |")
     print("|---|---|" + "---|" * len(runs))
     for label, m, _ in every:
@@ -534,8 +553,7 @@ def dead_end_rule(args) -> int:
     setting, count, base = choose_switched_setting(labels, switched, met, default, margins)
     print(f"\n{len(switched)} of {len(labels)} cases switched; {default} everywhere: {base} of "
           f"{len(labels)} meet; {setting} on the switched cases: {count} of {len(labels)}; "
-          + ("adopted (at least 2 more)" if count >= base + 2 else
-             "not adopted (fewer than 2 more)"))
+          + adoption(count, base))
     return 0
 
 
