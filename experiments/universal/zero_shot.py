@@ -20,7 +20,9 @@ every choice of the bundled model was made. `validation-dense` (map seed 2718, n
 has twelve dense teams of every family, ideal revisit intervals R = lap / N of 13-64 steps, for
 choosing a default temperature by R. `validation-two` (map seed 4711, never used before it) has
 the two families with many dead ends, tree and wing, at 16-64 nodes with N = 2, for choosing a
-default for 2-robot teams on such maps (`dead-end-rule`). `--set a,b` takes the cases of both.
+default for 2-robot teams on such maps (`dead-end-rule`). `validation-real` has five more
+buildings of patrolling_sim's (real_buildings/maps/, none of them in the test) with N = 2, 4 and
+8 as the test has its buildings. `--set a,b` takes the cases of both.
 
 And `small`, a diagnostic that decides nothing: one generated map of each family at 12 nodes
 with N = 4 and N = 2 and at 40 nodes with N = 2 (map seed 31337), the sizes and teams of the
@@ -91,12 +93,14 @@ from script_support import read_run_lines  # noqa: E402
 
 REFERENCE_CANDIDATES = (ROOT / "shared/reference/patrolling_sim_maps",
                         ROOT.parent / "shared/reference/patrolling_sim_maps")
+# `validation-real`: patrolling_sim's other buildings, which the test does not read (README there)
+REAL_BUILDINGS = Path(__file__).resolve().parent / "real_buildings" / "maps"
 TEAMS = (2, 4, 8)
 # the sets' generated maps come from the five families the universal model was trained on; the
 # sets were fixed before the `wing` family existed and stay as they were
 SET_FAMILIES = ("office", "grid", "ring", "tree", "geometric")
 SETS = ("test", "test-wing", "validation", "validation-wing", "validation-dense",
-        "validation-two", "small", "wing")
+        "validation-two", "validation-real", "small", "wing")
 TEST_MAP_SEED, VALIDATION_MAP_SEED, SMALL_MAP_SEED = 4242, 777, 31337
 DENSE_MAP_SEED, TWO_ROBOT_MAP_SEED = 2718, 4711
 # patrol nodes of `validation-two`: 2-robot teams on the two families with many dead ends (tree
@@ -124,6 +128,17 @@ def generated(families, sizes, seed: int) -> list[tuple[str, object, int]]:
              robots) for nodes, robots in sizes for family in families]
 
 
+def buildings(folder: Path) -> list[tuple[str, object, int]]:
+    """One case per `.graph` file of the folder (by name) and team of `TEAMS` that has at least
+    2 patrol nodes per robot."""
+    out = []
+    for path in sorted(folder.glob("*.graph")):
+        patrol_map = load_map(path)
+        out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
+                if patrol_map.num_patrol >= 2 * n]
+    return out
+
+
 def cases(which: str, reference: Path | str | None) -> list[tuple[str, object, int]]:
     """(label, map, robots) of every case of the set (or of several, comma-separated, one after
     the other), in a fixed order; `reference` (`reference_dir`) is read for the test set only."""
@@ -131,11 +146,10 @@ def cases(which: str, reference: Path | str | None) -> list[tuple[str, object, i
         return [case for part in which.split(",") for case in cases(part, reference)]
     out = []
     if which == "test":
-        for path in sorted(reference_dir(reference).glob("*.graph")):
-            patrol_map = load_map(path)
-            out += [(f"{path.stem}/{n}", patrol_map, n) for n in TEAMS
-                    if patrol_map.num_patrol >= 2 * n]
+        out += buildings(reference_dir(reference))
         out += generated(SET_FAMILIES, ((40, 4), (120, 8)), TEST_MAP_SEED)
+    elif which == "validation-real":  # real buildings that the test does not use
+        out += buildings(REAL_BUILDINGS)
     elif which == "test-wing":  # the one family the bundled model never trained on
         out += generated(("wing",), ((40, 4), (120, 8), (40, 2)), TEST_MAP_SEED)
     elif which == "validation":

@@ -255,6 +255,24 @@ def test_the_dense_set_has_short_revisit_intervals_and_its_rule_is_worked_by_han
     assert zs.choose_dense_rule(revisit, met, 0.5, 92, margins) == (2.0, 50.0, 4, 1)
 
 
+def test_the_real_building_set_is_five_other_buildings_with_the_tests_teams():
+    import hashlib
+
+    zs = _module()
+    real = zs.cases("validation-real", DATA)
+    names = {label.split("/")[0] for label, _, _ in real}
+    assert names == {"DIAG_floor1", "DISlabs", "broughton", "ctcv", "move_base_arena"}
+    # none of them is a test building
+    assert not names & {label.split("/")[0] for label, _, _ in zs.cases("test", DATA)}
+    # N = 2, 4, 8 where the map has 2N patrol nodes: move_base_arena (14) has no team of 8
+    assert len(real) == 14 and "move_base_arena/8" not in {label for label, _, _ in real}
+    assert all(m.num_patrol >= 2 * n for _, m, n in real)
+    # the files are the ones the folder's README names
+    readme = (zs.REAL_BUILDINGS / "README.md").read_text()
+    for path in zs.REAL_BUILDINGS.glob("*.graph"):
+        assert hashlib.sha256(path.read_bytes()).hexdigest() in readme, path.name
+
+
 def test_the_two_robot_set_is_dead_end_rich_and_its_rule_is_worked_by_hand():
     zs = _module()
     two = zs.cases("validation-two", DATA)
