@@ -364,6 +364,21 @@ def test_malformed_graph_files(tmp_path, text, words):
     rejected(path, *words)
 
 
+def test_an_older_graph_file_without_offsets_is_named_as_such(tmp_path):
+    # patrolling_sim's older files (its DISlabs.graph) have a four-number header: read as six,
+    # the first vertex's id and x become the offsets and the error would be about a vertex
+    old = "2 100 100 0.5\n0 1 1 1 1 E 2\n1 2 2 1 0 W 2\n"
+    path = tmp_path / "old.graph"
+    path.write_text(old)
+    rejected(path, "4 numbers, not 6", "offsets")
+    # with the two offset lines it reads
+    path.write_text(old.replace("0.5\n", "0.5\n0\n0\n\n", 1))
+    assert load_map(path).travel_time(0, 1) == 1
+    # a file that is bad either way keeps the six-number reading's own error
+    path.write_text("2 100 100 0.5 0 0\n0 1 1 1 1 E two\n1 2 2 1 0 W 2\n")
+    rejected(path, "cost")
+
+
 # -- --map PATH and bundled names from anywhere ---------------------------------------------------
 def test_map_path_yaml_and_graph_on_the_cli(patrol, write_map, tmp_path):
     path = write_map({"name": "pair", "nodes": {0: [0, 0], 1: [3, 4]}, "edges": [[0, 1]]})

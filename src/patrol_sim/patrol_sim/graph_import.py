@@ -26,6 +26,33 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
         tokens = path.read_text().split()
     except (OSError, UnicodeDecodeError) as exc:
         raise MapError(f"{path}: cannot read graph file ({exc.__class__.__name__})") from None
+    try:
+        nodes, costs, resolution = _read_vertices(path, tokens, offsets=True)
+    except MapError as error:
+        # older patrolling_sim files (DISlabs.graph among them) have no offset lines, which
+        # the six-number reading reports as a puzzle about some vertex; name the cause instead
+        try:
+            _read_vertices(path, tokens, offsets=False)
+        except MapError:
+            raise error from None
+        raise MapError(f"{path}: the header has 4 numbers, not 6 (an older patrolling_sim file "
+                       f"without the x and y offsets): add two lines with 0 after the "
+                       f"resolution") from None
+    edges = []
+    for (u, v), c in sorted(costs.items()):
+        steps = c * resolution / metres_per_step
+        if not steps <= MAX_LENGTH + 0.5:  # also inf
+            raise MapError(f"{path}: edge {u}-{v} takes {steps:.6g} steps, over the limit of "
+                           f"{MAX_LENGTH}")
+        edges.append([u, v, max(1, round(steps))])
+    return map_from_dict(
+        {"name": path.stem, "nodes": nodes, "edges": edges}, source=str(path), default_name=path.stem
+    )
+
+
+def _read_vertices(path: Path, tokens: list[str], offsets: bool):
+    """The header and the vertex list: (node coordinates in metres, the smallest cost in pixels
+    of each edge, the resolution); `offsets` false reads the older four-number header."""
     pos = 0
 
     def take(kind, what):
@@ -43,8 +70,8 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
     take(float, "image width")
     take(float, "image height")
     resolution = take(float, "resolution")
-    ox = take(float, "x offset")
-    oy = take(float, "y offset")
+    ox = take(float, "x offset") if offsets else 0.0
+    oy = take(float, "y offset") if offsets else 0.0
     if count < 1 or not 0 < resolution < math.inf:  # also NaN
         raise MapError(f"{path}: header needs a positive vertex count and resolution "
                        f"(got {count} and {resolution!r})")
@@ -73,13 +100,4 @@ def load_graph_file(path: str | Path, metres_per_step: float = 1.0) -> PatrolMap
             costs[key] = min(cost, costs.get(key, cost))
     if pos != len(tokens):
         raise MapError(f"{path}: unexpected data after the last vertex")
-    edges = []
-    for (u, v), c in sorted(costs.items()):
-        steps = c * resolution / metres_per_step
-        if not steps <= MAX_LENGTH + 0.5:  # also inf
-            raise MapError(f"{path}: edge {u}-{v} takes {steps:.6g} steps, over the limit of "
-                           f"{MAX_LENGTH}")
-        edges.append([u, v, max(1, round(steps))])
-    return map_from_dict(
-        {"name": path.stem, "nodes": nodes, "edges": edges}, source=str(path), default_name=path.stem
-    )
+    return nodes, costs, resolution
