@@ -20,7 +20,7 @@ from patrol_sim.maps import load_map
 from patrol_policy.frontier_comparison import compare_frontiers
 from patrol_policy.checkpoint import CheckpointError, load_model, read_checkpoint, save_checkpoint
 from patrol_policy.plugin import bundled_model_named, bundled_model_path
-from patrol_policy.ppo import PPOConfig, Trainer
+from patrol_policy.ppo import PPOConfig, Trainer, budget_spent, last_batch_seconds
 
 
 def _mean_agi(path, m, robots, seeds, steps):
@@ -155,6 +155,38 @@ def test_max_minutes_counts_the_time_of_every_sitting(tmp_path):
     more = Trainer(PPOConfig(**cfg, max_minutes=60.0), resume=str(out))
     more.train(out, progress=False)
     assert more.episodes_done == 6 and more.wall_s > first.wall_s
+
+
+def test_the_budget_expects_the_next_batch_to_take_as_long_as_the_last():
+    # three updates per batch; rows carry the training time after each update
+    rows = [{"wall_s": w} for w in (10.0, 20.0, 30.0, 42.0, 50.0, 66.0)]
+    assert last_batch_seconds([], 3) == 0.0
+    assert last_batch_seconds(rows[:2], 3) == 0.0  # no whole batch yet
+    assert last_batch_seconds(rows[:3], 3) == 30.0  # the first batch, from 0
+    assert last_batch_seconds(rows, 3) == 36.0  # 66 - 30
+    assert last_batch_seconds(rows, 1) == 16.0
+    # 66 s spent, the next batch expected to take 36 s: 102 s in all
+    assert not budget_spent(66.0, 36.0, 0.0)  # no budget
+    assert budget_spent(66.0, 36.0, 101.0 / 60)
+    assert not budget_spent(66.0, 36.0, 102.0 / 60)
+    assert budget_spent(66.0, 0.0, 66.0 / 60)  # spent, and nothing to expect
+    assert not budget_spent(66.0, 0.0, 67.0 / 60)
+
+
+def test_max_minutes_stops_before_a_batch_that_would_end_past_it(tmp_path):
+    """With a budget of 1.5 batches' time, the batch after the first is expected to end past
+    it and does not start (before, it ran to 2 batches); with 2.5 batches' time it does."""
+    cfg = dict(map="grid", robots=3, seed=6, episodes=8, num_envs=2, steps=60, threads=1)
+    out = tmp_path / "budget.pt"
+    first = Trainer(PPOConfig(**cfg, stop_after=2))
+    first.train(out, progress=False)
+    batch_min = first.wall_s / 60.0
+    short = Trainer(PPOConfig(**cfg, max_minutes=1.5 * batch_min), resume=str(out))
+    short.train(out, progress=False)
+    assert short.update_index == 1 and short.episodes_done == 2
+    longer = Trainer(PPOConfig(**cfg, max_minutes=2.5 * batch_min), resume=str(out))
+    longer.train(out, progress=False)
+    assert longer.episodes_done >= 4
 
 
 def test_part_episode_rollouts_update_within_episodes_and_resume_between_them(tmp_path):

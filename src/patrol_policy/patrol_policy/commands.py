@@ -187,9 +187,10 @@ def train_command(sub, name):
     p.add_argument("--epochs", type=positive_int, default=d.update_epochs)
     p.add_argument("--minibatches", type=positive_int, default=d.minibatches)
     p.add_argument("--max-minutes", type=nonnegative_float, default=0.0,
-                   help="stop and save once the training's time, counted over all its "
-                        "sittings (a resume adds to it), reaches this many minutes "
-                        "(default 0 = no limit)")
+                   help="a budget for the training's time, counted over all its sittings "
+                        "(a resume adds to it): stop and save before a batch of episodes that, "
+                        "as long as the last one, would end past this many minutes (a "
+                        "training's first batch always runs; default 0 = no limit)")
     p.add_argument("--stop-after", type=nonnegative_int, default=0, metavar="EPISODES",
                    help="stop and save after this many episodes while the learning-rate "
                         "schedule still runs to --episodes: reruns exactly a training that "

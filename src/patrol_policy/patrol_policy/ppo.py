@@ -127,6 +127,26 @@ def adapt_ent_coef(coef: float, entropy: float, cfg: PPOConfig) -> float:
     return float(min(max(new, cfg.ent_coef_min), cfg.ent_coef_max))
 
 
+def last_batch_seconds(history: list[dict], updates_per_batch: int) -> float:
+    """The training time of the last whole batch of episodes in the log (`wall_s` of its rows,
+    one per update), 0 before the first: what the budget expects the next batch to take."""
+    if len(history) < updates_per_batch:
+        return 0.0
+    before = history[-1 - updates_per_batch]["wall_s"] if len(history) > updates_per_batch else 0.0
+    return history[-1]["wall_s"] - before
+
+
+def budget_spent(wall_s: float, next_batch_s: float, max_minutes: float) -> bool:
+    """Whether the wall-time budget stops the training before its next batch of episodes: the
+    budget is spent, or the next batch, as long as the last one, would end past it (a batch
+    cannot stop midway). Compared in minutes: 60 · (s / 60) can fall an ulp short of s, so a
+    budget of exactly the time spent would not stop."""
+    if max_minutes <= 0:
+        return False
+    return (wall_s / 60.0 >= max_minutes
+            or (next_batch_s > 0 and (wall_s + next_batch_s) / 60.0 > max_minutes))
+
+
 class Trainer:
     def __init__(self, cfg: PPOConfig, resume: str | None = None):
         self.cfg = cfg.check()
@@ -498,9 +518,8 @@ class Trainer:
             last_save = self.update_index
             while self.episodes_done < cfg.episodes or self.in_progress:
                 if not self.in_progress:
-                    # the wall-time budget, compared in its own unit: 60 · (s / 60) can fall an
-                    # ulp short of s, so a budget of exactly the time spent would not stop
-                    if cfg.max_minutes > 0 and self.wall_s / 60.0 >= cfg.max_minutes:
+                    if budget_spent(self.wall_s, last_batch_seconds(
+                            self.history, self.updates_per_batch()), cfg.max_minutes):
                         break  # the checkpoint records the episodes done
                     if 0 < cfg.stop_after <= self.episodes_done:
                         break

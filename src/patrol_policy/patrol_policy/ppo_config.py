@@ -54,7 +54,8 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     target_tau: float = 0.1  # Polyak step of the target critic per update
     norm_adv: bool = True
-    max_minutes: float = 0.0  # stop (and save) once training has taken this long; 0 = no limit
+    max_minutes: float = 0.0  # stop (and save) before the next batch of episodes would end past
+    # this much training time, as long as the last batch took; 0 = no limit
     stop_after: int = 0  # stop (and save) after this many episodes, the lr schedule still
     # running to `episodes`: reruns a training that `max_minutes` stopped exactly; 0 = no stop
     threads: int = 1  # small tensors: more threads mostly add contention on a shared CPU
