@@ -175,7 +175,8 @@ def test_the_budget_expects_the_next_batch_to_take_as_long_as_the_last():
 
 def test_max_minutes_stops_before_a_batch_that_would_end_past_it(tmp_path):
     """With a budget of 1.5 batches' time, the batch after the first is expected to end past
-    it and does not start (before, it ran to 2 batches); with 2.5 batches' time it does."""
+    it and does not start (a rule that waits until the budget is spent would start it); with
+    2.5 batches' time it does."""
     cfg = dict(map="grid", robots=3, seed=6, episodes=8, num_envs=2, steps=60, threads=1)
     out = tmp_path / "budget.pt"
     first = Trainer(PPOConfig(**cfg, stop_after=2))
