@@ -25,9 +25,14 @@ def cell(mine: dict, greedy: dict) -> str:
     return f"{statistics.fmean(ratios):.3f} ± {se:.3f}, {dh:+.2f}"
 
 
-print("| case | policy | AGI / greedy's (paired) ± s.e., H_G − greedy's |\n|---|---|---|")
-for folder in sorted(Path("eval").iterdir()):
-    by = runs(folder)
-    greedy = by.pop("greedy")
-    for label, mine in by.items():
-        print(f"| {folder.name} | {label} | {cell(mine, greedy)} |")
+def main() -> None:
+    print("| case | policy | AGI / greedy's (paired) ± s.e., H_G − greedy's |\n|---|---|---|")
+    for folder in sorted(Path("eval").iterdir()):
+        by = runs(folder)
+        greedy = by.pop("greedy")
+        for label, mine in by.items():
+            print(f"| {folder.name} | {label} | {cell(mine, greedy)} |")
+
+
+if __name__ == "__main__":
+    main()
