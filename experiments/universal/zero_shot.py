@@ -295,14 +295,12 @@ def table(args) -> int:
             continue
         means = [case_means({s: other[case][s] for s in seeds}) for _, other in runs]
         cells = [case] + [f"{agi:.2f} / {hg:.2f}" for agi, hg in means]
-        (agi_mine, hg_mine), (agi_base, hg_base) = means[0], means[1]
-        diffs = [mine[case][s][0] - base[case][s][0] for s in seeds]
-        se = statistics.stdev(diffs) / math.sqrt(len(diffs)) / agi_base if len(diffs) > 1 else 0.0
+        ratio, se = paired_ratio(mine[case], base[case])
         ok = meets(mine[case], base[case])
         passed += ok
         total += 1
-        ratios.append(agi_mine / agi_base)
-        cells += [f"{ratios[-1]:.3f} ± {se:.3f}", "yes" if ok else "no"]
+        ratios.append(ratio)
+        cells += [f"{ratio:.3f} ± {se:.3f}", "yes" if ok else "no"]
         print("| " + " | ".join(cells) + " |")
     print(f"\n{name}: {passed} of {total} cases meet AGI <= {AGI_TOLERANCE} x {base_name} "
           f"and H_G above it; mean AGI ratio {statistics.fmean(ratios):.4f}" if ratios else
@@ -320,6 +318,16 @@ def paired_means(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple
     """(mean AGI, mean H_G, the baseline's mean AGI, its mean H_G) of one case, the baseline's
     over the seeds the runs have."""
     return (*case_means(runs), *case_means({s: baseline[s] for s in runs}))
+
+
+def paired_ratio(runs: dict[int, tuple[float, float]], baseline: dict[int, tuple[float, float]]
+                 ) -> tuple[float, float]:
+    """Mean AGI over the baseline's (over the seeds the runs have) and its standard error, from
+    the per-seed differences (the same start nodes), over the baseline's mean."""
+    agi, _, agi_base, _ = paired_means(runs, baseline)
+    diffs = [runs[s][0] - baseline[s][0] for s in runs]
+    se = statistics.stdev(diffs) / math.sqrt(len(diffs)) / agi_base if len(diffs) > 1 else 0.0
+    return agi / agi_base, se
 
 
 def comparison_cell(runs, baseline, met: bool) -> str:

@@ -1,6 +1,6 @@
 """experiments/universal/loop_corridor_probe/loop_corridor.py: its maps are valid patrol maps
 with the stated shape (a corridor ring with chords, rooms as dead ends), the same for a seed;
-and summary.py pairs runs by seed."""
+and summary.py pairs runs by seed, as zero_shot.py's tables do."""
 
 import json
 import statistics
@@ -40,6 +40,8 @@ def test_the_summary_pairs_runs_by_seed(tmp_path):
         for p, q, s, a, h in rows))
     by = summary.runs(tmp_path)
     assert set(by) == {"greedy", "gat_mat:model=universal"}
-    # paired ratios 1.1 and 1.0 (not the ratio of the means, 31 / 30)
-    se = statistics.stdev([1.1, 1.0]) / 2 ** 0.5
-    assert summary.cell(by["gat_mat:model=universal"], by["greedy"]) == f"1.050 ± {se:.3f}, +2.50"
+    # the ratio of the means, 31 / 30 (not the mean of the ratios, 1.05); the paired differences
+    # 1 and 0 have a standard error of 0.5, over greedy's mean 15: 0.033
+    se = statistics.stdev([1.0, 0.0]) / 2 ** 0.5 / 15
+    assert f"{se:.3f}" == "0.033"
+    assert summary.cell(by["gat_mat:model=universal"], by["greedy"]) == "1.033 ± 0.033, +2.50"

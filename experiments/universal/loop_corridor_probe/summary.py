@@ -1,13 +1,17 @@
-"""The loop-corridor probe's table: per map, the default's and the fine-tuned model's mean AGI
-over greedy's (paired by seed, ± standard error) and H_G − greedy's. Run in this folder after
-command.txt; prints markdown."""
+"""The loop-corridor probe's table: per map, each policy's mean AGI over greedy's (paired by
+seed, ± standard error) and H_G − greedy's, as zero_shot.py's tables give them. Run in this
+folder after command.txt; prints markdown."""
 
 import json
-import statistics
+import sys
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from zero_shot import hg_margin, paired_ratio  # noqa: E402
 
 
 def runs(folder: Path) -> dict[str, dict[int, tuple[float, float]]]:
+    """{policy label: {seed: (AGI, H_G)}} of one `patrol eval --out` folder."""
     out: dict[str, dict[int, tuple[float, float]]] = {}
     for line in (folder / "runs.jsonl").read_text().splitlines():
         r = json.loads(line)
@@ -19,10 +23,8 @@ def runs(folder: Path) -> dict[str, dict[int, tuple[float, float]]]:
 
 
 def cell(mine: dict, greedy: dict) -> str:
-    ratios = [mine[s][0] / greedy[s][0] for s in greedy]
-    dh = statistics.fmean(mine[s][1] - greedy[s][1] for s in greedy)
-    se = statistics.stdev(ratios) / len(ratios) ** 0.5
-    return f"{statistics.fmean(ratios):.3f} ± {se:.3f}, {dh:+.2f}"
+    ratio, se = paired_ratio(mine, greedy)
+    return f"{ratio:.3f} ± {se:.3f}, {hg_margin(mine, greedy):+.2f}"
 
 
 def main() -> None:
