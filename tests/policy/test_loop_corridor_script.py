@@ -3,7 +3,6 @@ with the stated shape (a corridor ring with chords, rooms as dead ends), the sam
 and summary.py pairs runs by seed, as zero_shot.py's tables do."""
 
 import json
-import statistics
 from pathlib import Path
 
 from policy_support import script_module
@@ -42,6 +41,4 @@ def test_the_summary_pairs_runs_by_seed(tmp_path):
     assert set(by) == {"greedy", "gat_mat:model=universal"}
     # the ratio of the means, 31 / 30 (not the mean of the ratios, 1.05); the paired differences
     # 1 and 0 have a standard error of 0.5, over greedy's mean 15: 0.033
-    se = statistics.stdev([1.0, 0.0]) / 2 ** 0.5 / 15
-    assert f"{se:.3f}" == "0.033"
     assert summary.cell(by["gat_mat:model=universal"], by["greedy"]) == "1.033 ± 0.033, +2.50"

@@ -1,7 +1,8 @@
 """A probe map shape (not a generator family): a corridor loop with chords and a dead-end room
 off most corridor nodes, after patrolling_sim's cumberland (22 corridor nodes, 26 corridor
-edges: 5 loops; 18 rooms off 13 of them). Written to ask whether such maps reproduce the universal model's one zero-shot miss,
-cumberland with 2 robots (docs/experiments.md, 2026-12-25).
+edges: 5 loops; 18 rooms off 13 of them). Written to ask whether such maps reproduce the
+universal model's one zero-shot miss, cumberland with 2 robots (docs/experiments.md,
+2026-12-25).
 
     python loop_corridor.py CORRIDOR CHORDS ROOM_SHARE SEED OUT.yaml
 """
