@@ -16,6 +16,10 @@ SCRIPTS = {"sim": "patrol_sim_node", "metrics": "patrol_metrics_node",
            "coordinator": "patrol_coordinator_node", "policy": "patrol_policy_node",
            "fleet": "patrol_fleet_node", "fake": "patrol_fake_robots"}
 STOP_DEADLINE_S = 10.0
+# The coordinator's decision_timeout in these tests unless a test sets its own (the fallback
+# tests do). Its 1 s default let the fallback decide for a policy node that a loaded CI machine
+# had starved for a second, and the lockstep run was no longer the offline one.
+DECISION_TIMEOUT_S = 30.0
 
 
 def worker_domains(domains: tuple[int, int], worker: int, workers: int) -> tuple[int, int]:
@@ -54,7 +58,8 @@ class Proc:
         self.pid = self.p.pid
 
     def output(self) -> str:
-        self._f.flush()
+        if not self._f.closed:  # closed once stopped
+            self._f.flush()
         return self.log.read_text(errors="replace")
 
     def alive(self) -> bool:
@@ -89,13 +94,18 @@ class Stack:
     def node(self, kind: str, **params) -> Proc:
         label = kind if kind != "policy" else f"policy{params.get('robot_id', '')}"
         label += f"-{len(self.procs)}"
+        if kind == "coordinator":
+            params.setdefault("decision_timeout", DECISION_TIMEOUT_S)
         argv = [str(BIN / SCRIPTS[kind]), *ros_params(params)]
         proc = Proc(label, argv, self.env, self.tmp / f"{label}.log")
         self.procs.append(proc)
         return proc
 
     def command(self, label: str, argv: list[str], new_session: bool = True) -> Proc:
-        proc = Proc(label, [str(a) for a in argv], self.env, self.tmp / f"{label}.log", new_session)
+        argv = [str(a) for a in argv]
+        if argv[1:2] == ["launch"] and "--decision-timeout" not in argv:  # `patrol launch`
+            argv += ["--decision-timeout", str(DECISION_TIMEOUT_S)]
+        proc = Proc(label, argv, self.env, self.tmp / f"{label}.log", new_session)
         self.procs.append(proc)
         return proc
 
@@ -159,6 +169,8 @@ METRIC_KEYS = ("agi", "entropy", "worst_idleness")
 
 def assert_same_run(ros: dict, ref: dict,
                     extra=("intervals", "start_nodes", "decisions", "steps", "attacks")):
+    assert "fallback_decisions" not in ros, \
+        f"the coordinator's fallback made {ros['fallback_decisions']} of the ROS run's decisions"
     for k in METRIC_KEYS + tuple(extra):
         assert ros[k] == ref[k], f"{k}: ROS {ros[k]!r} != offline {ref[k]!r}"
 

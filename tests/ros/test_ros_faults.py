@@ -4,6 +4,7 @@ with real node processes over DDS, checked against the offline run where the run
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 
@@ -299,6 +300,12 @@ def test_killed_policy_node_gets_fallback_and_comes_back(stack, tmp_path, peer):
 
     m = metrics_from_intervals(rec["intervals"], rec["steps"])
     assert (m.agi, m.entropy, m.worst_idleness) == (rec["agi"], rec["entropy"], rec["worst_idleness"])
+    # The results say the run is not the offline one: the simulator's count of the fallback
+    # decisions it applied, at most the coordinator's own (a round it abandoned never lands).
+    assert coord.stop() == 0
+    made = re.search(r"(\d+) decisions were made by the fallback", coord.output())
+    assert made, coord.output()[-2000:]
+    assert 1 <= rec["fallback_decisions"] <= int(made.group(1)) < rec["decisions"]
 
 
 @pytest.mark.timeout(150)
@@ -486,7 +493,10 @@ def test_launch_exits_nonzero_when_a_node_fails(stack, tmp_path):
     assert launch.wait(timeout=60) == 1
     text = launch.output()
     assert "robot_1/policy_node exited with status -9 before the run ended" in text
-    assert "final metrics:" in text and read_results(out / "run.json")["steps"] == 1500
+    rec = read_results(out / "run.json")
+    assert "final metrics:" in text and rec["steps"] == 1500
+    assert (f"{rec['fallback_decisions']} of {rec['decisions']} decisions were made by the "
+            f"coordinator's fallback (greedy)") in text and rec["fallback_decisions"] >= 1
 
     launch = stack.command("launch2", [BIN / "patrol", "launch", "--map", "grid", "--robots", 3,
                                        "--steps", 100000, "--rate", 200, "--no-progress", "--verbose"])

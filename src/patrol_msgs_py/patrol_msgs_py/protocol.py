@@ -148,7 +148,7 @@ class SimStatus:
     t: int
     decisions: int
     reason: str = ""         # at the end: "finished" | "stopped"
-    stats: dict = field(default_factory=dict)  # at the end: wall_s, steps_per_s, round latency
+    stats: dict = field(default_factory=dict)  # at the end: timings, fallback_decisions
     kind = "sim_status"
 
 

@@ -479,6 +479,12 @@ def _report(args, record, stats, path, outcome):
     for d, fig in (record.get("attacks") or {}).items():
         print(f"attack of {d} steps caught: "
               + "  ".join(f"{k} {'null' if v is None else f'{v:.3f}'}" for k, v in fig.items()))
+    fallbacks = record.get("fallback_decisions", 0)
+    if fallbacks:
+        print(f"{fallbacks} of {record['decisions']} decisions were made by the coordinator's "
+              f"fallback ({args.fallback}), not by the policy nodes: this run is not the offline "
+              f"one (a node that died, declined or was slower than --decision-timeout "
+              f"{args.decision_timeout:g} s)")
     fleet = record.get("fleet")
     if isinstance(fleet, dict):
         print(fleet_summary(fleet))

@@ -222,9 +222,15 @@ class MetricsNode(Node):
         if steps >= 1:
             add_attacks(result, attack_durations_for(self.map, run.robots, self.attack_durations))
         rec = result.record()
-        fleet = self.end.stats.get("fleet") if self.end is not None else None
+        stats = self.end.stats if self.end is not None else {}
+        fleet = stats.get("fleet")
         if isinstance(fleet, dict):  # a fleet node's counts (goals, arrivals, faults)
             rec["fleet"] = fleet
+        fallbacks = stats.get("fallback_decisions")
+        if isinstance(fallbacks, int) and not isinstance(fallbacks, bool) and fallbacks > 0:
+            # only then: a run whose every decision came from its policy nodes keeps the keys of
+            # an offline run, which it equals in lockstep
+            rec["fallback_decisions"] = fallbacks
         return rec
 
     def _write(self, state: str):

@@ -60,6 +60,7 @@ class RunHost:
         self.round_sent = 0.0           # wall time of the last (re)send
         self.round_start = 0.0          # wall time the round was first sent
         self.latencies: list[float] = []
+        self.fallback_decisions = 0     # decisions the coordinator's fallback made, not a policy node
         self._last_warn = time.monotonic()
         self._last_log = time.monotonic()
 
@@ -138,6 +139,7 @@ class RunHost:
             self.drop(names.JOINT_ACTION, str(exc))
             return
         self.latencies.append(time.perf_counter() - self.round_start)
+        self.fallback_decisions += len(action.fallback)
         self.pending = None
         self._on_decisions(action)
 
@@ -182,9 +184,11 @@ class RunHost:
             self.node.get_logger().info("stopped before the run started")
 
     def timing_stats(self, steps: int, wall: float, lockstep: bool) -> dict:
-        """The wall-clock figures of the `end` status: steps/s and decision-round latency."""
+        """The wall-clock figures of the `end` status: steps/s, decision-round latency, and the
+        decisions the coordinator's fallback made (a run with any is not the offline run)."""
         lat = self.latencies
         return {"wall_s": wall, "steps_per_s": steps / wall if wall > 0 else None,
                 "rounds": len(lat), "lockstep": lockstep,
+                "fallback_decisions": self.fallback_decisions,
                 "round_latency_ms": {"p50": percentile(lat, 50) * 1e3, "p99": percentile(lat, 99) * 1e3,
                                      "max": max(lat) * 1e3} if lat else {}}
