@@ -169,6 +169,7 @@ METRIC_KEYS = ("agi", "entropy", "worst_idleness")
 
 def assert_same_run(ros: dict, ref: dict,
                     extra=("intervals", "start_nodes", "decisions", "steps", "attacks")):
+    assert "missed_steps" not in ros, f"the metrics node missed {ros['missed_steps']} steps"
     assert "fallback_decisions" not in ros, \
         f"the coordinator's fallback made {ros['fallback_decisions']} of the ROS run's decisions"
     for k in METRIC_KEYS + tuple(extra):

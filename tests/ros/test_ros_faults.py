@@ -581,3 +581,84 @@ def test_a_finished_end_before_T_is_dropped_by_the_metrics_node(stack, tmp_path,
     rec = read_results(out)
     assert rec["steps"] == 50 and rec["interrupted"] and rec["planned_steps"] == 100
     assert metrics.alive() and "Traceback" not in metrics.output()
+
+
+@pytest.mark.timeout(120)
+def test_the_metrics_node_reports_its_count_and_records_what_it_missed(stack, tmp_path, peer):
+    """The metrics node says on /patrol/counted how far it has counted (every 100 steps), and a
+    results file whose idleness stream had a gap says how many steps it missed (their visits are
+    rebuilt, so the metrics are not the run's own); the fallback's decisions in the end status
+    are recorded, and a count of 0 adds no key."""
+    from std_msgs.msg import Float32MultiArray, String
+
+    from patrol_msgs_py.protocol import Counted, SimStatus
+    from patrol_msgs_py.ros import qos
+    from patrol_msgs_py.ros.codecs import decode_protocol, idleness_msg
+    from patrol_sim.maps import load_map
+
+    grid = load_map("grid")
+    team = team_of(grid, 1)
+    pub_map = peer.node.create_publisher(String, names.MAP, qos.LATCHED)
+    pub_idle = peer.node.create_publisher(Float32MultiArray, names.IDLENESS, qos.STEP_STREAM)
+    pub_status = peer.node.create_publisher(String, names.SIM_STATUS, qos.STATUS)
+    counted = []  # (session, t)
+    peer.node.create_subscription(
+        String, names.COUNTED,
+        lambda m: counted.append((lambda c: (c.session, c.t))(decode_protocol(m, Counted, team))),
+        qos.PROTOCOL)
+    zeros = [0.0] * grid.num_patrol  # every node visited at every step
+    for session, fallbacks, gap in (("s1", 4, range(121, 160)), ("s2", 0, range(0))):
+        out = tmp_path / f"{session}.json"
+        pub_map.publish(String(data=encode(RunInfo(session, map_document(grid), 1, 0, 300, [0], 0.0, 1.0))))
+        metrics = stack.node("metrics", output=str(out))
+        peer.spin_until(lambda: f"run {session}" in metrics.output()
+                        and pub_idle.get_subscription_count() >= 1, 60, "the metrics node", stack)
+        for t in range(301):
+            if t not in gap:
+                pub_idle.publish(idleness_msg(t, zeros))
+        pub_status.publish(String(data=encode(SimStatus(session, "end", 300, 300, "finished",
+                                                        {"fallback_decisions": fallbacks}))))
+        peer.spin_until(out.exists, 30, "the results file", stack)
+        rec = read_results(out)
+        assert rec["steps"] == 300 and "interrupted" not in rec
+        if session == "s1":
+            assert rec["missed_steps"] == 39 and rec["fallback_decisions"] == 4
+            assert "missed /patrol/idleness for steps 121..159" in metrics.output()
+            peer.spin_until(lambda: len(counted) >= 3, 10, "the counts", stack)
+            assert counted == [("s1", 100), ("s1", 200), ("s1", 300)]  # 160 is 60 past 100
+        else:
+            assert "missed_steps" not in rec and "fallback_decisions" not in rec
+        assert metrics.stop() == 0
+        # the next node must not take the stopped one's match for its own
+        peer.spin_until(lambda: pub_idle.get_subscription_count() == 0, 30, "the node to leave", stack)
+
+
+@pytest.mark.timeout(180)
+def test_lockstep_waits_for_a_stalled_metrics_node(stack, tmp_path, peer):
+    """A metrics node stopped (SIGSTOP) for 4 s in a lockstep run: without pacing the simulator
+    would publish thousands of steps past the idleness history's depth (2000) and the metrics node
+    would lose them; the simulator holds its rounds until the metrics node has caught up, so the
+    results are the offline run's."""
+    import os
+
+    from std_msgs.msg import String
+
+    from patrol_msgs_py.ros import qos
+
+    out = tmp_path / "run.json"
+    counted = []
+    peer.node.create_subscription(String, names.COUNTED, counted.append, qos.PROTOCOL)
+    stack.team(3)
+    stack.node("coordinator")
+    metrics = stack.node("metrics", output=str(out))
+    steps = 40000
+    sim = stack.node("sim", map="grid", robots=3, steps=steps, seed=6)
+    peer.spin_until(lambda: len(counted) >= 3, 90, "the run to be counted", stack)
+    os.kill(metrics.pid, signal.SIGSTOP)
+    try:
+        time.sleep(4.0)
+    finally:
+        os.kill(metrics.pid, signal.SIGCONT)
+    peer.spin_until(out.exists, 120, "the results file", stack)
+    assert_same_run(read_results(out), offline("grid", 3, "greedy", 6, steps))
+    assert "waiting for the metrics node to count up to" in sim.output(), sim.output()[-3000:]

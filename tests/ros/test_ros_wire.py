@@ -11,9 +11,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from patrol_msgs_py import SCHEMA_VERSION
-from patrol_msgs_py.protocol import (Decision, DecisionRequest, JointAction, Ready, ReadyBoard,
-                                     RoundRequest, RunInfo, SimStatus, Snapshot, WireError,
-                                     decode, encode, map_document, team_of)
+from patrol_msgs_py.protocol import (Counted, Decision, DecisionRequest, JointAction, Ready,
+                                     ReadyBoard, RoundRequest, RunInfo, SimStatus, Snapshot,
+                                     WireError, decode, encode, map_document, team_of)
 from patrol_sim.engine import Engine, decide_round
 from patrol_sim.maps import load_map, map_from_dict
 from patrol_sim.policy import make_policy
@@ -48,8 +48,23 @@ def test_snapshots_of_real_runs_round_trip(irregular, seed, rounds):
                 DecisionRequest("s1", 7, s.deciding[0], s, s.travelling_buffer()),
                 Decision("s1", 7, 2, m.neighbours[0][0], "cbls"),
                 JointAction("s1", 7, s.t, [(r, m.neighbours[s.robot_node[r]][0]) for r in s.deciding], [1]),
-                SimStatus("s1", "end", s.t, e.decisions, "finished", {"wall_s": 1.5})):
+                SimStatus("s1", "end", s.t, e.decisions, "finished", {"wall_s": 1.5}),
+                Counted("s1", s.t)):
         assert decode(encode(msg), type(msg), team, "s1") == msg
+
+
+@pytest.mark.parametrize("t,session,reason", [
+    (-1, "s1", "'t' = -1 out of range 0.."),
+    (2.5, "s1", "'t' must be an integer, got 2.5"),
+    (True, "s1", "'t' must be an integer, got True"),
+    (10, "s0", "message of another run (session s0, current s1)"),
+])
+def test_counted_decoder_refuses(irregular, t, session, reason):
+    """The simulator paces lockstep on these counts: a bad one is dropped, never believed."""
+    text = json.dumps({"v": SCHEMA_VERSION, "kind": "counted", "session": session, "t": t})
+    with pytest.raises(WireError) as err:
+        decode(text, Counted, team_of(irregular, 4), "s1")
+    assert str(err.value) == reason
 
 
 def test_run_info_carries_the_map_exactly(irregular):
@@ -281,3 +296,24 @@ def test_metrics_values_are_ascii_numbers():
             kv.value = "7_0"
     with pytest.raises(WireError, match="not numbers"):
         decode_metrics(msg)
+
+
+def test_the_launcher_says_when_a_run_is_not_the_offline_one(capsys):
+    """A results file with missed steps or fallback decisions is reported as such under the final
+    metrics; a clean one gets neither line."""
+    from argparse import Namespace
+
+    from patrol_policy.launcher import _report
+
+    args = Namespace(steps=300, fallback="greedy", decision_timeout=1.0)
+    clean = {"steps": 300, "agi": 40.0, "entropy": 50.0, "worst_idleness": 90, "decisions": 120}
+    _report(args, clean, None, None, "complete")
+    text = capsys.readouterr().out
+    assert text.startswith("final metrics: AGI 40.000") and "not the" not in text
+    _report(args, {**clean, "missed_steps": 39, "fallback_decisions": 4}, None, None, "complete")
+    text = capsys.readouterr().out
+    assert ("the metrics node missed the idleness of 39 steps and rebuilt the visits after them: "
+            "these metrics are not the run's own") in text
+    assert ("4 of 120 decisions were made by the coordinator's fallback (greedy), not by the policy "
+            "nodes: this run is not the offline one") in text
+    assert "--decision-timeout 1 s" in text

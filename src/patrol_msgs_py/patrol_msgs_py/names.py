@@ -16,6 +16,7 @@ ROUND = "/patrol/round"                # sim -> coordinator: a decision round (r
 DECISIONS = "/patrol/decisions"        # policy nodes -> coordinator: one robot's answer
 JOINT_ACTION = "/patrol/joint_action"  # coordinator -> sim: the round's decisions, buffer order
 SIM_STATUS = "/patrol/sim_status"      # sim -> all: progress per round, end of run, timings
+COUNTED = "/patrol/counted"            # metrics -> sim: the steps counted so far (lockstep pacing)
 
 
 def robot_namespace(robot: int) -> str:

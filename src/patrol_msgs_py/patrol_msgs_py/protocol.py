@@ -152,8 +152,17 @@ class SimStatus:
     kind = "sim_status"
 
 
+@dataclass
+class Counted:
+    """metrics -> sim: every step up to `t` is counted. In lockstep the simulator holds its next
+    round while it is too far ahead, so that a stalled metrics node loses no step."""
+    session: str
+    t: int
+    kind = "counted"
+
+
 MESSAGE_TYPES = {c.kind: c for c in (RunInfo, Ready, RoundRequest, DecisionRequest, Decision,
-                                     JointAction, SimStatus)}
+                                     JointAction, SimStatus, Counted)}
 
 
 # -- encoding ----------------------------------------------------------------------------------
@@ -192,6 +201,8 @@ def encode(msg) -> str:
     elif isinstance(msg, SimStatus):
         body.update(session=msg.session, state=msg.state, t=msg.t, decisions=msg.decisions,
                     reason=msg.reason, stats=msg.stats)
+    elif isinstance(msg, Counted):
+        body.update(session=msg.session, t=msg.t)
     else:
         raise TypeError(f"not a protocol message: {type(msg).__name__}")
     return json.dumps(body, separators=(",", ":"), allow_nan=False)
@@ -396,6 +407,8 @@ def decode(text: str, expect: type, team: Team | None = None, session: str | Non
             raise WireError("'stats' must be an object")
         return SimStatus(sess, _str(body, "state", SIM_STATES), _int(body, "t", 0),
                          _int(body, "decisions", 0), _str(body, "reason"), stats)
+    if expect is Counted:
+        return Counted(sess, _int(body, "t", 0))
     raise TypeError(f"cannot decode {expect!r}")
 
 

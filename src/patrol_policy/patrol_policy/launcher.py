@@ -479,6 +479,10 @@ def _report(args, record, stats, path, outcome):
     for d, fig in (record.get("attacks") or {}).items():
         print(f"attack of {d} steps caught: "
               + "  ".join(f"{k} {'null' if v is None else f'{v:.3f}'}" for k, v in fig.items()))
+    missed = record.get("missed_steps", 0)
+    if missed:
+        print(f"the metrics node missed the idleness of {missed} steps and rebuilt the visits "
+              f"after them: these metrics are not the run's own")
     fallbacks = record.get("fallback_decisions", 0)
     if fallbacks:
         print(f"{fallbacks} of {record['decisions']} decisions were made by the coordinator's "

@@ -24,7 +24,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from patrol_msgs_py import names
-from patrol_msgs_py.protocol import Ready, ReadyBoard, RunInfo, SimStatus, WireError, team_of
+from patrol_msgs_py.protocol import Counted, Ready, ReadyBoard, RunInfo, SimStatus, WireError, team_of
 from patrol_msgs_py.ros import qos
 from patrol_msgs_py.ros.codecs import (decode_idleness, decode_protocol, encode_protocol,
                                        metrics_msg, sim_time)
@@ -62,6 +62,9 @@ PARAMS = [
 
 POLICY_LABEL_GRACE_S = 3.0  # seconds to wait after the end for missing ready announcements
 END_GRACE_S = 3.0  # after `end`, how long to wait for the last idleness messages
+# How often (in steps) the node tells the simulator how far it has counted (/patrol/counted): in
+# lockstep the simulator stays within a few of these of it, far inside the idleness history.
+COUNTED_EVERY = 100
 
 
 class MetricsNode(Node):
@@ -83,6 +86,7 @@ class MetricsNode(Node):
         self.drop = DropLog(self.get_logger())
         self.pub_metrics = self.create_publisher(DiagnosticArray, names.METRICS, qos.FINAL_STATE)
         self.pub_ready = self.create_publisher(String, names.READY, qos.LATCHED)
+        self.pub_counted = self.create_publisher(String, names.COUNTED, qos.PROTOCOL)
         self.create_subscription(String, names.MAP, self._on_run, qos.LATCHED_READER)
         self.create_subscription(String, names.READY, self._on_ready, qos.LATCHED_READER)
         self.sub_idleness = self.create_subscription(Float32MultiArray, names.IDLENESS,
@@ -102,11 +106,15 @@ class MetricsNode(Node):
         self.tracker = None
         self.t = -1                  # last step processed
         self.idle: list[int] = []    # its idleness
+        self.missed_steps = 0        # steps whose idleness never came (visits rebuilt after them)
+        self.counted_sent = 0        # the last step reported on /patrol/counted
         self.decisions = 0
         self.end: SimStatus | None = None
         self.end_seen_at = 0.0
         self.done = False            # results of this run written
         self.announced = False
+        self.told_waiting = False
+        self.run_seen_at = 0.0
         self._last_pub = -1e9
 
     # -- inputs --------------------------------------------------------------------------------
@@ -120,6 +128,7 @@ class MetricsNode(Node):
                                       f"{self.run.session} at t={self.t}: its results are not written")
         self._reset()
         self.run, self.map = run, patrol_map
+        self.run_seen_at = time.monotonic()
         self.team = team_of(patrol_map, run.robots)
         self.tracker = IdlenessTracker(patrol_map.num_patrol, self.bin)
         self.get_logger().info(f"run {run.session}: map {patrol_map.name}, {run.robots} robots, "
@@ -180,12 +189,16 @@ class MetricsNode(Node):
             self.drop(names.IDLENESS, str(exc))
             return
         if gap > 1:
+            self.missed_steps += gap - 1
             self.get_logger().warning(
                 f"missed /patrol/idleness for steps {prev_t + 1}..{t - 1}: visits in between are "
                 f"rebuilt from step {t} (a node visited twice in the gap counts once)")
         for when, v in sorted(visits):
             self.tracker.visit(v, when)
         self.t, self.idle = t, idle
+        if t - self.counted_sent >= COUNTED_EVERY:
+            self.counted_sent = t
+            self.pub_counted.publish(encode_protocol(Counted(self.run.session, t)))
         now = time.monotonic()
         if now - self._last_pub >= self.period:
             self._last_pub = now
@@ -226,6 +239,8 @@ class MetricsNode(Node):
         fleet = stats.get("fleet")
         if isinstance(fleet, dict):  # a fleet node's counts (goals, arrivals, faults)
             rec["fleet"] = fleet
+        if self.missed_steps:  # the visits of those steps are rebuilt: not the run that was made
+            rec["missed_steps"] = self.missed_steps
         fallbacks = stats.get("fallback_decisions")
         if isinstance(fallbacks, int) and not isinstance(fallbacks, bool) and fallbacks > 0:
             # only then: a run whose every decision came from its policy nodes keeps the keys of
@@ -276,10 +291,27 @@ class MetricsNode(Node):
         if self.run is None:
             return
         if not self.announced and self.sub_idleness.get_publisher_count() >= 1:
-            self.announced = True
-            self.pub_ready.publish(encode_protocol(Ready(self.run.session, "metrics")))
+            missing = self._labels_missing()
+            if not missing:
+                self.announced = True
+                self.pub_ready.publish(encode_protocol(Ready(self.run.session, "metrics")))
+            elif time.monotonic() - self.run_seen_at >= 5.0 and not self.told_waiting:
+                self.told_waiting = True
+                self.get_logger().info(f"waiting for the announcements of {', '.join(missing)} "
+                                       f"(the results name their policies) before announcing")
         if self.end is not None:
             self._maybe_finish()
+
+    def _labels_missing(self) -> list[str]:
+        """Whose /patrol/ready announcement this node still lacks. The results name every robot's
+        policy and the coordinator's order from them, and a short run can end before discovery
+        brings them (a re-announcement can take 3 s): so this node announces itself, which the
+        simulator waits for, only once it has them all."""
+        policies = self.board.of(self.run.session, "policy")
+        out = [f"robot_{r}/policy_node" for r in range(self.run.robots) if r not in policies]
+        if not self.board.of(self.run.session, "coordinator"):
+            out.append("coordinator_node")
+        return out
 
     def awaiting_peers(self) -> bool:
         """Stopping mid-run, the simulator's or fleet's end status is still to come: it carries

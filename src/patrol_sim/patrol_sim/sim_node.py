@@ -12,7 +12,9 @@ Protocol (names in patrol_msgs_py.names, payloads in patrol_msgs_py.protocol):
 3. `rate: 0` (lockstep): after applying a round it jumps to the next arrival (`Engine.advance`)
    and publishes /patrol/idleness and /clock for every step in between, so a run is the offline
    run, step for step. `rate > 0`: a timer steps once per 1/rate s; a robot whose decision is
-   late waits at its node.
+   late waits at its node. In lockstep it also holds its next round while more than
+   MAX_AHEAD published steps are not yet counted by the metrics node (/patrol/counted), which
+   a stalled metrics node would otherwise lose from the idleness history.
 4. At T (no decision round at T, as offline) it publishes `end` on /patrol/sim_status with the
    decision count and wall-clock timings, and repeats it every second until stopped.
 """
@@ -26,18 +28,27 @@ import time
 from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import Float32MultiArray
+from std_msgs.msg import Float32MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
 from patrol_msgs_py import names
-from patrol_msgs_py.protocol import FLOAT32_EXACT, RunInfo, SimStatus, Snapshot, map_document, team_of
+from patrol_msgs_py.protocol import (FLOAT32_EXACT, Counted, RunInfo, SimStatus, Snapshot, WireError,
+                                     map_document, team_of)
 from patrol_msgs_py.ros import qos
-from patrol_msgs_py.ros.codecs import MarkerBuilder, clock_msg, idleness_msg, poses_msg, sim_time
+from patrol_msgs_py.ros.codecs import (MarkerBuilder, clock_msg, decode_protocol, idleness_msg,
+                                       poses_msg, sim_time)
 from patrol_msgs_py.ros.runtime import (ConfigError, DropLog, ParamSpec, declare_parameters, main_entry,
                                         rate_problem, steady_clock)
 from patrol_sim.engine import Engine, EngineError, check_start_nodes
 from patrol_sim.maps import MapError, check_team, load_map
 from patrol_sim.run_host import RunHost
+
+# Lockstep publishes steps as fast as decisions come, far faster than a metrics node counts
+# them while it is starved of CPU for a moment; past the idleness history's depth DDS would drop
+# steps. So the next round waits while more than MAX_AHEAD published steps are uncounted, and
+# gives up waiting on a metrics node that has counted nothing for PACING_GIVE_UP_S.
+MAX_AHEAD = qos.STEP_STREAM.depth // 2
+PACING_GIVE_UP_S = 10.0
 
 PARAMS = [
     ParamSpec("map", "string", "grid", "bundled map name or a .yaml/.graph path",
@@ -117,6 +128,14 @@ class SimNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, names.ROBOT_POSES, qos.FINAL_STATE)
         self.pub_markers = self.create_publisher(MarkerArray, names.MARKERS, qos.FINAL_STATE)
         self.pub_clock = self.create_publisher(Clock, names.CLOCK, qos.LATEST)
+        # lockstep pacing by the metrics node's count (off without a metrics node to wait for)
+        self.pacing = self.lockstep and p["wait_for_metrics"]
+        self.counted = 0         # the metrics node's last reported step
+        self.counted_at = 0.0    # when it last reported progress
+        self.held = False        # the next round waits for the metrics node
+        self._last_hold_warn = 0.0
+        if self.pacing:
+            self.create_subscription(String, names.COUNTED, self._on_counted, qos.PROTOCOL)
 
         # run state
         self.wall_start = 0.0
@@ -156,6 +175,7 @@ class SimNode(Node):
             return
         self.host.state = "running"
         self.wall_start = time.perf_counter()
+        self.counted_at = time.monotonic()
         self.get_logger().info("all nodes ready: starting the run")
         self._publish_step(0, self._robot_state(), force_viz=True, clock=True)
         self._send_round()
@@ -193,7 +213,10 @@ class SimNode(Node):
         arrived = eng.advance()
         ended = not arrived or eng.done
         if not ended:  # the next round first: the decisions overlap with the publishing below
-            self._send_round()
+            if self.pacing and eng.t - self.counted > MAX_AHEAD:
+                self.held = True
+            else:
+                self._send_round()
         for s in range(t0 + 1, eng.t):
             self._publish_step(s, before, last_before)
         if eng.t > t0:
@@ -266,7 +289,45 @@ class SimNode(Node):
             + (f", {s['steps_per_s']:.0f} steps/s" if s["steps_per_s"] else "")
             + (f", round latency p50 {lat['p50']:.2f} ms p99 {lat['p99']:.2f} ms" if lat else ""))
 
+    def _on_counted(self, msg):
+        try:
+            c = decode_protocol(msg, Counted, self.team, self.session)
+            if c.t > self.engine.t:
+                raise WireError(f"counted step {c.t} is past the simulator's t={self.engine.t}")
+        except WireError as exc:
+            self.drop(names.COUNTED, str(exc))
+            return
+        if c.t > self.counted:
+            self.counted, self.counted_at = c.t, time.monotonic()
+            if not self.pacing and self.lockstep:
+                self.pacing = True
+                self.get_logger().info(f"the metrics node counts again (t={c.t}): pacing on it again")
+        self._release_round()
+
+    def _release_round(self):
+        """Send the held round once the metrics node is close enough behind; stop waiting for
+        one that has counted nothing for PACING_GIVE_UP_S (the run goes on, and its results
+        will say which steps it missed)."""
+        if not self.held or self.state != "running":
+            return
+        waited = time.monotonic() - self.counted_at
+        if self.pacing and self.engine.t - self.counted > MAX_AHEAD:
+            if waited >= PACING_GIVE_UP_S:
+                self.pacing = False
+                self.get_logger().warning(
+                    f"the metrics node has counted no step for {waited:.0f} s (last t={self.counted}, "
+                    f"sim at t={self.engine.t}): going on without pacing on it")
+            else:
+                if waited >= 1.0 and time.monotonic() - self._last_hold_warn >= 5.0:
+                    self._last_hold_warn = time.monotonic()
+                    self.get_logger().info(f"waiting for the metrics node to count up to "
+                                           f"t={self.engine.t - MAX_AHEAD} (it is at t={self.counted})")
+                return
+        self.held = False
+        self._send_round()
+
     def _watchdog(self):
+        self._release_round()
         self.host.watchdog(self._maybe_start, self._missing, self._end_status)
 
     def stop(self, reason: str):

@@ -84,6 +84,7 @@ PROFILES = {
     "/patrol/decisions": (PROTOCOL, PROTOCOL),
     "/patrol/joint_action": (PROTOCOL, PROTOCOL),
     "/patrol/sim_status": (STATUS, PROTOCOL),  # the launcher reads it with STATUS
+    "/patrol/counted": (PROTOCOL, PROTOCOL),
     "/patrol/robot_poses": (FINAL_STATE, FINAL_STATE),  # RViz's config: reliable, transient local
     "/patrol/markers": (FINAL_STATE, FINAL_STATE),
     "/patrol/metrics": (FINAL_STATE, FINAL_STATE),  # the launcher's reader
