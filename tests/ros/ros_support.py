@@ -17,8 +17,9 @@ SCRIPTS = {"sim": "patrol_sim_node", "metrics": "patrol_metrics_node",
            "fleet": "patrol_fleet_node", "fake": "patrol_fake_robots"}
 STOP_DEADLINE_S = 10.0
 # The coordinator's decision_timeout in these tests unless a test sets its own (the fallback
-# tests do). Its 1 s default let the fallback decide for a policy node that a loaded CI machine
-# had starved for a second, and the lockstep run was no longer the offline one.
+# tests do). Under its 1 s default the fallback decides for a policy node that a loaded CI
+# machine starves for a second, and the lockstep run is no longer the offline one (the one
+# cause found of a parity failure in CI, whose run's AGI differed).
 DECISION_TIMEOUT_S = 30.0
 
 
