@@ -439,3 +439,39 @@ def test_core_commands_do_not_load_other_commands_plugins(tmp_path):
                        timeout=120)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_a_ctrl_c_that_python_drops_is_not_lost(monkeypatch):
+    """Python ignores a KeyboardInterrupt raised in a weakref callback (an import's module lock
+    runs one; a training's Ctrl-C once went unheard there). The SIGINT handler run_reporting
+    installs remembers it, so `raise_if_interrupted` (a training calls it before each update)
+    still ends the command with 130; the next command starts with nothing remembered."""
+    import signal
+    import sys
+    import weakref
+
+    from patrol_sim import cli
+
+    dropped = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: dropped.append(u.exc_type))
+    went_on = []
+
+    class Referent:
+        pass
+
+    def command():
+        obj = Referent()
+        ref = weakref.ref(obj, lambda _: cli._on_sigint(signal.SIGINT, None))  # noqa: F841
+        del obj  # the callback runs here and its KeyboardInterrupt is dropped
+        went_on.append(True)
+        cli.raise_if_interrupted()
+        return 0
+
+    assert cli.run_reporting(command, "patrol x") == 130
+    assert dropped == [KeyboardInterrupt] and went_on == [True]
+    assert cli.run_reporting(cli.raise_if_interrupted, "patrol x") == 0
+    # a process whose SIGINT is Python's default gets the handler while a command runs
+    code = ("import signal, sys; from patrol_sim import cli; "
+            "sys.exit(cli.run_reporting(lambda: 7 if signal.getsignal(signal.SIGINT) is cli._on_sigint "
+            "else 1, 'x') + 10 * (signal.getsignal(signal.SIGINT) is signal.default_int_handler))")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 17

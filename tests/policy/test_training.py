@@ -502,6 +502,19 @@ def test_an_interrupted_and_resumed_training_keeps_its_first_command_and_stored_
     assert meta["init_training"]["command"] == universal["meta"]["command"]
 
 
+def test_a_training_stops_before_its_next_update_after_a_dropped_ctrl_c(tmp_path, monkeypatch):
+    """A Ctrl-C that Python dropped (patrol_sim.cli.raise_if_interrupted) ends the training before
+    its next update, leaving the last checkpoint as it was (here: none)."""
+    from patrol_sim import cli
+
+    monkeypatch.setattr(cli, "_interrupted", True)
+    trainer = Trainer(PPOConfig(map="strip", robots=2, seed=0, episodes=4, num_envs=2, steps=50,
+                                threads=1))
+    with pytest.raises(KeyboardInterrupt):
+        trainer.train(tmp_path / "x.pt", progress=False)
+    assert trainer.update_index == 0 and not (tmp_path / "x.pt").exists()
+
+
 TINY = ["--map", "strip", "--robots", "2", "--episodes", "2", "--envs", "2", "--steps", "50",
         "--no-progress"]
 

@@ -57,6 +57,7 @@ import torch
 import torch.nn.functional as F
 from threadpoolctl import threadpool_limits
 
+from patrol_sim.cli import raise_if_interrupted
 from patrol_sim.files import write_atomically
 from patrol_sim.maps import check_team, load_map
 
@@ -517,6 +518,7 @@ class Trainer:
         try:
             last_save = self.update_index
             while self.episodes_done < cfg.episodes or self.in_progress:
+                raise_if_interrupted()  # a Ctrl-C that Python dropped (cli.raise_if_interrupted)
                 if not self.in_progress:
                     if budget_spent(self.wall_s, last_batch_seconds(
                             self.history, self.updates_per_batch()), cfg.max_minutes):

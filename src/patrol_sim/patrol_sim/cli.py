@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from importlib.metadata import entry_points
 
 COMMAND_GROUP = "patrol.commands"
@@ -105,11 +107,37 @@ def command_prog(args) -> str:
     return getattr(args, "prog", None) or f"patrol {args.command}"
 
 
+_interrupted = False  # a Ctrl-C arrived since run_reporting began
+
+
+def _on_sigint(signum, frame):
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
+
+
+def raise_if_interrupted() -> None:
+    """Raise KeyboardInterrupt if a Ctrl-C arrived that was not acted on. Python drops a
+    KeyboardInterrupt that lands in a weakref callback or a __del__ ("Exception ignored in ..."),
+    which an import or a garbage collection can run at any moment, so a long loop (a training's
+    updates) calls this at its safe points and a Ctrl-C is never lost."""
+    if _interrupted:
+        raise KeyboardInterrupt
+
+
 def run_reporting(call, prog: str, interrupted_by: str | None = None) -> int:
     """Run a command's `call()` -> its exit status (None counts as 0): an expected failure
     (`user_errors`) becomes one line `PROG: error: ...` and status 2, Ctrl-C one line
     `PROG: interrupted` (`interrupted_by` instead of PROG when given) and status 130, never a
-    traceback. `patrol` and the experiments/ and benchmarks/ scripts end this way."""
+    traceback. `patrol` and the experiments/ and benchmarks/ scripts end this way. Ctrl-C is
+    also remembered for `raise_if_interrupted` (where SIGINT has Python's default handler: one
+    that is ignored, as in a background job, stays so)."""
+    global _interrupted
+    _interrupted = False
+    remember = (threading.current_thread() is threading.main_thread()  # signal.signal's rule
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+    if remember:
+        signal.signal(signal.SIGINT, _on_sigint)
     try:
         return int(call() or 0)
     except KeyboardInterrupt:
@@ -119,6 +147,9 @@ def run_reporting(call, prog: str, interrupted_by: str | None = None) -> int:
         msg = first_line(exc, limit=1000)  # the project's own messages are whole lines
         print(f"{prog}: error: {msg}", file=sys.stderr)
         return 2
+    finally:
+        if remember:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def main(argv=None) -> int:
