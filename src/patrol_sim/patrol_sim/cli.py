@@ -120,7 +120,7 @@ def raise_if_interrupted() -> None:
     """Raise KeyboardInterrupt if a Ctrl-C arrived that was not acted on. Python drops a
     KeyboardInterrupt that lands in a weakref callback or a __del__ ("Exception ignored in ..."),
     which an import or a garbage collection can run at any moment, so a long loop (a training's
-    updates) calls this at its safe points and a Ctrl-C is never lost."""
+    updates) calls this at its safe points and does not run on past a Ctrl-C."""
     if _interrupted:
         raise KeyboardInterrupt
 

@@ -271,8 +271,9 @@ class MetricsNode(Node):
         if self.done or self.end is None:
             return
         if self.t >= self.end.t:
-            # Which policy each robot ran comes from its latched /patrol/ready announcement; on a
-            # short run discovery may deliver one after the end: give it a moment to arrive.
+            # Which policy each robot ran comes from its latched /patrol/ready announcement. This
+            # node announces itself (and the run starts) only once it has them all, unless it
+            # joined a run already under way: then give a missing one a moment to arrive.
             known = self.board.of(self.run.session, "policy")
             if (len(known) < self.run.robots
                     and time.monotonic() - self.end_seen_at < POLICY_LABEL_GRACE_S):

@@ -299,7 +299,7 @@ class SimNode(Node):
             return
         if c.t > self.counted:
             self.counted, self.counted_at = c.t, time.monotonic()
-            if not self.pacing and self.lockstep:
+            if not self.pacing:  # given up on it (subscribed to in lockstep only)
                 self.pacing = True
                 self.get_logger().info(f"the metrics node counts again (t={c.t}): pacing on it again")
         self._release_round()
